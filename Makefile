@@ -1,0 +1,43 @@
+# One entry point. Both main targets create the virtual environment and install the project
+# themselves, so a fresh machine with Python 3.11, pip and venv needs nothing else.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+GSQ    := $(VENV)/bin/gsq
+STAMP  := $(VENV)/.installed
+OUT    ?= out
+
+.PHONY: demo test test-unit test-integration bench design install clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+## the main job: the thesis' Lissajous flight (see README)
+demo: $(STAMP)
+	mkdir -p $(OUT)
+	$(GSQ) demo --out $(OUT)
+
+## every test (unit first, then integration); CI runs this
+test: $(STAMP)
+	$(PY) -m pytest
+
+test-unit: $(STAMP)
+	$(PY) -m pytest -m "not integration"
+
+test-integration: $(STAMP)
+	$(PY) -m pytest -m integration
+
+bench: $(STAMP)
+	$(GSQ) bench
+
+design: $(STAMP)
+	mkdir -p $(OUT)
+	$(GSQ) design --out $(OUT)/table.npz
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache .hypothesis

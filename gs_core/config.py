@@ -1,0 +1,234 @@
+"""The one TOML configuration of everything a user tunes (DESIGN.md, "Conventions").
+
+Tables and their defaults (the thesis' values where the thesis gives one)::
+
+    [params]            # gs_core.params.Params, thesis Appendix A
+    [design]
+    control = "pi"      # "p" (5.2) or "pi" (5.3, 5.5)
+    dt = 0.01           # fixed step of the core, s (100 Hz)
+    wx = 10.0           # Q = diag(wx, wy, wz, 1, 1, wpsi, 1, 1, 1, 1, 1, 1)   (5.1)
+    wy = 10.0
+    wz = 10.0
+    wpsi = 10.0
+    w_rest = 1.0        # the ones of (5.1)
+    wu = [0.001, 0.001, 0.001, 0.001]   # R = diag(wu)                         (5.1)
+    w_sigma = 1.0       # Q_sigma = w_sigma I4                                 (5.4)
+    psi_tol = 0.5235987755982988        # sector width / switch tolerance, rad (pi/6)
+    [observer]
+    method = "place"    # "place" (pole placement, 2.4) or "kalman" (steady-state Kalman gain, 6.5)
+    factor = 0.4        # "place": observer poles at this multiple of the P design's closed-loop
+                        # poles (continuous-time equivalent); < 1 = slower than the controller,
+                        # which avoids peaking (docs/design.md)
+    meas_std = [0.02, 0.02, 0.02, 0.01]   # "kalman": measurement noise std (m, m, m, rad)
+    accel_std = [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]   # "kalman": process noise std on the
+                                          # accelerations (x, y, z m/s^2; theta, phi, psi rad/s^2)
+    pos_std = [0.05, 0.05, 0.05, 0.05]    # "kalman": random walk of x, y, z (m), psi (rad) per
+                                          # step: absorbs an initial offset in position instead of
+                                          # in velocity and tilt (no peaking, see docs/design.md)
+    [limits]
+    u1_min = 0.0        # thrust / mass, m/s^2
+    u1_max = 19.6       # 2 g
+    u_ang_max = [20.0, 20.0, 10.0]        # |u2|, |u3|, |u4|, rad/s^2
+    [schedule]
+    scheduler = "sector"   # fixed | switch | sector | interp | exact
+    switch_resolution = 0.017453292519943295   # grid of the "switch" table, rad (1 deg)
+    force = false          # allow a schedule whose worst yaw deviation exceeds delta_crit
+
+Unknown keys and wrong types are refused with a ``ValueError`` naming the key.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from .params import Params
+
+__all__ = ["DesignConfig", "ObserverConfig", "Limits", "ScheduleConfig", "Config", "SCHEDULERS"]
+
+SCHEDULERS = ("fixed", "switch", "sector", "interp", "exact")
+
+
+def _num(name: str, v: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise ValueError(f"{name} must be > 0, got {v!r}")
+    if nonneg and v < 0:
+        raise ValueError(f"{name} must be >= 0, got {v!r}")
+    return float(v)
+
+
+def _vec(name: str, v: Any, n: int, *, positive: bool = False) -> tuple[float, ...]:
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise ValueError(f"{name} must be a list of {n} numbers, got {v!r}")
+    return tuple(_num(f"{name}[{i}]", x, positive=positive) for i, x in enumerate(v))
+
+
+@dataclass(frozen=True)
+class DesignConfig:
+    """LQR design settings: Q, R of (5.1), Q_sigma of (5.4), the core's dt and psi_tol."""
+
+    control: str = "pi"
+    dt: float = 0.01
+    wx: float = 10.0
+    wy: float = 10.0
+    wz: float = 10.0
+    wpsi: float = 10.0
+    w_rest: float = 1.0
+    wu: tuple[float, float, float, float] = (0.001, 0.001, 0.001, 0.001)
+    w_sigma: float = 1.0
+    psi_tol: float = math.pi / 6
+
+    def __post_init__(self) -> None:
+        if self.control not in ("p", "pi"):
+            raise ValueError(f"design.control must be 'p' or 'pi', got {self.control!r}")
+        for name in ("dt", "wx", "wy", "wz", "wpsi", "w_rest", "w_sigma", "psi_tol"):
+            object.__setattr__(self, name, _num(f"design.{name}", getattr(self, name), positive=True))
+        object.__setattr__(self, "wu", _vec("design.wu", self.wu, 4, positive=True))
+        if self.psi_tol > 2 * math.pi:
+            raise ValueError(f"design.psi_tol must be <= 2 pi, got {self.psi_tol}")
+
+    @property
+    def Q_diag(self) -> tuple[float, ...]:
+        """Diagonal of Q in (5.1), state order of the model."""
+        r = self.w_rest
+        return (self.wx, self.wy, self.wz, r, r, self.wpsi, r, r, r, r, r, r)
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Observer gain design: steady-state Kalman gain or pole placement (2.4, 6.5)."""
+
+    method: str = "place"
+    factor: float = 0.4
+    meas_std: tuple[float, float, float, float] = (0.02, 0.02, 0.02, 0.01)
+    accel_std: tuple[float, ...] = (1.0, 1.0, 1.0, 2.0, 2.0, 2.0)
+    pos_std: tuple[float, float, float, float] = (0.05, 0.05, 0.05, 0.05)
+
+    def __post_init__(self) -> None:
+        if self.method not in ("kalman", "place"):
+            raise ValueError(f"observer.method must be 'kalman' or 'place', got {self.method!r}")
+        object.__setattr__(self, "factor", _num("observer.factor", self.factor, positive=True))
+        object.__setattr__(self, "meas_std", _vec("observer.meas_std", self.meas_std, 4, positive=True))
+        object.__setattr__(self, "accel_std", _vec("observer.accel_std", self.accel_std, 6, positive=True))
+        object.__setattr__(self, "pos_std", _vec("observer.pos_std", self.pos_std, 4))
+        if min(self.pos_std) < 0:
+            raise ValueError(f"observer.pos_std must be >= 0, got {self.pos_std}")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Input saturation: u1_min <= u1 <= u1_max, |u_i| <= u_ang_max[i-2] (6.4)."""
+
+    u1_min: float = 0.0
+    u1_max: float = 19.6
+    u_ang_max: tuple[float, float, float] = (20.0, 20.0, 10.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "u1_min", _num("limits.u1_min", self.u1_min, nonneg=True))
+        object.__setattr__(self, "u1_max", _num("limits.u1_max", self.u1_max, positive=True))
+        object.__setattr__(self, "u_ang_max", _vec("limits.u_ang_max", self.u_ang_max, 3, positive=True))
+        if self.u1_min >= self.u1_max:
+            raise ValueError(f"limits.u1_min ({self.u1_min}) must be below limits.u1_max ({self.u1_max})")
+
+    @property
+    def lower(self) -> tuple[float, float, float, float]:
+        a = self.u_ang_max
+        return (self.u1_min, -a[0], -a[1], -a[2])
+
+    @property
+    def upper(self) -> tuple[float, float, float, float]:
+        return (self.u1_max,) + tuple(self.u_ang_max)
+
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    """Which scheduler the controller uses (DESIGN.md, "Schedulers to offer")."""
+
+    scheduler: str = "sector"
+    switch_resolution: float = math.pi / 180
+    force: bool = False
+
+    def __post_init__(self) -> None:
+        if self.scheduler not in SCHEDULERS:
+            raise ValueError(f"schedule.scheduler must be one of {SCHEDULERS}, got {self.scheduler!r}")
+        object.__setattr__(
+            self, "switch_resolution",
+            _num("schedule.switch_resolution", self.switch_resolution, positive=True))
+        if not isinstance(self.force, bool):
+            raise ValueError(f"schedule.force must be true or false, got {self.force!r}")
+
+
+_SECTIONS = {
+    "params": Params,
+    "design": DesignConfig,
+    "observer": ObserverConfig,
+    "limits": Limits,
+    "schedule": ScheduleConfig,
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything the core's design and runtime need, with the thesis' defaults."""
+
+    params: Params = field(default_factory=Params)
+    design: DesignConfig = field(default_factory=DesignConfig)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    limits: Limits = field(default_factory=Limits)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+
+    @classmethod
+    def from_dict(cls, d: dict, *, ignore: tuple[str, ...] = ()) -> "Config":
+        """Build from a dict of TOML tables. Tables named in ``ignore`` belong to other
+        tools (e.g. ``[vehicle]``, ``[bridge]``) and are skipped."""
+        unknown = sorted(set(d) - set(_SECTIONS) - set(ignore))
+        if unknown:
+            raise ValueError(f"unknown config table(s) {unknown}; known: {sorted(_SECTIONS)}")
+        kw = {}
+        for name, klass in _SECTIONS.items():
+            sec = d.get(name, {})
+            if not isinstance(sec, dict):
+                raise ValueError(f"[{name}] must be a table")
+            known = {f.name for f in fields(klass)}
+            bad = sorted(set(sec) - known)
+            if bad:
+                raise ValueError(f"unknown key(s) {bad} in [{name}]; known: {sorted(known)}")
+            try:
+                kw[name] = klass(**sec)
+            except TypeError as e:  # pragma: no cover - guarded by the key check above
+                raise ValueError(f"[{name}]: {e}") from None
+        return cls(**kw)
+
+    @classmethod
+    def from_toml(cls, path: str | Path, *, ignore: tuple[str, ...] = ()) -> "Config":
+        """Load a TOML file; a missing file or a syntax error is a clear ``ValueError``."""
+        path = Path(path)
+        try:
+            with path.open("rb") as fh:
+                d = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ValueError(f"config file not found: {path}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"config file {path} is not valid TOML: {e}") from None
+        return cls.from_dict(d, ignore=ignore)
+
+    def replace(self, **sections: dict) -> "Config":
+        """A copy with some fields of some tables replaced, e.g. ``replace(design={"dt": 0.02})``."""
+        kw = {}
+        for name, changes in sections.items():
+            if name not in _SECTIONS:
+                raise ValueError(f"unknown config table {name!r}")
+            kw[name] = dataclasses.replace(getattr(self, name), **changes)
+        return dataclasses.replace(self, **kw)
+
+    def to_dict(self) -> dict:
+        out = {}
+        for name in _SECTIONS:
+            d = dataclasses.asdict(getattr(self, name))
+            out[name] = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        return out

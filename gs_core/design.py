@@ -1,0 +1,385 @@
+"""Offline design (needs scipy and python-control; the runtime never imports this module).
+
+For each linearisation yaw psi* the core's fixed step dt is designed for directly:
+
+1. ZOH discretisation Ad, Bd of A(psi*), B (4.9)-(4.10).
+2. P control: discrete LQR of (Ad, Bd) with Q, R of (5.1).
+   PI control: discrete LQR of the sampled integral-augmented system (2.16)/(5.4),
+   sigma[k+1] = sigma[k] + dt (y[k] - r[k]), with Q_xi = diag(Q, w_sigma I4).
+3. Observer gain L in current-estimator form (x^ = x^- + L (y - C x^-), predict with the
+   nonlinear model between samples): steady-state discrete Kalman gain (6.5) or pole placement
+   ``factor`` times faster than the P-design's closed-loop poles (2.4).
+4. Checks and margins: controllability and observability ranks, the rank condition (2.17),
+   stability of the continuous LQR closed loop and of the discrete closed loop with and without
+   the observer (spectral radius), and delta_crit, the largest frozen yaw deviation
+   |psi - psi*| for which plant A(psi) under the design at psi* stays stable.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import functools
+import warnings
+
+import control
+import numpy as np
+import scipy.linalg
+from threadpoolctl import threadpool_limits
+
+from .config import Config
+from .model import C_OUT, NU, NX, NY, T_yaw, augment_pi, linearise_hover
+from .schedule import Scheduler
+from .table import GainTable
+
+__all__ = [
+    "discretise", "PointDesign", "design_point", "closed_loop", "spectral_radius",
+    "structural_checks", "critical_yaw_deviation", "build_table", "OnlineSwitchScheduler",
+    "SectorReport",
+]
+
+
+def _single_threaded(fn):
+    """Run ``fn`` with one BLAS thread: for these 12-28 state matrices OpenBLAS' thread
+    start-up costs 100x the arithmetic (expm of 16x16: 2.8 ms threaded, 0.02 ms not)."""
+
+    @functools.wraps(fn)
+    def wrapper(*a, **kw):
+        with threadpool_limits(1, user_api="blas"):
+            return fn(*a, **kw)
+
+    return wrapper
+
+
+def discretise(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation of (A, B) at step dt (matrix exponential)."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = scipy.linalg.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def _augment_discrete(Ad: np.ndarray, Bd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sampled (2.16): [[Ad, 0], [dt C, I]], [[Bd], [0]]."""
+    Aa = np.eye(NX + NY)
+    Aa[:NX, :NX] = Ad
+    Aa[NX:, :NX] = dt * C_OUT
+    Ba = np.zeros((NX + NY, NU))
+    Ba[:NX] = Bd
+    return Aa, Ba
+
+
+@dataclass(frozen=True)
+class PointDesign:
+    """One point design at psi*: gains and the matrices they were designed on."""
+
+    psi: float
+    K: np.ndarray        # (4, 12) P or (4, 16) PI
+    L: np.ndarray        # (12, 4), current-estimator form
+    Ad: np.ndarray
+    Bd: np.ndarray
+    K_p: np.ndarray      # the P design (reference poles for the "place" observer)
+
+
+def _observer_gain(cfg: Config, Ad: np.ndarray, K_p: np.ndarray, Bd: np.ndarray) -> np.ndarray:
+    dt = cfg.design.dt
+    ob = cfg.observer
+    if ob.method == "kalman":
+        # process noise: accelerations (6) entering as a ZOH input, like u
+        # plus a direct random walk of the measured coordinates (x, y, z, psi), pos_std per step,
+        # which lets the filter absorb an offset in position rather than in velocity and tilt
+        G = np.zeros((NX, 10))
+        G[:6, :6] = 0.5 * dt * dt * np.eye(6)
+        G[6:, :6] = dt * np.eye(6)
+        G[[0, 1, 2, 5], 6:] = np.eye(4)
+        QN = np.diag(np.concatenate([np.square(ob.accel_std), np.square(ob.pos_std)]))
+        RN = np.diag(np.square(ob.meas_std))
+        _, P, _ = control.dlqe(Ad, G, C_OUT, QN, RN)  # P: prior (predicted) covariance
+        S = C_OUT @ P @ C_OUT.T + RN
+        return np.linalg.solve(S, C_OUT @ P).T  # L = P C^T S^-1
+    # pole placement of (I - L C) Ad at ``factor`` times the P closed loop's poles (continuous-
+    # time equivalent: z_obs = exp(factor ln(z))). MIMO placement is not unique.
+    z = np.linalg.eigvals(Ad - Bd @ K_p)
+    z_obs = np.exp(ob.factor * np.log(z.astype(complex)))
+    CA = C_OUT @ Ad
+    with warnings.catch_warnings():
+        # scipy's YT robustness iteration may stop early on repeated poles; the poles are
+        # still placed, which is checked below
+        warnings.filterwarnings("ignore", message="Convergence was not reached", category=UserWarning)
+        L = np.asarray(control.place(Ad.T, CA.T, z_obs)).T
+    got = np.sort_complex(np.linalg.eigvals((np.eye(NX) - L @ C_OUT) @ Ad))
+    if not np.allclose(got, np.sort_complex(z_obs), rtol=1e-6, atol=1e-9):
+        raise ValueError("observer pole placement failed to place the requested poles")
+    return L
+
+
+def _output_rotation(psi: float) -> np.ndarray:
+    """T_y(psi): rotates the (x, y) outputs by -psi, as T_yaw does the states."""
+    c, s = math.cos(psi), math.sin(psi)
+    Ty = np.eye(NY)
+    Ty[:2, :2] = [[c, s], [-s, c]]
+    return Ty
+
+
+@functools.lru_cache(maxsize=8)
+def _placed_gain_at_zero(cfg: Config) -> np.ndarray:
+    return design_point(0.0, cfg).L
+
+
+@_single_threaded
+def design_point(psi: float, cfg: Config) -> PointDesign:
+    """Discrete LQR (P or PI) and observer gains for hover at yaw psi (rad)."""
+    d = cfg.design
+    A, B = linearise_hover(psi, cfg.params)
+    Ad, Bd = discretise(A, B, d.dt)
+    Q = np.diag(d.Q_diag)
+    R = np.diag(d.wu)
+    K_p, _, _ = control.dlqr(Ad, Bd, Q, R)
+    if d.control == "pi":
+        Aa, Ba = _augment_discrete(Ad, Bd, d.dt)
+        Qa = scipy.linalg.block_diag(Q, d.w_sigma * np.eye(NY))
+        K, _, _ = control.dlqr(Aa, Ba, Qa, R)
+    else:
+        K = K_p
+    if cfg.observer.method == "place" and psi != 0.0 and cfg.params.k1 == cfg.params.k2:
+        # placement is not unique: place once at psi* = 0 and transport the gain with the exact
+        # yaw rotation L(psi) = T(psi)^-1 L(0) T_y(psi), so the table is continuous in psi
+        L = np.linalg.inv(T_yaw(psi)) @ _placed_gain_at_zero(cfg) @ _output_rotation(psi)
+    else:
+        L = _observer_gain(cfg, Ad, K_p, Bd)
+    return PointDesign(float(psi), np.asarray(K), np.asarray(L), Ad, Bd, np.asarray(K_p))
+
+
+def closed_loop(Ad_plant: np.ndarray, Bd: np.ndarray, K: np.ndarray, L: np.ndarray | None,
+                dt: float) -> np.ndarray:
+    """Discrete closed-loop matrix of plant (Ad_plant, Bd) under gains K (and observer L).
+
+    The observer predicts with the plant's own model (the nonlinear observer's model is
+    exact) and corrects in current-estimator form. State order: (x, [x^-], [sigma]).
+    """
+    pi = K.shape[1] == NX + NY
+    K1 = K[:, :NX]
+    blocks_n = NX * (2 if L is not None else 1) + (NY if pi else 0)
+    M = np.zeros((blocks_n, blocks_n))
+    I = np.eye(NX)
+    if L is None:
+        M[:NX, :NX] = Ad_plant - Bd @ K1
+        s0 = NX
+    else:
+        LC = L @ C_OUT
+        M[:NX, :NX] = Ad_plant - Bd @ K1 @ LC
+        M[:NX, NX:2 * NX] = -Bd @ K1 @ (I - LC)
+        M[NX:2 * NX, :NX] = Ad_plant @ LC - Bd @ K1 @ LC
+        M[NX:2 * NX, NX:2 * NX] = (Ad_plant - Bd @ K1) @ (I - LC)
+        s0 = 2 * NX
+    if pi:
+        K2 = K[:, NX:]
+        M[:NX, s0:] = -Bd @ K2
+        if L is not None:
+            M[NX:2 * NX, s0:] = -Bd @ K2
+        M[s0:, :NX] = dt * C_OUT
+        M[s0:, s0:] = np.eye(NY)
+    return M
+
+
+def spectral_radius(M: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+@_single_threaded
+def structural_checks(psi: float, cfg: Config) -> dict:
+    """Ranks of controllability (12), observability (12), (2.17) (16) and of the augmented
+    PI pair (16), continuous and discrete, at hover yaw psi."""
+    A, B = linearise_hover(psi, cfg.params)
+    Ad, Bd = discretise(A, B, cfg.design.dt)
+    Aa, Ba = augment_pi(A, B)
+    Aad, Bad = _augment_discrete(Ad, Bd, cfg.design.dt)
+    rank = np.linalg.matrix_rank
+    return {
+        "ctrb": int(rank(control.ctrb(A, B))),
+        "obsv": int(rank(control.obsv(A, C_OUT))),
+        "rank_2_17": int(rank(np.block([[A, B], [C_OUT, np.zeros((NY, NU))]]))),
+        "ctrb_pi": int(rank(control.ctrb(Aa, Ba))),
+        "ctrb_d": int(rank(control.ctrb(Ad, Bd))),
+        "obsv_d": int(rank(control.obsv(Ad, C_OUT))),
+        "ctrb_pi_d": int(rank(control.ctrb(Aad, Bad))),
+    }
+
+
+def _continuous_abscissa(psi: float, cfg: Config) -> float:
+    """Spectral abscissa of the continuous LQR closed loop with the same Q, R (thesis 2.4)."""
+    d = cfg.design
+    A, B = linearise_hover(psi, cfg.params)
+    Q = np.diag(d.Q_diag)
+    R = np.diag(d.wu)
+    if d.control == "pi":
+        Aa, Ba = augment_pi(A, B)
+        Qa = scipy.linalg.block_diag(Q, d.w_sigma * np.eye(NY))
+        Kc, _, _ = control.lqr(Aa, Ba, Qa, R)
+        return float(np.max(np.linalg.eigvals(Aa - Ba @ Kc).real))
+    Kc, _, _ = control.lqr(A, B, Q, R)
+    return float(np.max(np.linalg.eigvals(A - B @ Kc).real))
+
+
+@_single_threaded
+def critical_yaw_deviation(design: PointDesign, cfg: Config, feedback: str,
+                           step: float = 0.005, tol: float = 1e-4) -> float:
+    """delta_crit: the largest |psi - psi*| for which the frozen closed loop of plant A(psi)
+    under the design at psi* is stable (spectral radius < 1), for ``feedback`` in
+    ``{"state", "output"}``. Returns pi when stable for every deviation."""
+    L = design.L if feedback == "output" else None
+
+    def stable(delta: float) -> bool:
+        for sgn in (1.0, -1.0):
+            A, B = linearise_hover(design.psi + sgn * delta, cfg.params)
+            Ad, _ = discretise(A, B, cfg.design.dt)
+            if spectral_radius(closed_loop(Ad, design.Bd, design.K, L, cfg.design.dt)) >= 1.0:
+                return False
+        return True
+
+    lo = 0.0
+    if not stable(lo):
+        return 0.0
+    hi = None
+    d = step
+    while d <= math.pi:
+        if not stable(d):
+            hi = d
+            break
+        lo = d
+        d += step
+    if hi is None:
+        return math.pi
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@dataclass(frozen=True)
+class SectorReport:
+    """Per-sector design summary printed by ``gsq design``."""
+
+    k: int
+    psi_star: float
+    rho_state: float       # spectral radius, discrete closed loop, state feedback
+    rho_output: float      # ... with the observer
+    rho_observer: float    # spectral radius of the observer error (I - L C) Ad
+    abscissa_cont: float   # spectral abscissa of the continuous LQR closed loop
+    ranks: dict
+
+
+def _report(k: int, pd: PointDesign, cfg: Config) -> SectorReport:
+    dt = cfg.design.dt
+    return SectorReport(
+        k=k,
+        psi_star=pd.psi,
+        rho_state=spectral_radius(closed_loop(pd.Ad, pd.Bd, pd.K, None, dt)),
+        rho_output=spectral_radius(closed_loop(pd.Ad, pd.Bd, pd.K, pd.L, dt)),
+        rho_observer=spectral_radius((np.eye(NX) - pd.L @ C_OUT) @ pd.Ad),
+        abscissa_cont=_continuous_abscissa(pd.psi, cfg),
+        ranks=structural_checks(pd.psi, cfg),
+    )
+
+
+def _n_sectors(width: float) -> int:
+    n = round(2.0 * math.pi / width)
+    if n < 1 or abs(n * width - 2.0 * math.pi) > 0.01:
+        raise ValueError(
+            f"sector width {width:.6g} rad does not divide 2 pi (2 pi / width = "
+            f"{2 * math.pi / width:.4f}); choose 2 pi / n, e.g. {2 * math.pi / max(n, 1):.6f}")
+    return n
+
+
+@_single_threaded
+def build_table(cfg: Config, sector_width: float | None = None, *, psi_fixed: float = 0.0,
+                progress=None) -> tuple[GainTable, list[SectorReport]]:
+    """Design every sector of (6.1) and return the table with a per-sector report.
+
+    Parameters
+    ----------
+    cfg : Config
+    sector_width : float, optional
+        Width of the sectors, rad; default ``cfg.design.psi_tol``. Must be 2 pi / n (a value
+        within 0.01 rad of n times 2 pi is snapped, e.g. 0.5236 -> pi/6).
+    psi_fixed : float
+        Linearisation yaw of the single design the ``fixed`` and ``exact`` schedulers use.
+    progress : callable, optional
+        Wraps the sector iterable (e.g. ``tqdm.tqdm``).
+
+    Raises
+    ------
+    ValueError
+        If a structural check fails or any sector's closed loop is unstable.
+    """
+    n = _n_sectors(cfg.design.psi_tol if sector_width is None else sector_width)
+    width = 2.0 * math.pi / n
+    centres = (np.arange(n) + 0.5) * width
+    it = range(n) if progress is None else progress(range(n))
+    Ks, Ls, reports = [], [], []
+    for k in it:
+        pd = design_point(float(centres[k]), cfg)
+        rep = _report(k, pd, cfg)
+        bad = {name: r for name, r in rep.ranks.items()
+               if r != (NX + NY if name in ("rank_2_17", "ctrb_pi", "ctrb_pi_d") else NX)}
+        if bad:
+            raise ValueError(f"sector {k}: structural check failed at psi*={pd.psi:.4f}: {bad}")
+        if max(rep.rho_state, rep.rho_output, rep.rho_observer) >= 1.0 or rep.abscissa_cont >= 0.0:
+            raise ValueError(f"sector {k}: closed loop unstable at psi*={pd.psi:.4f}: {rep}")
+        Ks.append(pd.K)
+        Ls.append(pd.L)
+        reports.append(rep)
+    fixed = design_point(psi_fixed, cfg)
+    d_state = critical_yaw_deviation(fixed, cfg, "state")
+    d_output = critical_yaw_deviation(fixed, cfg, "output")
+    ob = cfg.observer
+    p = cfg.params
+    meta = cfg.to_dict()
+    meta.update(
+        psi_fixed=float(psi_fixed),
+        sector_width=width,
+        delta_crit={"state": d_state, "output": d_output},
+        yaw_symmetric=bool(p.k1 == p.k2 and cfg.design.wx == cfg.design.wy
+                           and ob.meas_std[0] == ob.meas_std[1]
+                           and ob.accel_std[0] == ob.accel_std[1]
+                           and ob.pos_std[0] == ob.pos_std[1]),
+        margins={
+            "rho_state_max": max(r.rho_state for r in reports),
+            "rho_output_max": max(r.rho_output for r in reports),
+            "rho_observer_max": max(r.rho_observer for r in reports),
+            "abscissa_cont_max": max(r.abscissa_cont for r in reports),
+            "L_norm_max": float(max(np.linalg.norm(L, 2) for L in Ls)),
+        },
+    )
+    table = GainTable(psi_star=centres, K=np.array(Ks), L=np.array(Ls),
+                      K_fixed=fixed.K, L_fixed=fixed.L, meta=meta)
+    return table, reports
+
+
+class OnlineSwitchScheduler(Scheduler):
+    """The thesis' switching rule exactly as it ran: at every switch, solve the Riccati
+    equation at the current yaw (``switch`` with ``online``). For comparison and benchmarks;
+    it needs scipy/python-control at run time."""
+
+    name = "switch-online"
+
+    def __init__(self, table: GainTable, psi_tol: float | None = None) -> None:
+        self.cfg = table.config
+        self.psi_tol = float(self.cfg.design.psi_tol if psi_tol is None else psi_tol)
+        self.worst_deviation = self.psi_tol
+        super().__init__(table)
+
+    def update(self, psi: float) -> None:
+        if self.sector >= 0 and abs(psi - self.psi_star) <= self.psi_tol:
+            return
+        if self.sector >= 0:
+            self.switches += 1
+        pd = design_point(psi, self.cfg)
+        self.K, self.L = pd.K, pd.L
+        self.sector = self.table.sector_of(psi)
+        self.psi_star = float(psi)

@@ -1,0 +1,225 @@
+"""Gain schedulers: how the controller picks K and L from a table as the yaw evolves.
+
+All schedulers share one interface (:class:`Scheduler`): ``update(psi)`` with the current
+(unwrapped) yaw sets ``K``, ``L``, ``sector``, ``psi_star`` and counts ``switches``.
+They are numpy-only and allocate nothing per step beyond what numpy's small-array
+arithmetic needs.
+
+=========  ====================================================================  ==============
+name       rule                                                                  worst |psi-psi*|
+=========  ====================================================================  ==============
+fixed      one design at psi* = psi_fixed (thesis 5.1)                            unbounded
+switch     re-linearise when |psi - psi*| > psi_tol, psi* = psi at the switch    psi_tol
+           (thesis 5.2), taken from a fine table
+sector     the sector design of (6.1): psi* = (k - 1/2) psi_tol                   psi_tol / 2
+interp     linear interpolation between the two neighbouring sector centres      psi_tol / 2
+           (6.2), continuous in psi
+exact      K(psi) = K(psi_f) T(psi - psi_f), L(psi) = T^-1 L(psi_f) T_y           0
+           (DESIGN.md; needs k1 == k2, wx == wy and x/y-symmetric noise)
+=========  ====================================================================  ==============
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .table import GainTable
+
+__all__ = ["Scheduler", "FixedScheduler", "SwitchScheduler", "SectorScheduler",
+           "InterpScheduler", "ExactScheduler", "make_scheduler", "TWO_PI"]
+
+TWO_PI = 2.0 * math.pi
+
+
+class Scheduler:
+    """Base class: the active gains and what the schedule has done so far.
+
+    Attributes
+    ----------
+    K : ndarray, shape (4, 12) or (4, 16)
+        Active state-feedback gain ([K1 K2] for PI).
+    L : ndarray, shape (12, 4)
+        Active observer gain.
+    sector : int
+        Index of the active (or nearest) table entry.
+    psi_star : float
+        Linearisation yaw of the active design (unwrapped, rad); for the continuous
+        schedulers the yaw the gains are evaluated at.
+    switches : int
+        Number of changes of ``sector`` after the first selection.
+    """
+
+    name = "base"
+    #: largest |psi - psi*| the schedule allows, rad
+    worst_deviation = math.inf
+
+    def __init__(self, table: GainTable) -> None:
+        self.table = table
+        self.reset()
+
+    def reset(self) -> None:
+        self.K = self.table.K_fixed
+        self.L = self.table.L_fixed
+        self.sector = -1
+        self.psi_star = float("nan")
+        self.switches = 0
+
+    def _select(self, k: int) -> None:
+        if self.sector >= 0 and k != self.sector:
+            self.switches += 1
+        self.sector = k
+
+    def update(self, psi: float) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class FixedScheduler(Scheduler):
+    """One design for all yaw angles (5.1)."""
+
+    name = "fixed"
+    worst_deviation = math.inf
+
+    def update(self, psi: float) -> None:
+        self.sector = 0
+        self.psi_star = float(self.table.meta.get("psi_fixed", 0.0))
+
+
+class SectorScheduler(Scheduler):
+    """The precomputed sector designs of (6.1)."""
+
+    name = "sector"
+
+    def __init__(self, table: GainTable) -> None:
+        self.worst_deviation = 0.5 * table.sector_width
+        super().__init__(table)
+        self._width = table.sector_width
+        self._last = table.n_sectors - 1
+
+    def update(self, psi: float) -> None:
+        k = min(int((psi % TWO_PI) // self._width), self._last)  # (6.1)
+        if k != self.sector or abs(psi - self.psi_star) > self._width:
+            t = self.table
+            self._select(k)
+            self.K = t.K[k]
+            self.L = t.L[k]
+            c = float(t.psi_star[k])
+            self.psi_star = c + TWO_PI * round((psi - c) / TWO_PI)
+
+
+class SwitchScheduler(Scheduler):
+    """The thesis' rule of 5.2: switch when |psi - psi*| > psi_tol, re-linearising at the
+    current yaw. The design at the current yaw is the entry of a fine table (its sector
+    width is the resolution, e.g. 1 degree) whose centre is nearest to psi."""
+
+    name = "switch"
+
+    def __init__(self, table: GainTable, psi_tol: float | None = None) -> None:
+        tol = float(table.meta["design"]["psi_tol"] if psi_tol is None else psi_tol)
+        if not (math.isfinite(tol) and tol > 0):
+            raise ValueError(f"switch: psi_tol must be > 0, got {tol}")
+        if table.sector_width > tol:
+            raise ValueError(
+                f"switch: the table's resolution ({table.sector_width:.4g} rad) is coarser than "
+                f"psi_tol ({tol:.4g} rad); build a fine table (schedule.switch_resolution)")
+        self.psi_tol = tol
+        self.worst_deviation = tol + 0.5 * table.sector_width
+        super().__init__(table)
+
+    def update(self, psi: float) -> None:
+        if self.sector >= 0 and abs(psi - self.psi_star) <= self.psi_tol:
+            return
+        t = self.table
+        k = t.sector_of(psi)
+        if self.sector >= 0:
+            self.switches += 1  # a re-linearisation, even if it lands on the same grid entry
+        self.sector = k
+        self.K = t.K[k]
+        self.L = t.L[k]
+        c = float(t.psi_star[k])
+        self.psi_star = c + TWO_PI * round((psi - c) / TWO_PI)
+
+
+class InterpScheduler(Scheduler):
+    """Linear interpolation of K and L between neighbouring sector centres (6.2)."""
+
+    name = "interp"
+
+    def __init__(self, table: GainTable) -> None:
+        self.worst_deviation = 0.5 * table.sector_width
+        self._K = np.empty(table.K.shape[1:])
+        self._L = np.empty(table.L.shape[1:])
+        super().__init__(table)
+
+    def update(self, psi: float) -> None:
+        t = self.table
+        n = t.n_sectors
+        s = (psi % TWO_PI) / t.sector_width - 0.5
+        i0 = math.floor(s)
+        a = s - i0
+        i, j = i0 % n, (i0 + 1) % n
+        np.multiply(t.K[i], 1.0 - a, out=self._K)
+        self._K += a * t.K[j]
+        np.multiply(t.L[i], 1.0 - a, out=self._L)
+        self._L += a * t.L[j]
+        self.K, self.L = self._K, self._L
+        self._select(i if a < 0.5 else j)
+        self.psi_star = psi
+
+
+class ExactScheduler(Scheduler):
+    """The exact continuous schedule K(psi) = K(psi_f) T(psi - psi_f) of DESIGN.md.
+
+    T rotates the horizontal position, velocity (and integrator) errors into the frame of
+    the design yaw; the observer gain transforms as L(psi) = T^-1 L(psi_f) T_y where T_y
+    rotates the (x, y) outputs.
+    """
+
+    name = "exact"
+    worst_deviation = 0.0
+
+    #: column pairs of K that T mixes (position, velocity, integrator of x/y)
+    _PAIRS = ((0, 1), (6, 7), (12, 13))
+
+    def __init__(self, table: GainTable) -> None:
+        sym = table.meta.get("yaw_symmetric")
+        if not sym:
+            raise ValueError(
+                "exact scheduler: the table's design is not yaw-symmetric (needs k1 == k2, wx == wy "
+                "and x/y-symmetric observer noise); use 'interp' or 'sector'")
+        self._K = np.array(table.K_fixed)
+        self._L = np.array(table.L_fixed)
+        self._pairs = [p for p in self._PAIRS if p[1] < table.K.shape[2]]
+        super().__init__(table)
+
+    def update(self, psi: float) -> None:
+        t = self.table
+        d = psi - float(t.meta.get("psi_fixed", 0.0))
+        c, s = math.cos(d), math.sin(d)
+        K0, L0, K, L = t.K_fixed, t.L_fixed, self._K, self._L
+        for i, j in self._pairs:  # K0 @ T(d): columns (i, j) times [[c, s], [-s, c]]
+            K[:, i] = c * K0[:, i] - s * K0[:, j]
+            K[:, j] = s * K0[:, i] + c * K0[:, j]
+        # L = T(d)^-1 L0 T_y(d): rotate rows (0,1),(6,7) by +d and columns (0,1) by -d
+        M = L0.copy()
+        M[:, 0], M[:, 1] = c * L0[:, 0] - s * L0[:, 1], s * L0[:, 0] + c * L0[:, 1]
+        for i, j in ((0, 1), (6, 7)):
+            L[i], L[j] = c * M[i] - s * M[j], s * M[i] + c * M[j]
+        L[2:6] = M[2:6]
+        L[8:] = M[8:]
+        self.K, self.L = K, L
+        self._select(t.sector_of(psi))
+        self.psi_star = psi
+
+
+_SCHEDULERS = {c.name: c for c in (FixedScheduler, SwitchScheduler, SectorScheduler,
+                                   InterpScheduler, ExactScheduler)}
+
+
+def make_scheduler(name: str, table: GainTable, **kw) -> Scheduler:
+    """Build a scheduler by name (``fixed|switch|sector|interp|exact``)."""
+    try:
+        cls = _SCHEDULERS[name]
+    except KeyError:
+        raise ValueError(f"unknown scheduler {name!r}; choose one of {sorted(_SCHEDULERS)}") from None
+    return cls(table, **kw)

@@ -1,0 +1,35 @@
+"""Shared fixtures. Tables are designed once per session (0.3 s each)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
+
+#: the shared, read-only flight logs (never copied into the repository)
+SHARED_LOGS = Path(__file__).resolve().parents[2] / "shared" / "logs"
+
+
+@pytest.fixture(scope="session")
+def shared_logs() -> Path:
+    if not SHARED_LOGS.is_dir():
+        pytest.skip(f"shared logs not found at {SHARED_LOGS}")
+    return SHARED_LOGS
+
+
+@pytest.fixture(scope="session")
+def table_pi():
+    from gs_core.config import Config
+    from gs_core.design import build_table
+
+    return build_table(Config())[0]
+
+
+@pytest.fixture(scope="session")
+def table_p():
+    from gs_core.config import Config
+    from gs_core.design import build_table
+
+    return build_table(Config().replace(design={"control": "p"}))[0]

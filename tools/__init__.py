@@ -1,0 +1,1 @@
+"""tools: the ``gsq`` command line, design and report tools, benchmarks."""

@@ -1,0 +1,117 @@
+"""Core benchmarks: ``Controller.step`` per mode, cost per switch, table build time."""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+
+def _percentiles(ns: list[int]) -> tuple[float, float]:
+    a = np.array(ns) / 1000.0
+    return float(np.median(a)), float(np.percentile(a, 99))
+
+
+def _inputs(n: int, feedback: str) -> tuple[list, list]:
+    """A circle with tangent yaw (one turn per 20 s) as measurement/reference sequence."""
+    ys, rs = [], []
+    for k in range(n):
+        t = 0.01 * k
+        w = 2 * math.pi / 20
+        p = (5 * math.sin(w * t), -5 * math.cos(w * t), 2.0, w * t)
+        r = np.array(p)
+        if feedback == "output":
+            y = np.array(p) + 0.01
+        else:
+            y = np.zeros(12)
+            y[[0, 1, 2, 5]] = p
+        ys.append(y)
+        rs.append(r)
+    return ys, rs
+
+
+def bench_steps(tables: dict, reps: int, block: int) -> list[dict]:
+    from gs_core.controller import Controller
+
+    modes = [(c, fb, s) for c in ("p", "pi") for fb in ("state", "output")
+             for s in ("fixed", "switch", "sector", "interp", "exact")]
+    ctrls = {}
+    for c, fb, s in modes:
+        table = tables[(c, "fine" if s == "switch" else "sector")]
+        ctrls[(c, fb, s)] = Controller(table, feedback=fb, scheduler=s, force=True)
+    inputs = {fb: _inputs(block, fb) for fb in ("state", "output")}
+    samples = {m: [] for m in modes}
+    clock = time.perf_counter_ns
+    for _ in range(reps):  # round robin: every mode sees the same machine load
+        for m in modes:
+            ctl = ctrls[m]
+            ctl.reset()
+            ys, rs = inputs[m[1]]
+            out = samples[m]
+            for y, r in zip(ys, rs):
+                t0 = clock()
+                ctl.step(y, r)
+                out.append(clock() - t0)
+    rows = []
+    for m in modes:
+        med, p99 = _percentiles(samples[m][10:])
+        rows.append({"control": m[0], "feedback": m[1], "scheduler": m[2],
+                     "median_us": round(med, 2), "p99_us": round(p99, 2)})
+    return rows
+
+
+def bench_switch_cost(table_fine, n: int) -> dict:
+    from gs_core.design import OnlineSwitchScheduler
+    from gs_core.schedule import SwitchScheduler
+
+    tol = math.pi / 6
+    res = {}
+    for name, sch in (("table", SwitchScheduler(table_fine, psi_tol=tol)),
+                      ("online", OnlineSwitchScheduler(table_fine, psi_tol=tol))):
+        sch.update(0.0)
+        ts = []
+        for k in range(1, n + 1):
+            psi = k * (tol + 0.01)  # every call is a switch
+            t0 = time.perf_counter_ns()
+            sch.update(psi)
+            ts.append(time.perf_counter_ns() - t0)
+        assert sch.switches == n
+        res[name] = _percentiles(ts)[0]
+    return {"table_switch_us": round(res["table"], 2), "online_switch_us": round(res["online"], 1),
+            "ratio_online_over_table": round(res["online"] / res["table"], 1)}
+
+
+def bench_build(cfg, sizes=(12, 36, 360)) -> list[dict]:
+    from gs_core.design import build_table
+
+    rows = []
+    for n in sizes:
+        t0 = time.perf_counter()
+        build_table(cfg, 2 * math.pi / n)
+        rows.append({"sectors": n, "build_s": round(time.perf_counter() - t0, 3)})
+    return rows
+
+
+def run(args) -> list[dict]:
+    from gs_core.config import Config
+    from gs_core.design import build_table
+
+    quick = getattr(args, "quick", False)
+    cfgs = {c: Config().replace(design={"control": c}) for c in ("p", "pi")}
+    tables = {}
+    for c, cfg in cfgs.items():
+        tables[(c, "sector")] = build_table(cfg)[0]
+        tables[(c, "fine")] = build_table(cfg, cfg.schedule.switch_resolution)[0]
+    rows = bench_steps(tables, reps=2 if quick else 6, block=300 if quick else 1000)
+    print("Controller.step, microseconds per step (one measurement per step):")
+    print(f"| control | feedback | {'scheduler':9} | median | p99 |")
+    print("|---|---|---|---:|---:|")
+    for r in rows:
+        print(f"| {r['control']} | {r['feedback']} | {r['scheduler']:9} | {r['median_us']:.1f} | {r['p99_us']:.1f} |")
+    sw = bench_switch_cost(tables[("pi", "fine")], 20 if quick else 100)
+    print(f"\ncost per switch (switch scheduler, PI): table lookup {sw['table_switch_us']} us, "
+          f"online Riccati {sw['online_switch_us']} us: online/table = {sw['ratio_online_over_table']}x")
+    build = bench_build(cfgs["pi"], (12, 36) if quick else (12, 36, 360))
+    print("\ntable build time (PI, all checks): " +
+          ", ".join(f"{b['sectors']} sectors {b['build_s']} s" for b in build))
+    return [{"step": rows}, {"switch": sw}, {"build": build}]

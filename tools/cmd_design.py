@@ -1,0 +1,105 @@
+"""``gsq design``: precompute a psi-sector gain table (6.1) and print its per-sector summary."""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+
+def add_design_options(p: argparse.ArgumentParser) -> None:
+    """Design options shared by ``gsq design`` and ``gsq simulate``."""
+    g = p.add_argument_group("design (defaults: the thesis' values, or --config)")
+    g.add_argument("--config", help="TOML config (tables params, design, observer, limits, schedule)")
+    g.add_argument("--control", choices=("p", "pi"), help="P (5.2) or PI (5.3) control")
+    g.add_argument("--psi-tol", type=float, help="sector width / switch tolerance, rad (2 pi / n)")
+    g.add_argument("--wu", type=float, help="R = wu * I4 (thesis: 0.001 or 1)")
+    g.add_argument("--w-sigma", type=float, help="Q_sigma = w_sigma * I4 (PI)")
+    g.add_argument("--dt", type=float, help="fixed step of the core, s")
+    g.add_argument("--observer", choices=("kalman", "place"), help="observer gain design")
+    g.add_argument("--observer-factor", type=float, help="'place': poles this many times faster")
+    g.add_argument("--scheduler", choices=("fixed", "switch", "sector", "interp", "exact"),
+                   help="scheduler the table is for (switch: a fine table)")
+    g.add_argument("--force", action="store_true",
+                   help="accept a schedule whose worst yaw deviation exceeds delta_crit")
+
+
+def config_from_args(args):
+    """The Config of ``--config`` with the command-line overrides applied."""
+    from gs_core.config import Config
+
+    cfg = Config.from_toml(args.config, ignore=("vehicle", "bridge", "sim")) if args.config else Config()
+    design = {k: v for k, v in {
+        "control": args.control, "psi_tol": args.psi_tol, "w_sigma": args.w_sigma, "dt": args.dt,
+        "wu": None if args.wu is None else (args.wu,) * 4}.items() if v is not None}
+    observer = {k: v for k, v in {"method": args.observer, "factor": args.observer_factor}.items()
+                if v is not None}
+    schedule = {k: v for k, v in {"scheduler": args.scheduler,
+                                  "force": True if args.force else None}.items() if v is not None}
+    return cfg.replace(design=design, observer=observer, schedule=schedule)
+
+
+def table_sector_width(cfg) -> float:
+    """Sector width of the table a scheduler needs: the fine grid for ``switch``."""
+    s = cfg.schedule
+    return s.switch_resolution if s.scheduler == "switch" else cfg.design.psi_tol
+
+
+def check_schedule(table, cfg, feedback: str) -> str:
+    """Build-time check of the schedule against delta_crit; returns a warning (or raises)."""
+    from gs_core.controller import Controller
+
+    c = Controller(table, feedback=feedback, scheduler=cfg.schedule.scheduler,
+                   psi_tol=cfg.design.psi_tol, force=cfg.schedule.force)
+    return c.schedule_warning
+
+
+def register(sub) -> None:
+    p = sub.add_parser("design", help="precompute a psi-sector gain table (.npz)",
+                       description=__doc__)
+    add_design_options(p)
+    p.add_argument("--out", required=True, help="output table file (.npz)")
+    p.add_argument("--feedback", choices=("state", "output"), default="output",
+                   help="feedback mode the schedule check uses (default output)")
+    p.add_argument("--quiet", action="store_true", help="no per-sector lines")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from gs_core.design import build_table
+
+    cfg = config_from_args(args)
+    width = table_sector_width(cfg)
+    table, reports = build_table(cfg, width)
+    d = cfg.design
+    out = sys.stdout
+    print(f"table: {table.n_sectors} sectors of {table.sector_width:.6f} rad "
+          f"({math.degrees(table.sector_width):.3f} deg), control {d.control.upper()}, "
+          f"dt {d.dt} s, R = diag({', '.join(f'{w:g}' for w in d.wu)}), "
+          f"observer {cfg.observer.method}", file=out)
+    if not args.quiet and len(reports) > 36:
+        print(f"(per-sector lines are printed for up to 36 sectors; {len(reports)} here: "
+              f"the worst values are summarised below)", file=out)
+    elif not args.quiet:
+        print(f"{'k':>4} {'psi*':>8} {'rho_state':>10} {'rho_output':>10} {'rho_obs':>8} "
+              f"{'abscissa_c':>10} ranks(ctrb/obsv/2.17/pi)", file=out)
+        for r in reports:
+            rk = r.ranks
+            print(f"{r.k + 1:>4} {r.psi_star:8.4f} {r.rho_state:10.6f} {r.rho_output:10.6f} "
+                  f"{r.rho_observer:8.5f} {r.abscissa_cont:10.4f} "
+                  f"{rk['ctrb']}/{rk['obsv']}/{rk['rank_2_17']}/{rk['ctrb_pi']}", file=out)
+    m = table.meta["margins"]
+    print(f"stability margin (1 - spectral radius, discrete): state {1 - m['rho_state_max']:.5f}, "
+          f"with observer {1 - m['rho_output_max']:.5f}, observer alone {1 - m['rho_observer_max']:.5f}; "
+          f"max |L| = {m['L_norm_max']:.3g}", file=out)
+    dc = table.delta_crit
+    print(f"delta_crit (largest frozen |psi - psi*| that stays stable): state feedback "
+          f"{dc['state']:.3f} rad, output feedback {dc['output']:.3f} rad", file=out)
+    worst = {"fixed": math.inf, "switch": d.psi_tol, "sector": table.sector_width / 2,
+             "interp": table.sector_width / 2, "exact": 0.0}[cfg.schedule.scheduler]
+    print(f"scheduler {cfg.schedule.scheduler}: worst |psi - psi*| = {worst:.3f} rad", file=out)
+    warning = check_schedule(table, cfg, args.feedback)  # raises ValueError when refused
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
+    digest = table.save(args.out)
+    print(f"wrote {args.out} (sha256 {digest[:16]})", file=out)
+    return 0
