@@ -23,23 +23,13 @@ import math
 
 import numpy as np
 
+from .angles import wrap_pi as _wrap
 from .config import Limits
 from .model import C_OUT, IPSI, NU, NX, NY, rk4_step
 from .schedule import Scheduler, make_scheduler
 from .table import GainTable
 
 __all__ = ["Controller"]
-
-_TWO_PI = 2.0 * math.pi
-
-
-def _wrap(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    a = math.fmod(a + math.pi, _TWO_PI)
-    if a <= 0.0:
-        a += _TWO_PI
-    return a - math.pi
-
 
 class Controller:
     """Gain-scheduled P / PI controller with state or observer-based output feedback.

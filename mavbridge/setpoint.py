@@ -1,0 +1,137 @@
+"""From the core's command to an autopilot's attitude setpoint (SET_ATTITUDE_TARGET).
+
+The core's input u = (u1, u2, u3, u4) is thrust per mass and three Euler angular accelerations
+(4.4). An autopilot takes an attitude, body rates and a normalised thrust instead. The mapping
+(docs/bridge.md):
+
+- attitude and rates: the observer's *prediction for the next step*, x^-(k+1): the attitude the
+  model reaches one step after applying u (theta, phi, psi and their rates). The autopilot's fast
+  inner loop then realises the angular accelerations the core asked for;
+- thrust: ``thrust = hover_thrust * u1 / g``, clipped to [thrust_min, thrust_max]; PX4 passes
+  the normalised thrust straight to its attitude controller and ArduPilot (GUID_OPTIONS bit 3)
+  treats it as raw throttle, so the hover thrust of the vehicle is a user parameter;
+- limits: tilt (both pitch and roll) clipped to ``max_tilt``; body rates clipped to
+  ``max_rate``; the quaternion is unit length (ArduPilot rejects others).
+
+Frames: the model's ENU/FLU Euler angles become a NED/FRD quaternion and FRD body rates through
+:mod:`mavbridge.frames`, the one conversion module.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import frames
+
+__all__ = ["SetpointMapping", "AttitudeSetpoint", "attitude_setpoint", "TYPE_MASK_ALL",
+           "TYPE_MASK_NO_RATES"]
+
+#: use attitude, body rates and thrust
+TYPE_MASK_ALL = 0
+#: ignore the three body rates (bits 1, 2, 4), use attitude and thrust
+TYPE_MASK_NO_RATES = 1 | 2 | 4
+
+
+@dataclass(frozen=True)
+class SetpointMapping:
+    """How u is turned into an attitude setpoint.
+
+    Attributes
+    ----------
+    hover_thrust : float
+        Normalised thrust (0..1) at which the vehicle hovers.
+    g : float
+        Gravity, m/s^2 (u1 = g hovers).
+    max_tilt : float
+        Largest commanded |pitch| and |roll|, rad.
+    max_rate : float
+        Largest commanded |body rate| per axis, rad/s.
+    thrust_min, thrust_max : float
+        Normalised thrust bounds.
+    send_rates : bool
+        Send body rates (type_mask 0) or attitude only (type_mask 7).
+    """
+
+    hover_thrust: float = 0.5
+    g: float = 9.8
+    max_tilt: float = math.radians(35.0)
+    max_rate: float = math.radians(220.0)
+    thrust_min: float = 0.0
+    thrust_max: float = 1.0
+    send_rates: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("hover_thrust", "g", "max_tilt", "max_rate", "thrust_max"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"setpoint mapping: {name} must be a finite number > 0, got {v!r}")
+        if not 0.0 <= self.thrust_min < self.thrust_max <= 1.0:
+            raise ValueError("setpoint mapping: need 0 <= thrust_min < thrust_max <= 1, "
+                             f"got {self.thrust_min}, {self.thrust_max}")
+        if not 0.0 < self.hover_thrust < 1.0:
+            raise ValueError(f"setpoint mapping: hover_thrust must be in (0, 1), got {self.hover_thrust}")
+        if self.max_tilt >= math.pi / 2:
+            raise ValueError(f"setpoint mapping: max_tilt must be below 90 deg, got {self.max_tilt}")
+
+    def thrust(self, u1: float) -> float:
+        """Normalised thrust for u1 (m/s^2): hover_thrust * u1 / g, clipped."""
+        return min(max(self.hover_thrust * u1 / self.g, self.thrust_min), self.thrust_max)
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """The fields of SET_ATTITUDE_TARGET (NED/FRD)."""
+
+    q: tuple[float, float, float, float]        # [w, x, y, z], FRD -> NED, unit
+    body_rates: tuple[float, float, float]      # roll, pitch, yaw rate, FRD, rad/s
+    thrust: float                               # 0..1
+    type_mask: int
+
+    @property
+    def euler(self) -> tuple[float, float, float]:
+        """MAVLink (roll, pitch, yaw) of ``q``, rad (for logs and plots)."""
+        th, ph, ps = frames.model_euler_from_quat_ned_frd(np.array(self.q))
+        r, p, y = frames.mavlink_euler_from_model(th, ph, ps)
+        return float(r), float(p), float(y)
+
+
+def attitude_setpoint(u: np.ndarray, x_next: np.ndarray, mapping: SetpointMapping) -> AttitudeSetpoint:
+    """Map the core's command to an attitude setpoint.
+
+    Parameters
+    ----------
+    u : ndarray, shape (4,)
+        The core's saturated input (u1 m/s^2, u2, u3, u4 rad/s^2).
+    x_next : ndarray, shape (12,)
+        The observer's prediction for the next step (``Controller.x_hat`` after ``step``),
+        model frame (ENU/FLU, ZYX Euler angles).
+    mapping : SetpointMapping
+
+    Returns
+    -------
+    AttitudeSetpoint
+    """
+    u = np.asarray(u, dtype=float)
+    x_next = np.asarray(x_next, dtype=float)
+    if u.shape != (4,) or x_next.shape != (12,):
+        raise ValueError(f"u must have shape (4,) and x_next (12,), got {u.shape} and {x_next.shape}")
+    if not (np.isfinite(u).all() and np.isfinite(x_next).all()):
+        raise ValueError("non-finite command or prediction: no setpoint")
+    tilt = mapping.max_tilt
+    theta = min(max(float(x_next[3]), -tilt), tilt)
+    phi = min(max(float(x_next[4]), -tilt), tilt)
+    psi = float(x_next[5])
+    q = frames.quat_ned_frd_from_model(theta, phi, psi)
+    if mapping.send_rates:
+        p, qr, r = frames.body_rates_frd_from_model_euler_rates(
+            theta, phi, psi, float(x_next[9]), float(x_next[10]), float(x_next[11]))
+        m = mapping.max_rate
+        rates = tuple(min(max(float(v), -m), m) for v in (p, qr, r))
+        mask = TYPE_MASK_ALL
+    else:
+        rates = (0.0, 0.0, 0.0)
+        mask = TYPE_MASK_NO_RATES
+    return AttitudeSetpoint(q=tuple(float(v) for v in q), body_rates=rates,
+                            thrust=mapping.thrust(float(u[0])), type_mask=mask)
