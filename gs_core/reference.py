@@ -50,6 +50,7 @@ from .params import Params
 __all__ = [
     "FlatSample", "Trajectory", "SetpointTrajectory", "CircleTrajectory", "LissajousTrajectory",
     "CsvTrajectory", "SCENARIOS", "make_scenario", "scenario_defaults", "full_reference",
+    "TransferTrajectory", "YawShifted", "FlightPlan", "flight_plan",
 ]
 
 #: Smallest specific thrust |a_req| (m/s^2) the feedforward accepts; below it the reference
@@ -665,3 +666,156 @@ def make_scenario(name: str, **overrides) -> Trajectory:
     for key, v in overrides.items():
         q[key] = _validate(name, key, q[key], v)
     return _build(name, q)
+
+
+# --------------------------------------------------------------------------- flight plans
+def _smoothstep7(tau: float) -> tuple[float, float, float, float, float]:
+    """s(tau) = 35 tau^4 - 84 tau^5 + 70 tau^6 - 20 tau^7 and its derivatives d^k s / d tau^k,
+    k = 1..4: a 0 -> 1 transfer with zero velocity, acceleration and jerk at both ends."""
+    t2, t3 = tau * tau, tau * tau * tau
+    s = t2 * t2 * (35.0 - 84.0 * tau + 70.0 * t2 - 20.0 * t3)
+    s1 = 140.0 * t3 - 420.0 * t2 * t2 + 420.0 * t2 * t3 - 140.0 * t3 * t3
+    s2 = 420.0 * t2 - 1680.0 * t3 + 2100.0 * t2 * t2 - 840.0 * t2 * t3
+    s3 = 840.0 * tau - 5040.0 * t2 + 8400.0 * t3 - 4200.0 * t2 * t2
+    s4 = 840.0 - 10080.0 * tau + 25200.0 * t2 - 16800.0 * t3
+    return s, s1, s2, s3, s4
+
+
+class TransferTrajectory(Trajectory):
+    """A smooth point-to-point transfer (p0, psi0) -> (p1, psi1) in ``duration`` seconds, at
+    rest at both ends (zero velocity, acceleration and jerk): take-off and landing legs.
+
+    Parameters
+    ----------
+    p0, p1 : sequence of 3 floats
+        Start and end position, m, world ENU.
+    psi0, psi1 : float
+        Start and end yaw, rad (unwrapped: the turn is psi1 - psi0 exactly).
+    duration : float
+        s, > 0.
+    name : str
+    """
+
+    def __init__(self, p0, psi0: float, p1, psi1: float, duration: float, name: str = "transfer") -> None:
+        p0 = np.array(p0, dtype=float)
+        p1 = np.array(p1, dtype=float)
+        if p0.shape != (3,) or p1.shape != (3,) or not (np.isfinite(p0).all() and np.isfinite(p1).all()):
+            raise ValueError(f"{name}: p0 and p1 must be 3 finite numbers")
+        for v in (psi0, psi1):
+            if not math.isfinite(v):
+                raise ValueError(f"{name}: yaw must be finite, got {v!r}")
+        super().__init__(name, duration, {"p0": p0.tolist(), "psi0": float(psi0),
+                                          "p1": p1.tolist(), "psi1": float(psi1)})
+        self._p0, self._dp = p0, p1 - p0
+        self._psi0, self._dpsi = float(psi0), float(psi1) - float(psi0)
+
+    def _flat(self, t: float) -> FlatSample:
+        T = self.duration
+        s, s1, s2, s3, s4 = _smoothstep7(t / T)
+        dp, dpsi = self._dp, self._dpsi
+        return FlatSample(p=self._p0 + s * dp, v=(s1 / T) * dp, a=(s2 / T ** 2) * dp,
+                          psi=self._psi0 + s * dpsi, psi_dot=s1 / T * dpsi,
+                          psi_ddot=s2 / T ** 2 * dpsi, jerk=(s3 / T ** 3) * dp,
+                          snap=(s4 / T ** 4) * dp)
+
+
+class YawShifted(Trajectory):
+    """A trajectory with its yaw shifted by a constant (e.g. 2 pi k, to start next to the
+    vehicle's current unwrapped yaw)."""
+
+    def __init__(self, inner: Trajectory, dpsi: float) -> None:
+        super().__init__(inner.name, inner.duration, inner._params)
+        self.inner, self.dpsi = inner, float(dpsi)
+
+    def _flat(self, t: float) -> FlatSample:
+        s = self.inner.flat(t)
+        return FlatSample(p=s.p, v=s.v, a=s.a, psi=s.psi + self.dpsi, psi_dot=s.psi_dot,
+                          psi_ddot=s.psi_ddot, jerk=s.jerk, snap=s.snap)
+
+
+class FlightPlan(Trajectory):
+    """Trajectories flown one after the other; ``phase(t)`` names the active one.
+
+    Parameters
+    ----------
+    legs : sequence of (str, Trajectory)
+        Phase name and trajectory, in order; each leg's own time starts at 0.
+    """
+
+    def __init__(self, legs) -> None:
+        legs = [(str(n), tr) for n, tr in legs]
+        if not legs:
+            raise ValueError("a flight plan needs at least one leg")
+        self.legs = legs
+        self.starts = np.cumsum([0.0] + [tr.duration for _, tr in legs[:-1]]).tolist()
+        total = self.starts[-1] + legs[-1][1].duration
+        super().__init__("plan", total, {"legs": [n for n, _ in legs]})
+
+    def _index(self, t: float) -> int:
+        i = len(self.starts) - 1
+        while i > 0 and t < self.starts[i]:
+            i -= 1
+        return i
+
+    def phase(self, t: float) -> str:
+        """Name of the leg active at t (clamped like :meth:`flat`)."""
+        return self.legs[self._index(min(max(float(t), 0.0), self.duration))][0]
+
+    def leg_start(self, name: str) -> float:
+        """Start time of the first leg called ``name``, s."""
+        for (n, _), t0 in zip(self.legs, self.starts):
+            if n == name:
+                return t0
+        raise ValueError(f"no leg {name!r} in the plan")
+
+    def _flat(self, t: float) -> FlatSample:
+        i = self._index(t)
+        return self.legs[i][1].flat(t - self.starts[i])
+
+
+def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: float = 1.0,
+                descent_rate: float = 0.5, hold: float = 2.0) -> FlightPlan:
+    """Take off from ``start``, fly ``mission``, land below its end point.
+
+    Legs: ``takeoff`` (a smooth transfer from the ground position ``start`` and yaw ``psi_start``
+    to the mission's first point and yaw, at about ``climb_rate``), ``hold`` (``hold`` seconds at
+    rest there), ``mission``, ``settle`` (a smooth transfer from the mission's last point to rest
+    above it, ``hold`` seconds; the mission may end moving), ``land`` (down to the ground
+    height of ``start`` at about ``descent_rate``).
+
+    The mission's yaw is shifted by the multiple of 2 pi nearest to ``psi_start`` so the
+    take-off never turns more than half a turn.
+
+    Parameters
+    ----------
+    mission : Trajectory
+    start : sequence of 3 floats
+        Position on the ground, m, ENU (its z is the ground height).
+    psi_start : float
+        Current (unwrapped) yaw, rad.
+    climb_rate, descent_rate : float
+        Average vertical speeds of the take-off and landing legs, m/s (> 0).
+    hold : float
+        Seconds at rest before the mission and before the landing (> 0).
+    """
+    for name, v in (("climb_rate", climb_rate), ("descent_rate", descent_rate), ("hold", hold)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"flight plan: {name} must be > 0, got {v!r}")
+    start = np.array(start, dtype=float)
+    first = mission.flat(0.0)
+    k = round((psi_start - first.psi) / (2.0 * math.pi))
+    if k:
+        mission = YawShifted(mission, 2.0 * math.pi * k)
+        first = mission.flat(0.0)
+    last = mission.flat(mission.duration)
+    dist_up = float(np.linalg.norm(first.p - start))
+    t_up = max(2.0, 1.875 * dist_up / climb_rate)  # 1.875: peak/average speed of the transfer
+    ground = np.array([last.p[0], last.p[1], start[2]])
+    t_down = max(2.0, 1.875 * float(last.p[2] - start[2]) / descent_rate)
+    return FlightPlan([
+        ("takeoff", TransferTrajectory(start, psi_start, first.p, first.psi, t_up, "takeoff")),
+        ("hold", TransferTrajectory(first.p, first.psi, first.p, first.psi, hold, "hold")),
+        ("mission", mission),
+        ("settle", TransferTrajectory(last.p, last.psi, last.p, last.psi, hold, "settle")),
+        ("land", TransferTrajectory(last.p, last.psi, ground, last.psi, t_down, "land")),
+    ])

@@ -1,0 +1,138 @@
+"""The bridge's configuration: the ``[bridge]`` table of the project's TOML file.
+
+Every field has a default a user can keep on the simulated vehicle; ``gsq fly --help`` lists
+the command-line flags that override them. See docs/bridge.md for the meaning of each.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+__all__ = ["BridgeConfig", "PROFILES", "TIMING_MODES"]
+
+PROFILES = ("px4", "ardupilot", "none")
+TIMING_MODES = ("rate", "event")
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """Connection, handshake, loop, limits and failsafe settings of the bridge.
+
+    Attributes
+    ----------
+    connect : str
+        pymavlink connection string (``udpout:127.0.0.1:14540``, ``tcp:HOST:5760``,
+        ``/dev/ttyUSB0,921600``...). Loopback by default.
+    profile : {"px4", "ardupilot", "none"}
+        Handshake: PX4 (stream setpoints, OFFBOARD, arm), ArduPilot (GUIDED_NOGPS, arm, raw
+        thrust with GUID_OPTIONS bit 3) or none (the user arms and switches mode).
+    source_system, source_component : int
+        Our own ids (default: component MAV_COMP_ID_ONBOARD_COMPUTER on system 1, a companion
+        computer beside the autopilot).
+    target_system, target_component : int
+        The vehicle; 0 = lock onto the first autopilot heard.
+    rate_hz : float
+        Control rate; must equal 1 / the table's dt.
+    timing : {"rate", "event"}
+        ``rate``: a fixed-rate loop on the monotonic clock. ``event``: one step per control
+        period of vehicle time, driven by the vehicle's own timestamps (lowest latency; the
+        mode for a lockstep vehicle).
+    stale_timeout : float
+        Position telemetry older than this (s) triggers the failsafe.
+    hover_thrust : float
+        The vehicle's normalised hover thrust (thrust = hover_thrust u1 / g).
+    max_tilt_deg, max_rate_dps : float
+        Setpoint limits.
+    thrust_min, thrust_max : float
+        Normalised thrust bounds of the setpoints.
+    descent_rate : float
+        Vertical speed of the failsafe descent and the landing leg, m/s.
+    climb_rate : float
+        Average vertical speed of the take-off leg, m/s.
+    telemetry_hz : float
+        Rate requested for LOCAL_POSITION_NED and ATTITUDE with SET_MESSAGE_INTERVAL.
+    signing_key : str
+        Key file for MAVLink 2 signing ("" = off).
+    connect_timeout : float
+        Seconds to wait for the vehicle's heartbeat and first telemetry.
+    handshake_timeout : float
+        Seconds for the mode switch and arming.
+    """
+
+    connect: str = "udpout:127.0.0.1:14540"
+    profile: str = "px4"
+    source_system: int = 1
+    source_component: int = 191
+    target_system: int = 0
+    target_component: int = 0
+    rate_hz: float = 100.0
+    timing: str = "rate"
+    stale_timeout: float = 0.5
+    hover_thrust: float = 0.5
+    max_tilt_deg: float = 35.0
+    max_rate_dps: float = 220.0
+    thrust_min: float = 0.0
+    thrust_max: float = 1.0
+    descent_rate: float = 0.5
+    climb_rate: float = 1.0
+    telemetry_hz: float = 50.0
+    signing_key: str = ""
+    connect_timeout: float = 15.0
+    handshake_timeout: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ValueError(f"bridge.profile must be one of {PROFILES}, got {self.profile!r}")
+        if self.timing not in TIMING_MODES:
+            raise ValueError(f"bridge.timing must be one of {TIMING_MODES}, got {self.timing!r}")
+        if not isinstance(self.connect, str) or not self.connect:
+            raise ValueError("bridge.connect must be a pymavlink connection string")
+        for name in ("source_system", "source_component", "target_system", "target_component"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
+                raise ValueError(f"bridge.{name} must be an integer 0..255, got {v!r}")
+        if self.source_system == 0:
+            raise ValueError("bridge.source_system must be 1..255")
+        for name in ("rate_hz", "stale_timeout", "hover_thrust", "max_tilt_deg", "max_rate_dps",
+                     "thrust_max", "descent_rate", "climb_rate", "telemetry_hz",
+                     "connect_timeout", "handshake_timeout"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"bridge.{name} must be a finite number > 0, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if not 0.0 <= self.thrust_min < self.thrust_max <= 1.0 or not 0 < self.hover_thrust < 1:
+            raise ValueError("bridge: need 0 <= thrust_min < thrust_max <= 1 and 0 < hover_thrust < 1")
+        if self.max_tilt_deg >= 90:
+            raise ValueError(f"bridge.max_tilt_deg must be below 90, got {self.max_tilt_deg}")
+        if not isinstance(self.signing_key, str):
+            raise ValueError("bridge.signing_key must be a path (string)")
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "BridgeConfig":
+        """The ``[bridge]`` table of a TOML file (other tables are left to their owners)."""
+        path = Path(path)
+        try:
+            with path.open("rb") as fh:
+                d = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ValueError(f"config file not found: {path}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"config file {path} is not valid TOML: {e}") from None
+        sec = d.get("bridge", {})
+        if not isinstance(sec, dict):
+            raise ValueError("[bridge] must be a table")
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(sec) - known)
+        if bad:
+            raise ValueError(f"unknown key(s) {bad} in [bridge]; known: {sorted(known)}")
+        return cls(**sec)
+
+    def with_overrides(self, **kw) -> "BridgeConfig":
+        """A copy with the given fields replaced (``None`` values are ignored)."""
+        return replace(self, **{k: v for k, v in kw.items() if v is not None})
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz

@@ -1,0 +1,50 @@
+"""What the bridge records of a flight: one row per control step (telemetry in, setpoints out,
+controller internals), kept in memory for the metrics and written as CSV.
+
+Columns (SI, model frame ENU unless named otherwise)::
+
+    t, phase, new_meas, meas_x, meas_y, meas_z, meas_psi, meas_time,
+    ref_x, ref_y, ref_z, ref_psi, u1..u4, sector, switches, sigma_x..sigma_psi,
+    xhat_0..xhat_11 (the prediction for the next step), q_w..q_z (NED/FRD), rate_p, rate_q, rate_r,
+    thrust, latency_us (telemetry arrival -> setpoint sent, steps with a new measurement)
+
+The same file is what ``gsq replay`` compares against and ``tools/plots.py`` draws; the
+MAVLink traffic itself goes to the ``.tlog`` next to it.
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["FlightLog", "COLUMNS"]
+
+COLUMNS = (["t", "phase", "new_meas", "meas_x", "meas_y", "meas_z", "meas_psi", "meas_time",
+            "ref_x", "ref_y", "ref_z", "ref_psi", "u1", "u2", "u3", "u4", "sector", "switches",
+            "sigma_x", "sigma_y", "sigma_z", "sigma_psi"]
+           + [f"xhat_{i}" for i in range(12)]
+           + ["q_w", "q_x", "q_y", "q_z", "rate_p", "rate_q", "rate_r", "thrust", "latency_us"])
+
+
+class FlightLog:
+    """Rows of a flight, appended once per control step."""
+
+    def __init__(self) -> None:
+        self.rows: list[list] = []
+
+    def append(self, *, t, phase, new_meas, meas, meas_time, ref, u, sector, switches, sigma,
+               x_hat, sp, latency_us) -> None:
+        self.rows.append([t, phase, int(new_meas), *meas, meas_time, *ref, *u, sector, switches,
+                          *sigma, *x_hat, *sp.q, *sp.body_rates, sp.thrust, latency_us])
+
+    def column(self, name: str) -> np.ndarray:
+        i = COLUMNS.index(name)
+        return np.array([r[i] for r in self.rows], dtype=object if name == "phase" else float)
+
+    def write_csv(self, path: str | Path) -> None:
+        with Path(path).open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(COLUMNS)
+            for r in self.rows:
+                w.writerow([v if isinstance(v, str) else repr(float(v)) for v in r])

@@ -1,0 +1,124 @@
+"""Metrics of a closed-loop run, as a JSON-safe dict (no NaN or inf: ``None`` instead).
+
+The tracking errors and input peaks/jumps come from :func:`gs_core.metrics.tracking_metrics`,
+the one implementation shared with ``gsq fly``; this module adds what only a simulation knows
+(true state: tilt, observer error) and the run's settings.
+
+Errors are the true state minus the output reference at the control instants t_k; yaw errors
+are shortest-way (wrapped to (-pi, pi]). Keys (units in the names):
+
+==========================  ==================================================================
+scenario, scheduler,        what ran (``psi_tol``: switch tolerance, or the sector width of
+control, feedback, psi_tol  sector/interp; ``None`` for fixed/exact)
+duration_s, t_end_s         requested simulated time; time reached (less when diverged)
+diverged, diverged_reason   bool; ``None`` or why the run stopped
+rmse_pos_m, rmse_x_m, ...   RMS position error (3-D norm and per axis), RMS yaw error
+max_pos_err_m               largest 3-D position error
+lag_m                       mean 3-D position error over the second half of the run (the
+                            steady tracking lag, without the start transient)
+final_pos_err_m,            at the last sample
+final_yaw_err_rad           (absolute, shortest way)
+switches                    gain switches of the scheduler
+u_peak                      max |u_i| over the run (4)
+u_jump_max                  max |u_i[k+1] - u_i[k]| between consecutive control steps (4)
+saturated_frac              fraction of steps each input was clipped by the controller (4)
+observer_err_at_3s          output feedback: norm of the (x, y, z, psi) a-priori estimate error
+                            at t = 3 s (psi shortest way); ``None`` for state feedback or runs
+                            shorter than 3 s
+max_tilt_deg                largest tilt
+wall_s, realtime_factor     wall-clock time of the loop; simulated s per wall s
+feedforward, seed, ...      run options
+==========================  ==================================================================
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from gs_core.metrics import json_safe, tracking_metrics
+from gs_core.model import IPHI, IPSI, ITHETA
+
+__all__ = ["metrics", "json_safe", "dumps", "observer_error_at", "OBSERVER_T"]
+
+#: time at which the observer error is reported, s (the thesis' figures 5.15, 5.17 span 0..3 s)
+OBSERVER_T = 3.0
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def dumps(d: dict, **kw) -> str:
+    """JSON text of a metrics dict; refuses NaN/inf (there are none after :func:`json_safe`)."""
+    return json.dumps(json_safe(d), allow_nan=False, **kw)
+
+
+def metrics(result, *, seed=None, scenario: str | None = None, **extra) -> dict:
+    """Summarise a :class:`sim.closed_loop.SimResult` (see the module docstring for keys).
+
+    Parameters
+    ----------
+    result : SimResult
+    seed : int, optional
+        Noise seed of the run, recorded as ``seed``.
+    scenario : str, optional
+        Scenario name (default: ``result.scenario``).
+    **extra
+        Further JSON-able entries (e.g. scenario parameters), added as they are.
+    """
+    res = result
+    n = res.n
+    d: dict = {
+        "scenario": scenario if scenario is not None else res.scenario,
+        "scheduler": res.scheduler,
+        "control": res.control,
+        "feedback": res.feedback,
+        "psi_tol": res.psi_tol,
+        "n_sectors": res.n_sectors,
+        "feedforward": bool(res.feedforward),
+        "start": res.start,
+        "seed": seed,
+        "duration_s": res.duration,
+        "t_end_s": res.t_end,
+        "dt_s": res.dt,
+        "plant_rate_hz": res.plant_rate,
+        "steps": n,
+        "diverged": bool(res.diverged),
+        "diverged_reason": res.reason or None,
+        "schedule_warning": res.schedule_warning or None,
+    }
+    # the tracking errors and input peaks/jumps: one implementation with ``gsq fly``
+    d.update(tracking_metrics(res.x[:, :3], res.x[:, IPSI], res.r, res.u))
+    if n == 0:
+        d.update(saturated_frac=[None] * 4, max_tilt_deg=None, observer_err_at_3s=None)
+    else:
+        cos_tilt = np.clip(np.cos(res.x[:, ITHETA]) * np.cos(res.x[:, IPHI]), -1.0, 1.0)
+        d.update(
+            saturated_frac=np.mean(res.saturated, axis=0).tolist(),
+            max_tilt_deg=float(np.degrees(np.arccos(np.min(cos_tilt)))),
+            observer_err_at_3s=observer_error_at(res, OBSERVER_T),
+        )
+    d.update(
+        switches=int(res.switches),
+        wall_s=float(res.wall_s),
+        realtime_factor=res.realtime_factor,
+        x_hat0_error=None if res.x_hat0_error is None else res.x_hat0_error.tolist(),
+        wind=None if res.wind is None else res.wind.tolist(),
+        output_noise=None if res.output_noise is None else res.output_noise.tolist(),
+        state_noise=None if res.state_noise is None else res.state_noise.tolist(),
+    )
+    d.update(extra)
+    return json_safe(d)
+
+
+def observer_error_at(result, t: float) -> float | None:
+    """Norm of the (x, y, z, psi) estimate error (psi shortest way) at the sample nearest
+    ``t``; ``None`` for state feedback or a run that did not reach ``t``."""
+    res = result
+    if res.feedback != "output" or res.n == 0 or res.t[-1] + 0.5 * res.dt < t:
+        return None
+    k = int(np.argmin(np.abs(res.t - t)))
+    e = res.x_hat[k] - res.x[k]
+    v = np.array([e[0], e[1], e[2], _wrap(e[IPSI])])
+    return float(np.linalg.norm(v))

@@ -1,0 +1,107 @@
+"""``gsq fly``: fly the gain-scheduled core on a MAVLink vehicle (default: the built-in
+simulated vehicle on UDP 127.0.0.1:14540).
+
+The flight: connect, take control (profile px4 / ardupilot / none), take off to the scenario's
+first point, fly it, land below its last point, disarm. Ctrl-C or SIGTERM lands before exit.
+Exit codes: 0 landed as planned, 3 landed after a failsafe, 2 a user error or the vehicle
+refused control, 1 anything else.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+
+def add_bridge_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("vehicle link (defaults: [bridge] of --config, else docs/bridge.md)")
+    g.add_argument("--connect", help="pymavlink connection string (default udpout:127.0.0.1:14540)")
+    g.add_argument("--profile", choices=("px4", "ardupilot", "none"), help="handshake profile")
+    g.add_argument("--target-system", type=int, help="vehicle system id (default: first heard)")
+    g.add_argument("--rate", type=float, dest="rate_hz", help="control rate, Hz (1 / table dt)")
+    g.add_argument("--timing", choices=("rate", "event"),
+                   help="fixed-rate loop, or one step per period of vehicle time (lockstep)")
+    g.add_argument("--stale-timeout", type=float, help="telemetry age that triggers the failsafe, s")
+    g.add_argument("--hover-thrust", type=float, help="the vehicle's normalised hover thrust")
+    g.add_argument("--signing-key", help="MAVLink 2 signing key file")
+    g.add_argument("--connect-timeout", type=float, help="seconds to wait for the vehicle")
+
+
+def bridge_config_from_args(args):
+    from mavbridge.config import BridgeConfig
+
+    cfg = BridgeConfig.from_toml(args.config) if args.config else BridgeConfig()
+    return cfg.with_overrides(connect=args.connect, profile=args.profile,
+                              target_system=args.target_system, rate_hz=args.rate_hz,
+                              timing=args.timing, stale_timeout=args.stale_timeout,
+                              hover_thrust=args.hover_thrust, signing_key=args.signing_key,
+                              connect_timeout=args.connect_timeout)
+
+
+def register(sub) -> None:
+    from tools.cmd_simulate import add_controller_options, add_scenario_options
+
+    p = sub.add_parser("fly", help="fly a scenario on a MAVLink vehicle", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_scenario_options(p)
+    add_controller_options(p, feedback=False)
+    add_bridge_options(p)
+    g = p.add_argument_group("output")
+    g.add_argument("--log", metavar="BASE", help="write BASE.tlog (MAVLink both ways) and BASE.csv "
+                   "(one row per control step: telemetry, setpoint, sector, sigma, x_hat)")
+    g.add_argument("--json", metavar="PATH", help="metrics JSON (the keys of gsq simulate)")
+    g.add_argument("--plot", metavar="PNG", help="path and states against the reference")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from gs_core.controller import Controller
+    from gs_core.reference import flight_plan
+
+    from mavbridge.bridge import Bridge, BridgeError
+    from mavbridge.link import Link
+    from tools.cli import UserError
+    from tools.cmd_simulate import _table_and_config, _trajectory
+    from tools.flight_report import flight_metrics, print_summary, write_outputs
+
+    cfg = bridge_config_from_args(args)
+    mission = _trajectory(args)
+    table, scheduler, switch_tol, force = _table_and_config(args)
+    ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force)
+    if ctl.schedule_warning:
+        print(f"gsq fly: warning: {ctl.schedule_warning}", file=sys.stderr)
+    key = None
+    if cfg.signing_key:
+        from mavbridge.signing import load_key
+
+        key = load_key(cfg.signing_key)
+    link = Link(cfg.connect, source_system=cfg.source_system, source_component=cfg.source_component,
+                target_system=cfg.target_system, target_component=cfg.target_component,
+                signing_key=key, tlog=f"{args.log}.tlog" if args.log else None)
+
+    def plan(start, psi):
+        return flight_plan(mission, start, psi, climb_rate=cfg.climb_rate,
+                           descent_rate=cfg.descent_rate)
+
+    bridge = Bridge(cfg, link, ctl, plan, feedforward=args.feedforward,
+                    echo=lambda s: print(s, flush=True))
+
+    def on_signal(signum, frame):
+        bridge.request_stop(f"{signal.Signals(signum).name} received")
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        result = bridge.run()
+    except BridgeError as e:
+        raise UserError(str(e)) from None
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        link.close()
+    m = flight_metrics(bridge, result, mission, scheduler=scheduler, feedforward=args.feedforward)
+    print_summary(m, result)
+    write_outputs(bridge, result, m, json_path=args.json, plot_path=args.plot,
+                  csv_path=f"{args.log}.csv" if args.log else None)
+    if result.outcome == "landed":
+        return 0
+    return 3 if result.outcome == "failsafe-landed" else 1

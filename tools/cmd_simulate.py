@@ -1,0 +1,387 @@
+"""``gsq simulate``: offline closed-loop simulation of a thesis scenario (no network).
+
+Designs the gain table once (or loads one with ``--table``), builds the controller, flies the
+scenario against the nonlinear plant (RK4 at ``--plant-rate``, default 1 kHz), prints a short
+summary and optionally writes the metrics JSON (``--json``, keys in :mod:`sim.metrics`) and a
+figure (``--plot``: one PNG, panels in :mod:`tools.plots`).
+
+Examples::
+
+    gsq simulate --scenario circle-tangent --scheduler fixed --feedback state --control p
+    gsq simulate --scenario lissajous --scheduler sector --psi-tol 0.5236 --control pi \\
+        --feedback output --x-hat-error 0.5,0.2 --duration 30 --json out.json --plot out.png
+    gsq simulate --scenario helix --set turns=2 --set duration=40 --noise 0.02,0.01 --seed 1
+
+Initial state (``--start``): by default the vehicle starts on the reference the controller is
+given: hovering at C^T r(0) (at rest) without ``--feedforward``, on the full flatness reference
+x_ref(0) (with its velocity and attitude) with it.
+
+Exit codes: 0 the run completed, 1 it diverged (the JSON still holds the metrics and the
+reason), 2 a user error (bad option or file, or a schedule refused because its worst yaw
+deviation exceeds delta_crit; ``--force`` runs it anyway).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+__all__ = ["register", "run", "add_scenario_options", "add_controller_options",
+           "trajectory_from_args", "table_and_config"]
+
+_CONFIG_IGNORE = ("vehicle", "bridge", "hil", "sim")
+
+_DESCRIPTION = """\
+Offline closed-loop simulation (no network): design the gain table once (or load --table),
+fly a scenario against the nonlinear model (4.4) integrated with RK4 at --plant-rate, print a
+short summary, and write the metrics JSON (--json) and one PNG figure (--plot)."""
+
+_EPILOG = """\
+examples:
+  gsq simulate --scenario circle-tangent --scheduler fixed --feedback state --control p
+  gsq simulate --scenario lissajous --scheduler sector --psi-tol 0.5236 --control pi \\
+      --feedback output --x-hat-error 0.5,0.2 --duration 30 --json out.json --plot out.png
+  gsq simulate --scenario helix --set turns=2 --set duration=40 --noise 0.02,0.01 --seed 1
+
+initial state (--start auto): hovering at C^T r(0) without --feedforward, on the full
+reference x_ref(0) with it.
+exit codes: 0 completed, 1 diverged (the JSON holds the reason), 2 user error (including a
+schedule refused because its worst yaw deviation exceeds delta_crit; --force runs it)."""
+
+
+def add_scenario_options(p: argparse.ArgumentParser) -> None:
+    """The scenario options shared by ``gsq simulate`` and ``gsq fly`` (read back by
+    :func:`trajectory_from_args`): --scenario, --set, --scenario-file, --reference."""
+    g = p.add_argument_group("scenario")
+    g.add_argument("--scenario", default=None,
+                   help="hover, step, circle, circle-tangent, helix or lissajous "
+                        "(default circle-tangent, or the scenario-file's 'scenario')")
+    g.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario parameter override, repeatable (e.g. radius=3, "
+                        "z_levels=[0,2,4]); values are TOML literals")
+    g.add_argument("--scenario-file", metavar="TOML",
+                   help="scenario parameters as TOML keys (optional key scenario = \"name\"); "
+                        "--set wins over the file")
+    g.add_argument("--reference", metavar="CSV",
+                   help="fly a CSV trajectory (columns t, x, y, z, psi) instead of a scenario")
+
+
+def add_controller_options(p: argparse.ArgumentParser, *, feedback: bool = True) -> None:
+    """The controller options shared by ``gsq simulate`` and ``gsq fly`` (read back by
+    :func:`table_and_config`): --config, --table, --scheduler, --psi-tol, --control, --wu,
+    --w-sigma, --feedforward, --force, and --feedback if ``feedback``."""
+    g = p.add_argument_group("controller")
+    g.add_argument("--config", metavar="TOML", help="gs_core config (params, design, observer, "
+                                                    "limits, schedule)")
+    g.add_argument("--table", metavar="NPZ",
+                   help="use a saved gain table instead of designing one (control mode, weights "
+                        "and dt then come from the table)")
+    g.add_argument("--scheduler", choices=("fixed", "switch", "sector", "interp", "exact"),
+                   help="gain scheduler (default: the config's, sector)")
+    g.add_argument("--psi-tol", type=float, metavar="RAD",
+                   help="sector width (sector, interp; must be 2 pi / n) or switch tolerance")
+    g.add_argument("--control", choices=("p", "pi"), help="P or PI (default: the config's, pi)")
+    if feedback:
+        g.add_argument("--feedback", choices=("state", "output"), default="output",
+                       help="full state, or (x, y, z, psi) with the observer (default output)")
+    g.add_argument("--wu", type=float, metavar="W", help="R = W I4 (default 0.001)")
+    g.add_argument("--w-sigma", type=float, metavar="W", help="Q_sigma = W I4 (PI; default 1)")
+    g.add_argument("--feedforward", action="store_true",
+                   help="give the controller the flatness feedforward (x_ref, u_ref)")
+    g.add_argument("--force", action="store_true",
+                   help="run a schedule whose worst yaw deviation exceeds delta_crit")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate", help="closed-loop simulation of a scenario against the nonlinear model",
+        description=_DESCRIPTION, epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_scenario_options(p)
+    g = p.add_argument_group("run")
+    g.add_argument("--duration", type=float, metavar="S",
+                   help="simulated time, s (default: the trajectory's duration)")
+    g.add_argument("--start", choices=("auto", "reference", "hover"), default="auto",
+                   help="initial state (default auto: hover at C^T r(0), or x_ref(0) with "
+                        "--feedforward)")
+    add_controller_options(p, feedback=True)
+    g = p.add_argument_group("plant")
+    g.add_argument("--plant-rate", type=float, default=1000.0, metavar="HZ",
+                   help="RK4 rate of the plant, a multiple of the control rate (default 1000)")
+    g.add_argument("--noise", metavar="STD",
+                   help="measurement noise std: 'pos,yaw' (m, rad), 4 values (x,y,z,psi) or 12 "
+                        "(full state); state feedback gets pos on x,y,z and yaw on the angles")
+    g.add_argument("--wind", metavar="WX,WY,WZ",
+                   help="constant disturbance acceleration, world ENU, m/s^2")
+    g.add_argument("--x-hat-error", metavar="POS,YAW",
+                   help="initial estimate error (output feedback): 'pos,yaw' adds pos m to x, y, "
+                        "z and yaw rad to psi; or 12 values")
+    g.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    g = p.add_argument_group("output")
+    g.add_argument("--json", metavar="PATH", help="write the metrics JSON ('-' for stdout)")
+    g.add_argument("--plot", metavar="PNG", help="write the figure (one PNG with all panels)")
+    g.add_argument("--quiet", action="store_true", help="no summary")
+    p.set_defaults(func=run)
+
+
+# -- option parsing ------------------------------------------------------------------
+
+def _floats(opt: str, text: str, sizes: tuple[int, ...]) -> list[float]:
+    from tools.cli import UserError
+
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise UserError(f"{opt} {text!r}: expected comma-separated numbers") from None
+    if len(vals) not in sizes:
+        raise UserError(f"{opt} {text!r}: expected {' or '.join(map(str, sizes))} numbers, "
+                        f"got {len(vals)}")
+    if not all(map(math.isfinite, vals)):
+        raise UserError(f"{opt} {text!r}: values must be finite")
+    return vals
+
+
+def _noise(text: str | None):
+    """(output std (4,), state std (12,)) from --noise."""
+    from tools.cli import UserError
+
+    if text is None:
+        return None, None
+    v = _floats("--noise", text, (2, 4, 12))
+    if min(v) < 0:
+        raise UserError(f"--noise {text!r}: std must be >= 0")
+    if len(v) == 12:
+        return [v[0], v[1], v[2], v[5]], v
+    out = [v[0], v[0], v[0], v[1]] if len(v) == 2 else v
+    state = [out[0], out[1], out[2], out[3], out[3], out[3]] + [0.0] * 6
+    return out, state
+
+
+def _x_hat_error(text: str | None):
+    if text is None:
+        return None
+    v = _floats("--x-hat-error", text, (2, 12))
+    if len(v) == 12:
+        return v
+    return [v[0], v[0], v[0], 0.0, 0.0, v[1]] + [0.0] * 6
+
+
+def _toml_value(opt: str, key: str, text: str):
+    import tomllib
+
+    from tools.cli import UserError
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        raise UserError(f"{opt} {key}={text}: not a number, array or quoted string") from None
+
+
+def _scenario_overrides(args) -> tuple[str | None, dict]:
+    """(scenario name from the file or None, overrides) from --scenario-file and --set."""
+    import tomllib
+
+    from tools.cli import UserError
+
+    name = None
+    over: dict = {}
+    if args.scenario_file:
+        try:
+            with open(args.scenario_file, "rb") as fh:
+                d = tomllib.load(fh)
+        except FileNotFoundError:
+            raise UserError(f"scenario file not found: {args.scenario_file}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise UserError(f"scenario file {args.scenario_file} is not valid TOML: {e}") from None
+        name = d.pop("scenario", None)
+        if name is not None and not isinstance(name, str):
+            raise UserError(f"scenario file {args.scenario_file}: 'scenario' must be a string")
+        for k, v in d.items():
+            if isinstance(v, dict):
+                raise UserError(f"scenario file {args.scenario_file}: [{k}] tables are not "
+                                f"scenario parameters; write plain keys")
+        over.update(d)
+    for item in args.overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise UserError(f"--set {item!r}: expected KEY=VALUE")
+        over[key] = _toml_value("--set", key, text.strip())
+    return name, over
+
+
+def _trajectory(args):
+    from gs_core.reference import SCENARIOS, CsvTrajectory, make_scenario
+
+    from tools.cli import UserError
+
+    file_name, over = _scenario_overrides(args)
+    if args.reference:
+        if args.scenario or file_name or over:
+            raise UserError("--reference flies a CSV trajectory: drop --scenario, --set and "
+                            "--scenario-file")
+        return CsvTrajectory(args.reference)
+    name = args.scenario or file_name or "circle-tangent"
+    if name not in SCENARIOS:
+        raise UserError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    return make_scenario(name, **over)
+
+
+def _table_and_config(args):
+    """(GainTable, scheduler name, switch psi_tol or None, force)."""
+    from gs_core.config import Config
+    from gs_core.table import GainTable
+
+    from tools.cli import UserError
+
+    cfg = Config.from_toml(args.config, ignore=_CONFIG_IGNORE) if args.config else Config()
+    scheduler = args.scheduler or cfg.schedule.scheduler
+    force = bool(args.force or cfg.schedule.force)
+    if args.table:
+        table = GainTable.load(args.table)
+        for opt, val in (("--wu", args.wu), ("--w-sigma", args.w_sigma)):
+            if val is not None:
+                raise UserError(f"{opt} is a design option; with --table the table's design is "
+                                f"used (drop {opt} or --table)")
+        if args.control and args.control != table.control:
+            raise UserError(f"--control {args.control} conflicts with the table "
+                            f"({table.control}); the control mode comes from the table")
+        tol = args.psi_tol
+        if tol is not None and scheduler in ("sector", "interp") \
+                and abs(tol - table.sector_width) > 1e-3:
+            raise UserError(f"--psi-tol {tol:g} differs from the table's sector width "
+                            f"{table.sector_width:.6g} rad (design a new table or drop --psi-tol)")
+        switch_tol = None
+        if scheduler == "switch":
+            switch_tol = tol if tol is not None else float(table.meta["design"]["psi_tol"])
+        return table, scheduler, switch_tol, force
+
+    from gs_core.design import build_table
+
+    design: dict = {}
+    if args.control:
+        design["control"] = args.control
+    if args.psi_tol is not None:
+        design["psi_tol"] = args.psi_tol
+    if args.wu is not None:
+        design["wu"] = (args.wu,) * 4
+    if args.w_sigma is not None:
+        design["w_sigma"] = args.w_sigma
+    if design:
+        cfg = cfg.replace(design=design)
+    width = cfg.schedule.switch_resolution if scheduler == "switch" else None
+    table, _ = build_table(cfg, sector_width=width)
+    switch_tol = cfg.design.psi_tol if scheduler == "switch" else None
+    return table, scheduler, switch_tol, force
+
+
+#: public names of the helpers other subcommands (``gsq fly``) reuse
+trajectory_from_args = _trajectory
+table_and_config = _table_and_config
+
+
+def _progress(n_steps: int):
+    """A tqdm wrapper on long runs when stderr is a terminal, else None."""
+    if n_steps < 1000 or not sys.stderr.isatty():
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is in the cli extra
+        return None
+    return lambda it: tqdm(it, desc="simulate", unit="step", leave=False, file=sys.stderr,
+                           mininterval=0.25)
+
+
+def _fmt(v, spec=".3g") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def _summary(m: dict, res) -> list[str]:
+    tol = "" if m["psi_tol"] is None else f" psi_tol {m['psi_tol']:.4g} rad,"
+    lines = [
+        f"{m['scenario']}: {m['scheduler']}{tol} {m['control'].upper()}, {m['feedback']} feedback"
+        f"{', feedforward' if m['feedforward'] else ''}; {m['duration_s']:g} s at "
+        f"{1.0 / m['dt_s']:.0f} Hz, plant {m['plant_rate_hz']:.0f} Hz",
+        f"  tracking: rmse pos {_fmt(m['rmse_pos_m'])} m (x {_fmt(m['rmse_x_m'])}, y "
+        f"{_fmt(m['rmse_y_m'])}, z {_fmt(m['rmse_z_m'])}), max {_fmt(m['max_pos_err_m'])} m, "
+        f"final {_fmt(m['final_pos_err_m'])} m; rmse yaw {_fmt(m['rmse_yaw_rad'])} rad, final "
+        f"{_fmt(m['final_yaw_err_rad'])} rad",
+        "  inputs: peak |u| " + " ".join(_fmt(v) for v in m["u_peak"]) + "; max jump "
+        + " ".join(_fmt(v) for v in m["u_jump_max"]) + f"; switches {m['switches']}",
+    ]
+    if m["feedback"] == "output":
+        lines.append(f"  observer error at 3 s: {_fmt(m['observer_err_at_3s'])}")
+    if m.get("schedule_warning"):
+        lines.append(f"  warning: {m['schedule_warning']}")
+    rt = f"{m['wall_s']:.2f} s wall, {_fmt(m['realtime_factor'], '.0f')}x real time"
+    if m["diverged"]:
+        lines.append(f"  DIVERGED at t = {m['t_end_s']:.2f} s: {m['diverged_reason']} ({rt})")
+    else:
+        lines.append(f"  ok ({rt})")
+    return lines
+
+
+def run(args) -> int:
+    from gs_core.controller import Controller
+    from sim.closed_loop import simulate
+    from sim.metrics import dumps, metrics
+    from sim.plant import Plant
+
+    from tools.cli import UserError
+
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UserError(f"--duration must be > 0, got {args.duration}")
+    if not (math.isfinite(args.plant_rate) and args.plant_rate > 0):
+        raise UserError(f"--plant-rate must be > 0 Hz, got {args.plant_rate}")
+    from pathlib import Path
+
+    for opt, path in (("--json", args.json), ("--plot", args.plot)):
+        if path and path != "-" and not Path(path).resolve().parent.is_dir():
+            raise UserError(f"{opt} {path}: directory {Path(path).parent} does not exist")
+    out_noise, state_noise = _noise(args.noise)
+    wind = _floats("--wind", args.wind, (3,)) if args.wind else None
+    x_err = _x_hat_error(args.x_hat_error)
+    if x_err is not None and args.feedback == "state":
+        print("gsq simulate: note: --x-hat-error has no effect with state feedback",
+              file=sys.stderr)
+    trajectory = _trajectory(args)  # cheap checks before the table design
+
+    table, scheduler, switch_tol, force = _table_and_config(args)
+    try:
+        controller = Controller(table, feedback=args.feedback, scheduler=scheduler,
+                                psi_tol=switch_tol, force=force)
+    except ValueError as e:
+        hint = " (--force runs it anyway)" if "delta_crit" in str(e) else ""
+        raise UserError(f"{e}{hint}") from None
+    plant = Plant(table.params, rate=args.plant_rate, wind=wind, output_noise=out_noise,
+                  state_noise=state_noise, seed=args.seed)
+    duration = trajectory.duration if args.duration is None else args.duration
+    n_steps = int(math.floor(duration / controller.dt + 1e-9))
+    res = simulate(controller, trajectory, duration=duration, plant=plant,
+                   feedforward=args.feedforward, start=args.start,
+                   x_hat0_error=x_err if args.feedback == "output" else None,
+                   progress=_progress(n_steps))
+    m = metrics(res, seed=args.seed, scenario=trajectory.name,
+                scenario_params=trajectory.params_dict(), table_hash=table.content_hash,
+                delta_crit=table.delta_crit[args.feedback])
+    if not args.quiet:
+        for line in _summary(m, res):
+            print(line)
+    if args.json:
+        text = dumps(m, indent=2, sort_keys=True)
+        if args.json == "-":
+            print(text)
+        else:
+            try:
+                with open(args.json, "w", encoding="utf-8") as fh:
+                    fh.write(text + "\n")
+            except OSError as e:
+                raise UserError(f"cannot write {args.json}: {e.strerror}") from None
+    if args.plot:
+        from tools.plots import plot_result
+
+        try:
+            plot_result(res, args.plot, metrics=m)
+        except OSError as e:
+            raise UserError(f"cannot write {args.plot}: {e.strerror}") from None
+    return 1 if res.diverged else 0
