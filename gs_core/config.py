@@ -32,6 +32,7 @@ Tables and their defaults (the thesis' values where the thesis gives one)::
     [schedule]
     scheduler = "sector"   # fixed | switch | sector | interp | exact
     switch_resolution = 0.017453292519943295   # grid of the "switch" table, rad (1 deg)
+    hysteresis = 0.03      # "sector": keep a sector until psi is this far (rad) past its edge
     force = false          # allow a schedule whose worst yaw deviation exceeds delta_crit
 
 Unknown keys and wrong types are refused with a ``ValueError`` naming the key.
@@ -151,6 +152,7 @@ class ScheduleConfig:
 
     scheduler: str = "sector"
     switch_resolution: float = math.pi / 180
+    hysteresis: float = 0.03
     force: bool = False
 
     def __post_init__(self) -> None:
@@ -159,6 +161,7 @@ class ScheduleConfig:
         object.__setattr__(
             self, "switch_resolution",
             _num("schedule.switch_resolution", self.switch_resolution, positive=True))
+        object.__setattr__(self, "hysteresis", _num("schedule.hysteresis", self.hysteresis, nonneg=True))
         if not isinstance(self.force, bool):
             raise ValueError(f"schedule.force must be true or false, got {self.force!r}")
 

@@ -49,6 +49,8 @@ class Controller:
         Switching tolerance of the ``switch`` scheduler (default: the table's design psi_tol).
     force : bool
         Accept a schedule whose worst yaw deviation exceeds the table's delta_crit.
+    hysteresis : float, optional
+        Of the ``sector`` scheduler, rad (default: the table's ``schedule.hysteresis``).
 
     Raises
     ------
@@ -58,7 +60,8 @@ class Controller:
     """
 
     def __init__(self, table: GainTable, feedback: str = "output", scheduler: str | Scheduler = "sector",
-                 limits: Limits | None = None, psi_tol: float | None = None, force: bool = False) -> None:
+                 limits: Limits | None = None, psi_tol: float | None = None, force: bool = False,
+                 hysteresis: float | None = None) -> None:
         if feedback not in ("output", "state"):
             raise ValueError(f"feedback must be 'output' or 'state', got {feedback!r}")
         self.table = table
@@ -70,7 +73,8 @@ class Controller:
         if isinstance(scheduler, Scheduler):
             self.scheduler = scheduler
         else:
-            kw = {"psi_tol": psi_tol} if scheduler == "switch" else {}
+            kw = {"psi_tol": psi_tol} if scheduler == "switch" else \
+                {"hysteresis": hysteresis} if scheduler == "sector" else {}
             self.scheduler = make_scheduler(scheduler, table, **kw)
         self.delta_crit = float(table.delta_crit[feedback])
         worst = self.scheduler.worst_deviation

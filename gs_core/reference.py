@@ -471,8 +471,9 @@ class CsvTrajectory(Trajectory):
     path : str or path-like
         CSV file: one sample per line, ``t, x, y, z, psi`` (s, m ENU, rad). An optional header
         line (any first line that is not all numbers, with 5 fields) is skipped; blank lines
-        are ignored. t strictly increasing, at least 2 rows, all values finite. psi is used as
-        given: write it unwrapped (continuous).
+        are ignored. t strictly increasing, at least 2 rows, all values finite. psi may be
+        wrapped (e.g. to (-pi, pi] as logged): it is unwrapped along the file (``np.unwrap``),
+        so a jump of more than pi between two samples is read as the shorter turn.
 
     Raises
     ------
@@ -500,6 +501,7 @@ class CsvTrajectory(Trajectory):
                          {"path": str(self.path), "rows": len(t), "t_first": t[0], "t_last": t[-1]})
         tk = np.array(t)
         data = np.array(rows)  # (n, 4): x, y, z, psi
+        data[:, 3] = np.unwrap(data[:, 3])
         derivs = [data]
         for _ in range(4):  # v, a, jerk, snap (psi_dot, psi_ddot from the first two)
             derivs.append(np.gradient(derivs[-1], tk, axis=0))

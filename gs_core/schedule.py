@@ -11,7 +11,8 @@ name       rule                                                                 
 fixed      one design at psi* = psi_fixed (thesis 5.1)                            unbounded
 switch     re-linearise when |psi - psi*| > psi_tol, psi* = psi at the switch    psi_tol
            (thesis 5.2), taken from a fine table
-sector     the sector design of (6.1): psi* = (k - 1/2) psi_tol                   psi_tol / 2
+sector     the sector design of (6.1): psi* = (k - 1/2) psi_tol, with a small   psi_tol / 2 + h
+           hysteresis h against chattering at the boundaries
 interp     linear interpolation between the two neighbouring sector centres      psi_tol / 2
            (6.2), continuous in psi
 exact      K(psi) = K(psi_f) T(psi - psi_f), L(psi) = T^-1 L(psi_f) T_y           0
@@ -86,25 +87,38 @@ class FixedScheduler(Scheduler):
 
 
 class SectorScheduler(Scheduler):
-    """The precomputed sector designs of (6.1)."""
+    """The precomputed sector designs of (6.1), with a small hysteresis.
+
+    (6.1) puts a sector boundary at psi = 0, the most common heading: with yaw noise a plain
+    sector rule chatters there (measured: 115 switches on the constant-yaw circle, 305 with 2 cm /
+    0.01 rad noise). The active sector is therefore kept until psi is more than ``hysteresis``
+    (rad) beyond its boundary; the worst deviation grows to psi_tol / 2 + hysteresis.
+    ``hysteresis=0`` is the thesis' rule exactly.
+    """
 
     name = "sector"
 
-    def __init__(self, table: GainTable) -> None:
-        self.worst_deviation = 0.5 * table.sector_width
+    def __init__(self, table: GainTable, hysteresis: float | None = None) -> None:
+        h = float(table.meta.get("schedule", {}).get("hysteresis", 0.0) if hysteresis is None else hysteresis)
+        if not (math.isfinite(h) and 0.0 <= h < 0.5 * table.sector_width):
+            raise ValueError(f"sector: hysteresis must be in [0, psi_tol / 2), got {h}")
+        self.hysteresis = h
+        self.worst_deviation = 0.5 * table.sector_width + h
         super().__init__(table)
         self._width = table.sector_width
         self._last = table.n_sectors - 1
+        self._keep = 0.5 * table.sector_width + h
 
     def update(self, psi: float) -> None:
+        if self.sector >= 0 and abs(psi - self.psi_star) <= self._keep:
+            return  # still inside the active sector (plus the hysteresis band)
         k = min(int((psi % TWO_PI) // self._width), self._last)  # (6.1)
-        if k != self.sector or abs(psi - self.psi_star) > self._width:
-            t = self.table
-            self._select(k)
-            self.K = t.K[k]
-            self.L = t.L[k]
-            c = float(t.psi_star[k])
-            self.psi_star = c + TWO_PI * round((psi - c) / TWO_PI)
+        t = self.table
+        self._select(k)
+        self.K = t.K[k]
+        self.L = t.L[k]
+        c = float(t.psi_star[k])
+        self.psi_star = c + TWO_PI * round((psi - c) / TWO_PI)
 
 
 class SwitchScheduler(Scheduler):
@@ -163,7 +177,7 @@ class InterpScheduler(Scheduler):
         np.multiply(t.L[i], 1.0 - a, out=self._L)
         self._L += a * t.L[j]
         self.K, self.L = self._K, self._L
-        self._select(i if a < 0.5 else j)
+        self.sector = i if a < 0.5 else j  # nearest design, for display; gains never jump
         self.psi_star = psi
 
 
@@ -208,7 +222,7 @@ class ExactScheduler(Scheduler):
         L[2:6] = M[2:6]
         L[8:] = M[8:]
         self.K, self.L = K, L
-        self._select(t.sector_of(psi))
+        self.sector = t.sector_of(psi)  # for display; the schedule is continuous, no switches
         self.psi_star = psi
 
 

@@ -270,6 +270,18 @@ def _table_and_config(args):
     if design:
         cfg = cfg.replace(design=design)
     width = cfg.schedule.switch_resolution if scheduler == "switch" else None
+    if scheduler == "switch" and not force:
+        # refuse before designing the fine (360-sector) table: delta_crit needs one design
+        from gs_core.design import critical_yaw_deviation, design_point
+
+        fb = getattr(args, "feedback", "output")
+        dc = critical_yaw_deviation(design_point(0.0, cfg), cfg, fb)
+        worst = cfg.design.psi_tol + 0.5 * width
+        if worst > dc:
+            raise UserError(f"scheduler 'switch' allows a yaw deviation of up to {worst:.3f} rad "
+                            f"from its design point, beyond delta_crit = {dc:.3f} rad ({fb} feedback): "
+                            "the frozen closed loop is unstable there; choose a smaller psi_tol "
+                            "(--force runs it anyway)")
     table, _ = build_table(cfg, sector_width=width)
     switch_tol = cfg.design.psi_tol if scheduler == "switch" else None
     return table, scheduler, switch_tol, force

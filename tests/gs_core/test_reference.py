@@ -349,3 +349,18 @@ def test_csv_errors(tmp_path, lines, match):
 def test_csv_missing_file(tmp_path):
     with pytest.raises(ValueError, match="cannot read CSV reference .*missing.csv"):
         CsvTrajectory(tmp_path / "missing.csv")
+
+
+def test_csv_yaw_is_unwrapped(tmp_path):
+    import math
+
+    from gs_core.reference import CsvTrajectory
+
+    f = tmp_path / "wrapped.csv"
+    ts = np.linspace(0.0, 10.0, 101)
+    psi_true = 0.8 * ts  # 8 rad: more than a turn
+    wrapped = (psi_true + math.pi) % (2 * math.pi) - math.pi
+    f.write_text("t,x,y,z,psi\n" + "".join(f"{t},0,0,1,{p}\n" for t, p in zip(ts, wrapped)))
+    tr = CsvTrajectory(f)
+    assert tr.output(10.0)[3] == pytest.approx(8.0)
+    assert tr.flat(5.0).psi_dot == pytest.approx(0.8)

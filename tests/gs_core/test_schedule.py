@@ -16,7 +16,7 @@ def fine_table():
 
 
 def test_sector_scheduler_follows_6_1(table_pi):
-    s = make_scheduler("sector", table_pi)
+    s = make_scheduler("sector", table_pi, hysteresis=0.0)
     w = math.pi / 6
     for psi, k in [(0.01, 0), (w + 0.01, 1), (2 * math.pi - 0.01, 11), (-0.01, 11), (4 * math.pi + 0.01, 0)]:
         s.update(psi)
@@ -26,7 +26,7 @@ def test_sector_scheduler_follows_6_1(table_pi):
 
 
 def test_sector_switch_count_over_a_helix_of_yaw(table_pi):
-    s = make_scheduler("sector", table_pi)
+    s = make_scheduler("sector", table_pi, hysteresis=0.0)
     for psi in np.linspace(0.001, 12 * math.pi - 0.001, 5000):  # six turns
         s.update(float(psi))
     assert s.switches == 6 * 12 - 1
@@ -111,3 +111,28 @@ def test_schedule_beyond_delta_crit_is_refused_unless_forced(table_pi, fine_tabl
     quarter, _ = build_table(Config(), math.pi / 2)
     with pytest.raises(ValueError, match="delta_crit"):
         Controller(quarter, scheduler="sector")
+
+
+def test_sector_hysteresis_stops_chattering_at_a_boundary(table_pi):
+    rng = np.random.default_rng(3)
+    psis = rng.normal(0.0, 0.01, 2000)  # yaw noise around the psi = 0 boundary of (6.1)
+    plain = make_scheduler("sector", table_pi, hysteresis=0.0)
+    hyst = make_scheduler("sector", table_pi, hysteresis=0.03)
+    for psi in psis:
+        plain.update(float(psi))
+        hyst.update(float(psi))
+    assert plain.switches > 500 and hyst.switches < plain.switches / 50
+    assert hyst.worst_deviation == pytest.approx(math.pi / 12 + 0.03)
+    # but a real turn still switches, once the yaw is past the band
+    hyst.update(0.3)
+    assert hyst.sector == 0 and abs(hyst.psi_star - math.pi / 12) < 1e-12
+    with pytest.raises(ValueError, match="hysteresis"):
+        make_scheduler("sector", table_pi, hysteresis=1.0)
+
+
+def test_continuous_schedulers_never_count_switches(table_pi):
+    for name in ("interp", "exact"):
+        s = make_scheduler(name, table_pi)
+        for psi in np.linspace(0, 4 * math.pi, 500):
+            s.update(float(psi))
+        assert s.switches == 0 and 0 <= s.sector < 12
