@@ -48,7 +48,8 @@ from typing import Any
 
 from .params import Params
 
-__all__ = ["DesignConfig", "ObserverConfig", "Limits", "ScheduleConfig", "Config", "SCHEDULERS"]
+__all__ = ["DesignConfig", "ObserverConfig", "Limits", "ScheduleConfig", "Config", "SCHEDULERS",
+           "load_toml"]
 
 SCHEDULERS = ("fixed", "switch", "sector", "interp", "exact")
 
@@ -166,6 +167,18 @@ class ScheduleConfig:
             raise ValueError(f"schedule.force must be true or false, got {self.force!r}")
 
 
+def load_toml(path: str | Path) -> dict:
+    """Read a TOML file; a missing file or a syntax error is a ``ValueError`` naming it."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ValueError(f"config file not found: {path}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"config file {path} is not valid TOML: {e}") from None
+
+
 _SECTIONS = {
     "params": Params,
     "design": DesignConfig,
@@ -210,15 +223,7 @@ class Config:
     @classmethod
     def from_toml(cls, path: str | Path, *, ignore: tuple[str, ...] = ()) -> "Config":
         """Load a TOML file; a missing file or a syntax error is a clear ``ValueError``."""
-        path = Path(path)
-        try:
-            with path.open("rb") as fh:
-                d = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ValueError(f"config file not found: {path}") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ValueError(f"config file {path} is not valid TOML: {e}") from None
-        return cls.from_dict(d, ignore=ignore)
+        return cls.from_dict(load_toml(path), ignore=ignore)
 
     def replace(self, **sections: dict) -> "Config":
         """A copy with some fields of some tables replaced, e.g. ``replace(design={"dt": 0.02})``."""

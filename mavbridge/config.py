@@ -6,9 +6,10 @@ the command-line flags that override them. See docs/bridge.md for the meaning of
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
+
+from gs_core.config import load_toml
 
 __all__ = ["BridgeConfig", "PROFILES", "TIMING_MODES"]
 
@@ -112,14 +113,7 @@ class BridgeConfig:
     @classmethod
     def from_toml(cls, path: str | Path) -> "BridgeConfig":
         """The ``[bridge]`` table of a TOML file (other tables are left to their owners)."""
-        path = Path(path)
-        try:
-            with path.open("rb") as fh:
-                d = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ValueError(f"config file not found: {path}") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ValueError(f"config file {path} is not valid TOML: {e}") from None
+        d = load_toml(path)
         sec = d.get("bridge", {})
         if not isinstance(sec, dict):
             raise ValueError("[bridge] must be a table")

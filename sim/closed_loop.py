@@ -38,7 +38,9 @@ import numpy as np
 
 from gs_core.model import C_OUT, IPHI, IPSI, ITHETA, NU, NX, NY
 
-from .plant import Plant, wrap_angle
+from gs_core.angles import wrap_pi as wrap_angle
+
+from .plant import Plant
 
 __all__ = ["SimResult", "simulate", "MAX_TILT", "MAX_POS_ERR", "initial_state"]
 

@@ -24,21 +24,13 @@ import math
 
 import numpy as np
 
+from gs_core.angles import wrap_pi as wrap_angle
 from gs_core.config import Limits
 from gs_core.model import IPSI, NU, NX, NY, rk4_step
 from gs_core.params import Params
 
-__all__ = ["Plant", "wrap_angle"]
+__all__ = ["Plant"]
 
-_TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    a = math.fmod(a + math.pi, _TWO_PI)
-    if a <= 0.0:
-        a += _TWO_PI
-    return a - math.pi
 
 
 def _std(name: str, v, n: int) -> np.ndarray:

@@ -9,22 +9,13 @@ setpoint) and the bridge in event timing: deterministic and faster than real tim
 from __future__ import annotations
 
 import json
-import os
-import socket
 import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
+from tools.procs import free_udp_port, gsq_command, start_ready, stop_process
+
 DEMO_SCENARIO = ["--scenario", "lissajous", "--set", "z_levels=[2.0, 4.0, 8.0]"]
-
-
-def free_udp_port() -> int:
-    """A currently free UDP port on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def register(sub) -> None:
@@ -39,57 +30,38 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def stop_process(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
-    """End a process we started: SIGTERM, then SIGKILL after ``timeout`` s."""
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout)
-    return proc.returncode
-
-
 def run(args) -> int:
     from tools.cli import UserError
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     port = args.port or free_udp_port()
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    gsq = [sys.executable, "-m", "tools"]
     with tempfile.TemporaryDirectory() as tmp:
         ready = Path(tmp) / "vehicle.ready"
-        vcmd = gsq + ["vehicle", "--connect", f"udpin:127.0.0.1:{port}", "--ready-file", str(ready),
-                      "--log", str(out / "vehicle.tlog")] + (["--lockstep"] if args.fast else [])
-        fcmd = gsq + ["fly", "--connect", f"udpout:127.0.0.1:{port}", *DEMO_SCENARIO,
-                      "--scheduler", args.scheduler, "--control", "pi",
-                      "--json", str(out / "demo.json"), "--plot", str(out / "demo.png"),
-                      "--log", str(out / "flight")] + (["--timing", "event"] if args.fast else []) + args.extra
+        vcmd = gsq_command("vehicle", "--connect", f"udpin:127.0.0.1:{port}", "--ready-file", str(ready),
+                           "--log", str(out / "vehicle.tlog"), *(["--lockstep"] if args.fast else []))
+        fcmd = gsq_command("fly", "--connect", f"udpout:127.0.0.1:{port}", *DEMO_SCENARIO,
+                           "--scheduler", args.scheduler, "--control", "pi",
+                           "--json", str(out / "demo.json"), "--plot", str(out / "demo.png"),
+                           "--log", str(out / "flight"), *(["--timing", "event"] if args.fast else []),
+                           *args.extra)
         print(f"gsq demo: vehicle on udp 127.0.0.1:{port}{' (lockstep)' if args.fast else ''}", flush=True)
-        vlog = open(out / "vehicle.out", "w")
-        vehicle = subprocess.Popen(vcmd, env=env, stdout=vlog, stderr=subprocess.STDOUT)
-        fly = None
-        try:
-            t0 = time.monotonic()
-            while not ready.exists():
-                if vehicle.poll() is not None:
-                    raise UserError(f"the vehicle exited with code {vehicle.returncode}; "
-                                    f"see {out / 'vehicle.out'}")
-                if time.monotonic() - t0 > 20:
-                    raise UserError("the vehicle did not become ready within 20 s")
-                time.sleep(0.05)
-            fly = subprocess.Popen(fcmd, env=env)
+        with open(out / "vehicle.out", "w") as vlog:
             try:
-                rc = fly.wait(args.timeout)
-            except subprocess.TimeoutExpired:
-                raise UserError(f"the flight did not finish within {args.timeout:.0f} s") from None
-        finally:
-            if fly is not None:
-                stop_process(fly)
-            stop_process(vehicle)
-            vlog.close()
+                vehicle = start_ready(vcmd, ready, log=vlog)
+            except RuntimeError as e:
+                raise UserError(f"{e}; see {out / 'vehicle.out'}") from None
+            fly = None
+            try:
+                fly = subprocess.Popen(fcmd)
+                try:
+                    rc = fly.wait(args.timeout)
+                except subprocess.TimeoutExpired:
+                    raise UserError(f"the flight did not finish within {args.timeout:.0f} s") from None
+            finally:
+                if fly is not None:
+                    stop_process(fly)
+                stop_process(vehicle)
     metrics_file = out / "demo.json"
     if not metrics_file.exists():
         raise UserError(f"gsq fly exited with code {rc} without metrics")

@@ -61,12 +61,12 @@ def run(args) -> int:
     from mavbridge.bridge import Bridge, BridgeError
     from mavbridge.link import Link
     from tools.cli import UserError
-    from tools.cmd_simulate import _table_and_config, _trajectory
+    from tools.cmd_simulate import table_and_config, trajectory_from_args
     from tools.flight_report import flight_metrics, print_summary, write_outputs
 
     cfg = bridge_config_from_args(args)
-    mission = _trajectory(args)
-    table, scheduler, switch_tol, force = _table_and_config(args)
+    mission = trajectory_from_args(args)
+    table, scheduler, switch_tol, force = table_and_config(args)
     ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force)
     if ctl.schedule_warning:
         print(f"gsq fly: warning: {ctl.schedule_warning}", file=sys.stderr)
