@@ -67,7 +67,11 @@ its inputs: a non-finite value or a wrong shape raises ``ValueError``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from gs_core.angles import wrap_pi as _wrap_scalar
 
 __all__ = [
     "P_ENU_NED", "D_FLU_FRD",
@@ -119,8 +123,24 @@ def _matrices(name: str, m) -> np.ndarray:
     return arr
 
 
+def _plain(vals) -> bool:
+    """True when every value is a plain finite Python number: the scalar fast path (math
+    instead of numpy: a setpoint conversion costs ~5 us instead of ~150 us)."""
+    for v in vals:
+        if type(v) is not float and (type(v) is not int) or not math.isfinite(v):
+            return False
+    return True
+
+
+def _xp(vals):
+    """The math backend for plain numbers, numpy otherwise (the formulas are shared)."""
+    return math if _plain(vals) else np
+
+
 def _angles(**named) -> list[np.ndarray]:
-    """Scalars or equal-length 1-D arrays, broadcast together."""
+    """Scalars or equal-length 1-D arrays, broadcast together (plain floats pass through)."""
+    if _plain(named.values()):
+        return [float(v) for v in named.values()]
     arrs = [_finite(k, a) for k, a in named.items()]
     try:
         out = np.broadcast_arrays(*arrs)
@@ -141,9 +161,9 @@ def _unit_quat(q) -> np.ndarray:
     return q / norm
 
 
-def _scalar(a: np.ndarray):
-    """0-d arrays out as numpy floats, others unchanged."""
-    return a[()]
+def _scalar(a):
+    """0-d arrays out as numpy floats, plain floats and other arrays unchanged."""
+    return a if type(a) is float else a[()]
 
 
 # --------------------------------------------------------------------------- angles
@@ -160,6 +180,8 @@ def wrap_pi(a):
     float or ndarray
         ``a`` plus a multiple of 2 pi, in (-pi, pi], rad; same shape as ``a``.
     """
+    if _plain((a,)):
+        return _wrap_scalar(a)
     a = _finite("a", a)
     r = np.pi - np.remainder(np.pi - a, 2.0 * np.pi)
     return _scalar(np.where(r <= -np.pi, r + 2.0 * np.pi, r))
@@ -404,16 +426,23 @@ def quat_ned_frd_from_model(theta, phi, psi) -> np.ndarray:
     Built as qz(yaw) qy(pitch) qx(roll) from the MAVLink Euler angles, independently of the
     matrix path, so that the tests can check it against ``P @ gamma(...) @ D``.
     """
-    roll, pitch, yaw = (np.asarray(a) for a in mavlink_euler_from_model(theta, phi, psi))
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    q = np.stack([
+    roll, pitch, yaw = mavlink_euler_from_model(theta, phi, psi)
+    xp = _xp((roll, pitch, yaw))
+    if xp is np:
+        roll, pitch, yaw = (np.asarray(a) for a in (roll, pitch, yaw))
+    cr, sr = xp.cos(roll / 2), xp.sin(roll / 2)
+    cp, sp = xp.cos(pitch / 2), xp.sin(pitch / 2)
+    cy, sy = xp.cos(yaw / 2), xp.sin(yaw / 2)
+    wxyz = [
         cy * cp * cr + sy * sp * sr,
         cy * cp * sr - sy * sp * cr,
         cy * sp * cr + sy * cp * sr,
         sy * cp * cr - cy * sp * sr,
-    ], axis=-1)
+    ]
+    if xp is math:
+        q = np.array(wxyz)
+        return -q if wxyz[0] < 0 else q
+    q = np.stack(wxyz, axis=-1)
     return np.where(q[..., :1] < 0, -q, q)
 
 
@@ -454,7 +483,8 @@ def body_rates_frd_from_model_euler_rates(theta, phi, psi, theta_dot, phi_dot, p
     """
     th, ph, _, thd, phd, psd = _angles(theta=theta, phi=phi, psi=psi, theta_dot=theta_dot,
                                        phi_dot=phi_dot, psi_dot=psi_dot)
-    cth, sth, cph, sph = np.cos(th), np.sin(th), np.cos(ph), np.sin(ph)
+    xp = _xp((th, ph))
+    cth, sth, cph, sph = xp.cos(th), xp.sin(th), xp.cos(ph), xp.sin(ph)
     wx = phd - psd * sth
     wy = thd * cph + psd * cth * sph
     wz = -thd * sph + psd * cth * cph
