@@ -147,8 +147,6 @@ class Bridge:
                     link.set_message_interval(msg_id, hz)
             link.wait_readable(0.02)
             self._drain()
-            if cfg.timing == "event" and link.locked and now - requested < 0.05:
-                link.send_setpoint(self._idle(), self._time_ms())  # a lockstep vehicle starts
         self._say(f"connected to system {link.target_system} component {link.target_component}; "
                   f"position ({', '.join(f'{v:.2f}' for v in self.telem.pos)}) m ENU")
 
@@ -184,6 +182,9 @@ class Bridge:
         # timing
         next_t = self.clock()
         next_vehicle_t = None
+        # event timing: repeat the last setpoint when no telemetry came for this long (it starts
+        # a lockstep vehicle, recovers from a lost packet, and keeps PX4's offboard stream fed)
+        keepalive = max(2 * dt, 0.1)
 
         while True:
             # ---- wait for the next step -------------------------------------------------
@@ -208,7 +209,7 @@ class Bridge:
                 if next_vehicle_t is None and math.isfinite(vt):
                     next_vehicle_t = vt
                 if next_vehicle_t is None or vt + 1e-9 < next_vehicle_t:
-                    if self.clock() - last_send > 2 * dt:  # keep a lockstep vehicle moving
+                    if self.clock() - last_send > keepalive:  # wake a lockstep vehicle
                         link.send_setpoint(last_sp, self._time_ms())
                         last_send = self.clock()
                         if phase == "fly" and self.clock() - self.telem.pos_mono > cfg.stale_timeout \
@@ -258,7 +259,8 @@ class Bridge:
                     t = k_fly * dt - self._plan_t0
                     plan = self.plan
                     r = plan.full(t, ctl.params) if self.feedforward else plan.output(t)
-                    y = self.telem.measurement() if new_meas else None
+                    # a new sample, or the latest one to initialise the estimate at take-off
+                    y = self.telem.measurement() if new_meas or not ctl.initialised else None
                     try:
                         u = ctl.step(y, r)
                         sp = attitude_setpoint(u, ctl.x_hat, self.mapping)

@@ -95,8 +95,10 @@ class PX4Handshake(Handshake):
         self.ticks += 1
         self._check_timeout()
         if self.ticks < self.presend * self.rate_hz:
-            self.stage = "presend setpoints"
+            self.stage = "presend"
             return "running"
+        if self.stage == "presend":
+            self.stage = "mode"
         offboard = px4_mode("OFFBOARD")
         mode_ok = (self.telem.custom_mode & 0x00FF0000) == offboard
         return self._mode_then_arm(mode_ok, lambda: self._retry(

@@ -25,6 +25,8 @@ def add_bridge_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--hover-thrust", type=float, help="the vehicle's normalised hover thrust")
     g.add_argument("--signing-key", help="MAVLink 2 signing key file")
     g.add_argument("--connect-timeout", type=float, help="seconds to wait for the vehicle")
+    g.add_argument("--climb-rate", type=float, help="average speed of the take-off leg, m/s")
+    g.add_argument("--descent-rate", type=float, help="speed of the landing leg and the failsafe descent, m/s")
 
 
 def bridge_config_from_args(args):
@@ -35,7 +37,8 @@ def bridge_config_from_args(args):
                               target_system=args.target_system, rate_hz=args.rate_hz,
                               timing=args.timing, stale_timeout=args.stale_timeout,
                               hover_thrust=args.hover_thrust, signing_key=args.signing_key,
-                              connect_timeout=args.connect_timeout)
+                              connect_timeout=args.connect_timeout, climb_rate=args.climb_rate,
+                              descent_rate=args.descent_rate)
 
 
 def register(sub) -> None:

@@ -1,0 +1,215 @@
+"""End to end over real UDP on 127.0.0.1: ``gsq fly`` and ``gsq vehicle`` as separate processes.
+
+The vehicle runs in lockstep and the bridge in event timing, so each flight is deterministic
+and faster than real time. The bounds come from the offline simulation of the same scenario
+(same core, same table) plus what the vehicle adds (an attitude loop and motor lag instead of
+the thesis' direct angular accelerations).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from tools.procs import free_udp_port, gsq_command, start_ready, stop_process
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture
+def vehicle(tmp_path):
+    """Start ``gsq vehicle`` (lockstep by default); yields a function taking extra args."""
+    procs = []
+
+    def start(*extra, lockstep=True):
+        port = free_udp_port()
+        ready = tmp_path / f"vehicle-{port}.ready"
+        cmd = gsq_command("vehicle", "--connect", f"udpin:127.0.0.1:{port}", "--ready-file", str(ready),
+                          *(["--lockstep"] if lockstep else []), *extra)
+        log = open(tmp_path / f"vehicle-{port}.out", "w")
+        procs.append((start_ready(cmd, ready, log=log), log))
+        return port
+
+    yield start
+    for proc, log in procs:
+        stop_process(proc)
+        log.close()
+
+
+def fly(tmp_path, port, *args, timeout=240):
+    """Run ``gsq fly`` to the end; returns (exit code, metrics dict, stdout)."""
+    out = tmp_path / f"fly-{port}.json"
+    cmd = gsq_command("fly", "--connect", f"udpout:127.0.0.1:{port}", "--timing", "event",
+                      "--json", str(out), "--log", str(tmp_path / f"flight-{port}"), *args)
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    m = json.loads(out.read_text()) if out.exists() else {}
+    return p.returncode, m, p.stdout + p.stderr
+
+
+def offline(scenario: str, *, scheduler="sector", **over):
+    """The offline simulation of the same mission (PI, output feedback)."""
+    from gs_core.config import Config
+    from gs_core.controller import Controller
+    from gs_core.design import build_table
+    from gs_core.reference import make_scenario
+    from sim.closed_loop import simulate
+    from sim.metrics import metrics
+
+    table, _ = build_table(Config())
+    ctl = Controller(table, feedback="output", scheduler=scheduler)
+    res = simulate(ctl, make_scenario(scenario, **over))
+    return metrics(res)
+
+
+def test_helix_pi_output_sector_tracks_like_the_offline_simulation(tmp_path, vehicle):
+    port = vehicle()
+    rc, m, out = fly(tmp_path, port, "--scenario", "helix", "--scheduler", "sector", "--control", "pi")
+    assert rc == 0, out
+    assert m["outcome"] == "landed" and m["disarmed"]
+    ref = offline("helix")
+    assert m["rmse_pos_m"] < 1.5 * ref["rmse_pos_m"] + 0.3, (m["rmse_pos_m"], ref["rmse_pos_m"])
+    assert m["rmse_yaw_rad"] < 0.2
+    assert m["switches"] >= 60  # six yaw turns through twelve sectors
+
+
+def test_lissajous_pi_output_sector(tmp_path, vehicle):
+    port = vehicle()
+    rc, m, out = fly(tmp_path, port, "--scenario", "lissajous", "--set", "z_levels=[2.0, 4.0, 8.0]",
+                     "--scheduler", "sector", "--control", "pi")
+    assert rc == 0, out
+    ref = offline("lissajous", z_levels=(2.0, 4.0, 8.0))
+    assert m["outcome"] == "landed"
+    assert m["rmse_pos_m"] < 1.5 * ref["rmse_pos_m"] + 0.3, (m["rmse_pos_m"], ref["rmse_pos_m"])
+
+
+def test_fixed_gain_does_worse_than_scheduled_on_the_tangent_circle(tmp_path, vehicle):
+    port_a, port_b = vehicle(), vehicle()
+    _, sched, out_s = fly(tmp_path, port_a, "--scenario", "circle-tangent", "--scheduler", "sector")
+    rc_f, fixed, out_f = fly(tmp_path, port_b, "--scenario", "circle-tangent", "--scheduler", "fixed",
+                             "--control", "pi")
+    assert sched["outcome"] == "landed", out_s
+    # the fixed gain either loses the vehicle (failsafe) or tracks far worse
+    worse = fixed.get("outcome") != "landed" or fixed["max_pos_err_m"] > 2 * sched["max_pos_err_m"]
+    assert worse, (fixed, sched)
+
+
+def test_noise_loss_and_latency_stay_within_bounds(tmp_path, vehicle):
+    """Faults are wall-clock phenomena: a real-time vehicle and the fixed-rate loop."""
+    port = vehicle("--noise", "0.02,0.01", "--loss-in", "0.1", "--loss-out", "0.1",
+                   "--latency", "0.02", "--seed", "3", lockstep=False)
+    rc, m, out = fly(tmp_path, port, "--timing", "rate", "--scenario", "circle-tangent",
+                     "--set", "duration=10", "--climb-rate", "2", "--descent-rate", "1")
+    assert rc == 0, out
+    clean = offline("circle-tangent", duration=10)
+    # stated bound: position RMSE within 0.5 m of the clean offline run, yaw RMSE < 0.15 rad
+    assert m["rmse_pos_m"] < clean["rmse_pos_m"] + 0.5, (m["rmse_pos_m"], clean["rmse_pos_m"])
+    assert m["rmse_yaw_rad"] < 0.15
+    assert m["link_stats"]["rx_ok"] > 0
+
+
+def test_repeatable_in_lockstep(tmp_path, vehicle):
+    """Lockstep makes a closed-loop flight over UDP repeatable."""
+    runs = []
+    for _ in range(2):
+        port = vehicle()
+        rc, m, out = fly(tmp_path, port, "--scenario", "step", "--set", "duration=4")
+        assert rc == 0, out
+        runs.append(np.loadtxt(tmp_path / f"flight-{port}.csv", delimiter=",", skiprows=1,
+                               usecols=range(2, 40)))
+    assert runs[0].shape == runs[1].shape
+    a, b = runs
+    # the same flight twice: the handshake's length on the ground differs by a few ticks (it
+    # waits for wall-clock HEARTBEATs), which leaves float32-telemetry-sized differences
+    assert np.max(np.abs(a[:, 10:14] - b[:, 10:14])) < 1e-4  # u1..u4
+    assert np.max(np.abs(a[:, 1:4] - b[:, 1:4])) < 1e-4      # measured position, m
+
+
+class _Proxy:
+    """A UDP relay bridge <-> vehicle on 127.0.0.1 that can stop forwarding the vehicle's
+    position telemetry, and remembers the vehicle's last HEARTBEAT and landed state."""
+
+    def __init__(self, vehicle_port: int) -> None:
+        import socket
+        import threading
+
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1", 0))
+        self.port = self.front.getsockname()[1]
+        self.vehicle = ("127.0.0.1", vehicle_port)
+        self.client = None
+        self.drop_position = False
+        self.drop_above = None  # start dropping once the vehicle is higher than this (m)
+        self.dropped = 0
+        self.last_base_mode = None
+        self.landed_state = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    @staticmethod
+    def _msgid(pkt: bytes) -> int:
+        if pkt[:1] == b"\xfd" and len(pkt) >= 10:
+            return pkt[7] | pkt[8] << 8 | pkt[9] << 16
+        if pkt[:1] == b"\xfe" and len(pkt) >= 6:
+            return pkt[5]
+        return -1
+
+    def _run(self) -> None:
+        import select
+        import time
+
+        t_end = time.monotonic() + 300  # bounded
+        while not self._stop.is_set() and time.monotonic() < t_end:
+            r, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for s in r:
+                pkt, addr = s.recvfrom(65535)
+                if s is self.front:
+                    self.client = addr
+                    self.back.sendto(pkt, self.vehicle)
+                elif self.client is not None:
+                    mid = self._msgid(pkt)
+                    if mid == 0 and len(pkt) > 16:  # HEARTBEAT payload: base_mode at offset 6
+                        self.last_base_mode = pkt[10 + 6]
+                    if mid == 245 and len(pkt) > 11:  # EXTENDED_SYS_STATE: landed_state at 1
+                        self.landed_state = pkt[11] if len(pkt) > 11 else None
+                    if mid == 32 and self.drop_above is not None and pkt[:1] == b"\xfd":
+                        import struct
+
+                        payload = pkt[10:-2] + bytes(28)  # MAVLink 2 trims trailing zeros
+                        z_ned = struct.unpack_from("<f", payload, 12)[0]
+                        if -z_ned > self.drop_above:
+                            self.drop_position = True
+                    if self.drop_position and mid in (32, 331):  # LOCAL_POSITION_NED, ODOMETRY
+                        self.dropped += 1
+                        continue
+                    self.front.sendto(pkt, self.client)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.front.close()
+        self.back.close()
+
+
+def test_telemetry_lost_mid_flight_lands_and_disarms(tmp_path, vehicle):
+    vport = vehicle()
+    proxy = _Proxy(vport)
+    proxy.drop_above = 1.5  # position telemetry stops during the climb to 2 m
+    try:
+        rc, m, out = fly(tmp_path, proxy.port, "--scenario", "hover", "--set", "duration=30")
+    finally:
+        proxy.close()
+    assert proxy.dropped > 0
+    assert rc == 3, out
+    assert m["outcome"] == "failsafe-landed" and "stale" in m["failsafe_reason"]
+    assert m["disarmed"]
+    assert m["duration_s"] < 10  # it did not fly the 30 s hover
+    from pymavlink import mavutil
+
+    assert proxy.last_base_mode is not None
+    assert not proxy.last_base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # disarmed
+    assert proxy.landed_state == mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND
