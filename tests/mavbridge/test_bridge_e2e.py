@@ -213,3 +213,50 @@ def test_telemetry_lost_mid_flight_lands_and_disarms(tmp_path, vehicle):
     assert proxy.last_base_mode is not None
     assert not proxy.last_base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # disarmed
     assert proxy.landed_state == mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+def test_signed_flight_ignores_a_third_partys_unsigned_setpoints(tmp_path):
+    import os
+    import threading
+    import time
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    key = tmp_path / "key"
+    key.write_text("8f" * 32 + "\n")
+    port = free_udp_port()
+    ready = tmp_path / "v.ready"
+    with open(tmp_path / "v.out", "w") as log:
+        proc = start_ready(gsq_command("vehicle", "--connect", f"udpin:127.0.0.1:{port}", "--lockstep",
+                                       "--signing-key", str(key), "--ready-file", str(ready)), ready, log=log)
+        stop = threading.Event()
+        sent = [0]
+
+        def attacker():  # unsigned full-thrust setpoints: bounded in count and time
+            c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=7, source_component=1)
+            t_end = time.monotonic() + 20
+            while not stop.is_set() and sent[0] < 400 and time.monotonic() < t_end:
+                c.mav.set_attitude_target_send(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 1.0)
+                sent[0] += 1
+                time.sleep(0.02)
+            c.close()
+
+        th = threading.Thread(target=attacker, daemon=True)
+        try:
+            th.start()
+            rc, m, out = fly(tmp_path, port, "--scenario", "hover", "--set", "duration=3",
+                             "--signing-key", str(key))
+        finally:
+            stop.set()
+            th.join(5)
+            stop_process(proc)
+    assert rc == 0, out
+    assert m["outcome"] == "landed" and m["max_pos_err_m"] < 0.5  # unaffected by the attacker
+    stats = (tmp_path / "v.out").read_text()
+    assert sent[0] > 20
+    import re
+
+    rejected = re.search(r"rejected (\d+) \(([^)]*)\)", stats)
+    assert rejected and int(rejected.group(1)) >= sent[0] * 0.5, stats
+    assert "unsigned" in rejected.group(2), stats
