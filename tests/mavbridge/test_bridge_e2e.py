@@ -260,3 +260,21 @@ def test_signed_flight_ignores_a_third_partys_unsigned_setpoints(tmp_path):
     rejected = re.search(r"rejected (\d+) \(([^)]*)\)", stats)
     assert rejected and int(rejected.group(1)) >= sent[0] * 0.5, stats
     assert "unsigned" in rejected.group(2), stats
+
+
+def test_ardupilot_profile_refuses_without_guid_options_bit_3(tmp_path, vehicle):
+    port = vehicle("--autopilot", "ardupilot")
+    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot", "--hover-thrust", "0.39",
+                     "--scenario", "hover", "--set", "duration=2", timeout=60)
+    assert rc == 2 and "GUID_OPTIONS" in out and "bit 3" in out, out
+
+
+def test_ardupilot_profile_flies_guided_nogps(tmp_path, vehicle):
+    cfg = tmp_path / "ap.toml"
+    cfg.write_text("[vehicle]\nguid_options = 8\n")
+    port = vehicle("--autopilot", "ardupilot", "--config", str(cfg))
+    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot", "--hover-thrust", "0.39",
+                     "--scenario", "step", "--set", "duration=6")
+    assert rc == 0, out
+    assert m["outcome"] == "landed" and m["disarmed"]
+    assert m["final_pos_err_m"] < 0.3 and m["rmse_pos_m"] < 1.0
