@@ -37,6 +37,9 @@ from .telemetry import Telemetry
 
 __all__ = ["Bridge", "FlightResult", "BridgeError"]
 
+#: the fixed-rate loop busy-waits this long before each step (select() wakes late under load)
+SPIN_S = 0.001
+
 
 class BridgeError(RuntimeError):
     """The flight could not start or had to be abandoned (reason in the message)."""
@@ -189,11 +192,12 @@ class Bridge:
         while True:
             # ---- wait for the next step -------------------------------------------------
             if cfg.timing == "rate":
-                while True:
+                while True:  # sleep in select() (taking telemetry as it comes), spin the last ms
                     now = self.clock()
                     if now >= next_t:
                         break
-                    link.wait_readable(next_t - now)
+                    if next_t - now > SPIN_S:
+                        link.wait_readable(next_t - now - SPIN_S)
                     self._drain()
                 self._drain()
                 late = self.clock() - next_t
