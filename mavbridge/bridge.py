@@ -171,6 +171,8 @@ class Bridge:
     def _loop(self) -> None:
         cfg, link, ctl = self.cfg, self.link, self.ctl
         dt = cfg.dt
+        dt_us = round(dt * 1e6)
+        step_vehicle_us = -1  # vehicle time of the current step (event timing), us
         hs = make_handshake(cfg.profile, link, self.telem, rate_hz=cfg.rate_hz,
                             timeout=cfg.handshake_timeout, clock=self.clock)
         phase = "handshake"
@@ -184,7 +186,7 @@ class Bridge:
         res = self.result
         # timing
         next_t = self.clock()
-        next_vehicle_t = None
+        next_vehicle_us = None
         # event timing: repeat the last setpoint when no telemetry came for this long (it starts
         # a lockstep vehicle, recovers from a lost packet, and keeps PX4's offboard stream fed)
         keepalive = max(2 * dt, 0.1)
@@ -209,10 +211,10 @@ class Bridge:
             else:
                 link.wait_readable(2 * dt)
                 self._drain()
-                vt = self.telem.vehicle_time
-                if next_vehicle_t is None and math.isfinite(vt):
-                    next_vehicle_t = vt
-                if next_vehicle_t is None or vt + 1e-9 < next_vehicle_t:
+                vt = self.telem.vehicle_us
+                if next_vehicle_us is None and vt >= 0:
+                    next_vehicle_us = vt
+                if next_vehicle_us is None or vt < next_vehicle_us:
                     if self.clock() - last_send > keepalive:  # wake a lockstep vehicle
                         link.send_setpoint(last_sp, self._time_ms())
                         last_send = self.clock()
@@ -222,7 +224,8 @@ class Bridge:
                                                             f"{cfg.stale_timeout} s")
                             phase = "failsafe"
                     continue
-                next_vehicle_t += dt
+                step_vehicle_us = next_vehicle_us
+                next_vehicle_us += dt_us
             now = self.clock()
             link.heartbeat(now)
 
@@ -277,6 +280,8 @@ class Bridge:
                         if new_meas:
                             res.latency_us.append(lat)
                         res.log.append(t=t, phase=plan.phase(t), new_meas=new_meas,
+                                       step_time=(step_vehicle_us * 1e-6 if cfg.timing == "event"
+                                                  else self.telem.vehicle_time),
                                        meas=self.telem.measurement(), meas_time=self.telem.pos_time,
                                        ref=(r if r.shape[0] == 4 else r[[0, 1, 2, 5]]), u=u,
                                        sector=ctl.sector, switches=ctl.switches, sigma=ctl.sigma,

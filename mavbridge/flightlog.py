@@ -3,7 +3,8 @@ controller internals), kept in memory for the metrics and written as CSV.
 
 Columns (SI, model frame ENU unless named otherwise)::
 
-    t, phase, new_meas, meas_x, meas_y, meas_z, meas_psi, meas_time,
+    t, phase, step_time (vehicle time of the step, s; event timing: the control instant),
+    new_meas, meas_x, meas_y, meas_z, meas_psi, meas_time,
     ref_x, ref_y, ref_z, ref_psi, u1..u4, sector, switches, sigma_x..sigma_psi,
     xhat_0..xhat_11 (the prediction for the next step), q_w..q_z (NED/FRD), rate_p, rate_q, rate_r,
     thrust, latency_us (telemetry arrival -> setpoint sent, steps with a new measurement)
@@ -20,7 +21,7 @@ import numpy as np
 
 __all__ = ["FlightLog", "COLUMNS"]
 
-COLUMNS = (["t", "phase", "new_meas", "meas_x", "meas_y", "meas_z", "meas_psi", "meas_time",
+COLUMNS = (["t", "phase", "step_time", "new_meas", "meas_x", "meas_y", "meas_z", "meas_psi", "meas_time",
             "ref_x", "ref_y", "ref_z", "ref_psi", "u1", "u2", "u3", "u4", "sector", "switches",
             "sigma_x", "sigma_y", "sigma_z", "sigma_psi"]
            + [f"xhat_{i}" for i in range(12)]
@@ -33,9 +34,9 @@ class FlightLog:
     def __init__(self) -> None:
         self.rows: list[list] = []
 
-    def append(self, *, t, phase, new_meas, meas, meas_time, ref, u, sector, switches, sigma,
+    def append(self, *, t, phase, step_time, new_meas, meas, meas_time, ref, u, sector, switches, sigma,
                x_hat, sp, latency_us) -> None:
-        self.rows.append([t, phase, int(new_meas), *meas, meas_time, *ref, *u, sector, switches,
+        self.rows.append([t, phase, step_time, int(new_meas), *meas, meas_time, *ref, *u, sector, switches,
                           *sigma, *x_hat, *sp.q, *sp.body_rates, sp.thrust, latency_us])
 
     def column(self, name: str) -> np.ndarray:

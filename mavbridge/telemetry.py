@@ -52,12 +52,15 @@ class Telemetry:
         self.pos = np.zeros(3)
         self.vel = np.zeros(3)
         self.pos_time = -math.inf
+        self._pos_us = -1  # integer microseconds: the messages' own resolution, compared exactly
+        self._att_us = -1
         self.pos_mono = -math.inf
         self.pos_count = 0
         self.euler = (0.0, 0.0, 0.0)
         self.att_time = -math.inf
         self.att_count = 0
         self.vehicle_time = -math.inf
+        self.vehicle_us = -1
         self.armed = False
         self.custom_mode = 0
         self.base_mode = 0
@@ -81,10 +84,10 @@ class Telemetry:
         msg = rx.msg
         typ = msg.get_type()
         if typ == "LOCAL_POSITION_NED":
-            return self._position(msg.time_boot_ms * 1e-3, (msg.x, msg.y, msg.z),
+            return self._position(msg.time_boot_ms * 1000, (msg.x, msg.y, msg.z),
                                   (msg.vx, msg.vy, msg.vz), rx.t_mono, typ)
         if typ == "ATTITUDE":
-            return self._attitude(msg.time_boot_ms * 1e-3, msg.roll, msg.pitch, msg.yaw, typ)
+            return self._attitude(msg.time_boot_ms * 1000, msg.roll, msg.pitch, msg.yaw, typ)
         if typ == "ODOMETRY":
             return self._odometry(msg, rx.t_mono)
         if typ == "HEARTBEAT":
@@ -112,42 +115,48 @@ class Telemetry:
         if dangerous:
             self.fault = f"{reason.replace('_', '-')} {typ}"
 
-    def _position(self, t: float, ned, vned, t_mono: float, typ: str) -> str | None:
-        if not _finite(t, *ned, *vned):
+    def _position(self, t_us: int, ned, vned, t_mono: float, typ: str) -> str | None:
+        if not _finite(*ned, *vned):
             self._reject("non_finite", typ, dangerous=True)
             return None
-        if t <= self.pos_time:
-            self._reject("duplicate" if t == self.pos_time else "out_of_order", typ)
+        if t_us <= self._pos_us:
+            self._reject("duplicate" if t_us == self._pos_us else "out_of_order", typ)
             return None
+        self._pos_us = t_us
+        t = t_us * 1e-6
         self.pos = frames.ned_to_enu(np.array(ned, dtype=float))
         self.vel = frames.ned_to_enu(np.array(vned, dtype=float))
         self.pos_time = t
         self.pos_mono = t_mono
         self.pos_count += 1
-        self.vehicle_time = max(self.vehicle_time, t)
+        self.vehicle_us = max(self.vehicle_us, t_us)
+        self.vehicle_time = self.vehicle_us * 1e-6
         return "position"
 
-    def _attitude(self, t: float, roll: float, pitch: float, yaw: float, typ: str) -> str | None:
-        if not _finite(t, roll, pitch, yaw):
+    def _attitude(self, t_us: int, roll: float, pitch: float, yaw: float, typ: str) -> str | None:
+        if not _finite(roll, pitch, yaw):
             self._reject("non_finite", typ, dangerous=True)
             return None
-        if t <= self.att_time:
-            self._reject("duplicate" if t == self.att_time else "out_of_order", typ)
+        if t_us <= self._att_us:
+            self._reject("duplicate" if t_us == self._att_us else "out_of_order", typ)
             return None
+        self._att_us = t_us
+        t = t_us * 1e-6
         th, ph, ps = frames.model_euler_from_mavlink(roll, pitch, yaw)
         self.euler = (float(th), float(ph), float(ps))
         self.att_time = t
         self.att_count += 1
-        self.vehicle_time = max(self.vehicle_time, t)
+        self.vehicle_us = max(self.vehicle_us, t_us)
+        self.vehicle_time = self.vehicle_us * 1e-6
         return "attitude"
 
     def _odometry(self, msg, t_mono: float) -> str | None:
-        t = msg.time_usec * 1e-6
+        t = int(msg.time_usec)
         if msg.frame_id != mavlink.MAV_FRAME_LOCAL_NED:
             self.stats["odometry_unsupported_frame"] += 1
             return None
         q = list(msg.q)
-        if not _finite(t, msg.x, msg.y, msg.z, *q):
+        if not _finite(msg.x, msg.y, msg.z, *q):
             self._reject("non_finite", "ODOMETRY", dangerous=True)
             return None
         try:

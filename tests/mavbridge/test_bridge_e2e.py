@@ -117,7 +117,7 @@ def test_repeatable_in_lockstep(tmp_path, vehicle):
         rc, m, out = fly(tmp_path, port, "--scenario", "step", "--set", "duration=4")
         assert rc == 0, out
         runs.append(np.loadtxt(tmp_path / f"flight-{port}.csv", delimiter=",", skiprows=1,
-                               usecols=range(2, 40)))
+                               usecols=range(3, 41)))
     assert runs[0].shape == runs[1].shape
     a, b = runs
     # the same flight twice: the handshake's length on the ground differs by a few ticks (it
@@ -278,3 +278,40 @@ def test_ardupilot_profile_flies_guided_nogps(tmp_path, vehicle):
     assert rc == 0, out
     assert m["outcome"] == "landed" and m["disarmed"]
     assert m["final_pos_err_m"] < 0.3 and m["rmse_pos_m"] < 1.0
+
+
+def test_replay_of_a_bridge_flight_reproduces_its_setpoints(tmp_path, vehicle):
+    """Issue 6: replaying the bridge's own tlog (same table, lockstep) gives the setpoints
+    the bridge sent."""
+    from gs_core.config import Config
+    from gs_core.controller import Controller
+    from gs_core.design import build_table
+    from mavbridge.logs import read_log
+    from mavbridge.replay import replay
+
+    port = vehicle()
+    rc, m, out = fly(tmp_path, port, "--scenario", "circle-tangent", "--set", "duration=6",
+                     "--scheduler", "sector")
+    assert rc == 0, out
+    log = np.genfromtxt(tmp_path / f"flight-{port}.csv", delimiter=",", names=True, dtype=None,
+                        encoding="utf-8")
+    ref = np.column_stack([log["ref_x"], log["ref_y"], log["ref_z"], log["ref_psi"]])
+    dt = 0.01
+    anchor_us = int(round(log["step_time"][0] * 1e6))
+
+    def reference(t):
+        return ref[min(int(round(t / dt)), len(ref) - 1)]
+
+    data = read_log(tmp_path / f"flight-{port}.tlog", time_base="vehicle")
+    ctl = Controller(build_table(Config())[0], feedback="output", scheduler="sector")
+    steps, stats = replay(ctl, data.position, data.yaw, reference, anchor_us=anchor_us)
+    n = len(log)
+    assert len(steps) >= n
+    ours = steps.u[:n]
+    theirs = np.column_stack([log["u1"], log["u2"], log["u3"], log["u4"]])
+    assert np.array_equal(steps.t_us[:n], anchor_us + 10_000 * np.arange(n))
+    # measured: 6e-14 (the bridge converts yaw with math, the log reader with numpy)
+    assert np.allclose(ours, theirs, rtol=0, atol=1e-10), np.max(np.abs(ours - theirs))
+    q_b = np.column_stack([log["q_w"], log["q_x"], log["q_y"], log["q_z"]])
+    assert np.allclose(steps.q[:n], q_b, rtol=0, atol=1e-9)
+    assert np.allclose(steps.thrust[:n], log["thrust"], rtol=0, atol=1e-12)
