@@ -291,6 +291,8 @@ def plot_flight(log, path, *, title: str | None = None, dpi: int = 90) -> Path:
         x[:, i] = col(f"xhat_{i}")
     r = np.column_stack([col(c) for c in ("ref_x", "ref_y", "ref_z", "ref_psi")]) if n else \
         np.zeros((0, 4))
+    if n:  # telemetry yaw is wrapped: draw it next to the (unwrapped) reference
+        x[:, 5] = r[:, 3] + (x[:, 5] - r[:, 3] + np.pi) % (2 * np.pi) - np.pi
     u = np.column_stack([col(c) for c in ("u1", "u2", "u3", "u4")]) if n else np.zeros((0, 4))
     sector = np.nan_to_num(col("sector"), nan=-1.0).astype(int) if n else np.zeros(0, int)
     sw = col("switches")
