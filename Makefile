@@ -6,6 +6,7 @@ PY     := $(VENV)/bin/python
 GSQ    := $(VENV)/bin/gsq
 STAMP  := $(VENV)/.installed
 OUT    ?= out
+DEMO_ARGS ?=
 
 .PHONY: demo test test-unit test-integration bench design install clean
 
@@ -20,7 +21,7 @@ install: $(STAMP)
 ## the main job: the thesis' Lissajous flight (see README)
 demo: $(STAMP)
 	mkdir -p $(OUT)
-	$(GSQ) demo --out $(OUT)
+	$(GSQ) demo --out $(OUT) $(DEMO_ARGS)
 
 ## every test (unit first, then integration); CI runs this
 test: $(STAMP)
