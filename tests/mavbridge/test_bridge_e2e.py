@@ -315,3 +315,69 @@ def test_replay_of_a_bridge_flight_reproduces_its_setpoints(tmp_path, vehicle):
     q_b = np.column_stack([log["q_w"], log["q_x"], log["q_y"], log["q_z"]])
     assert np.allclose(steps.q[:n], q_b, rtol=0, atol=1e-9)
     assert np.allclose(steps.thrust[:n], log["thrust"], rtol=0, atol=1e-12)
+
+
+class _PtyLink:
+    """Two pseudo-terminal pairs joined back to back: a null-modem cable between two serial
+    ports (``self.a`` and ``self.b`` are the device paths the processes open)."""
+
+    def __init__(self) -> None:
+        import os
+        import threading
+        import tty
+
+        self.m1, s1 = os.openpty()
+        self.m2, s2 = os.openpty()
+        for fd in (s1, s2):
+            tty.setraw(fd)
+        self.a, self.b = os.ttyname(s1), os.ttyname(s2)
+        self._slaves = (s1, s2)  # kept open so the masters see no hang-up before the peers open
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import os
+        import select
+        import time
+
+        t_end = time.monotonic() + 300  # bounded
+        while not self._stop.is_set() and time.monotonic() < t_end:
+            r, _, _ = select.select([self.m1, self.m2], [], [], 0.05)
+            for fd in r:
+                try:
+                    data = os.read(fd, 65536)
+                except OSError:
+                    continue
+                os.write(self.m2 if fd == self.m1 else self.m1, data)
+
+    def close(self) -> None:
+        import os
+
+        self._stop.set()
+        self._thread.join(2)
+        for fd in (self.m1, self.m2, *self._slaves):
+            os.close(fd)
+
+
+def test_flies_over_a_serial_link(tmp_path):
+    """MAVLink over a UART: the vehicle and the bridge on the two ends of a pty null modem."""
+    link = _PtyLink()
+    ready = tmp_path / "v.ready"
+    try:
+        with open(tmp_path / "v.out", "w") as log:
+            proc = start_ready(gsq_command("vehicle", "--connect", f"{link.a},921600", "--lockstep",
+                                           "--ready-file", str(ready)), ready, log=log)
+            try:
+                out = tmp_path / "fly.json"
+                p = subprocess.run(gsq_command("fly", "--connect", f"{link.b},921600", "--timing", "event",
+                                               "--scenario", "hover", "--set", "duration=2",
+                                               "--json", str(out)),
+                                   capture_output=True, text=True, timeout=120)
+            finally:
+                stop_process(proc)
+    finally:
+        link.close()
+    assert p.returncode == 0, p.stdout + p.stderr
+    m = json.loads(out.read_text())
+    assert m["outcome"] == "landed" and m["max_pos_err_m"] < 0.5
