@@ -186,7 +186,9 @@ class ExactScheduler(Scheduler):
 
     T rotates the horizontal position, velocity (and integrator) errors into the frame of
     the design yaw; the observer gain transforms as L(psi) = T^-1 L(psi_f) T_y where T_y
-    rotates the (x, y) outputs.
+    rotates the (x, y) outputs. Both are trigonometric polynomials in d = psi - psi_f (degree 1
+    for K, 2 for L), so the coefficient matrices are computed once and a step costs a few
+    multiply-adds.
     """
 
     name = "exact"
@@ -201,28 +203,52 @@ class ExactScheduler(Scheduler):
             raise ValueError(
                 "exact scheduler: the table's design is not yaw-symmetric (needs k1 == k2, wx == wy "
                 "and x/y-symmetric observer noise); use 'interp' or 'sector'")
-        self._K = np.array(table.K_fixed)
-        self._L = np.array(table.L_fixed)
-        self._pairs = [p for p in self._PAIRS if p[1] < table.K.shape[2]]
+        self._psi_f = float(table.meta.get("psi_fixed", 0.0))
+        K0, L0 = table.K_fixed, table.L_fixed
+        pairs = [p for p in self._PAIRS if p[1] < K0.shape[1]]
+        # K(d) = Kc + cos d Ka + sin d Kb: columns (i, j) of K0 @ T(d) are
+        # (c K0_i - s K0_j, s K0_i + c K0_j)
+        self._Kc, self._Ka, self._Kb = K0.copy(), np.zeros_like(K0), np.zeros_like(K0)
+        for i, j in pairs:
+            self._Kc[:, [i, j]] = 0.0
+            self._Ka[:, i], self._Ka[:, j] = K0[:, i], K0[:, j]
+            self._Kb[:, i], self._Kb[:, j] = -K0[:, j], K0[:, i]
+        # L(d) = T(d)^-1 L0 T_y(d): fit the five coefficients of the degree-2 trig polynomial
+        ds = np.linspace(0.0, 2.0 * math.pi, 5, endpoint=False)
+        basis = np.array([[1.0, math.cos(d), math.sin(d), math.cos(2 * d), math.sin(2 * d)] for d in ds])
+        samples = np.array([self._rotate_L(L0, d).ravel() for d in ds])
+        coef = np.linalg.solve(basis, samples)
+        self._Lcoef = [c.reshape(L0.shape) for c in coef]
+        self._K = np.array(K0)
+        self._L = np.array(L0)
         super().__init__(table)
 
-    def update(self, psi: float) -> None:
-        t = self.table
-        d = psi - float(t.meta.get("psi_fixed", 0.0))
+    @staticmethod
+    def _rotate_L(L0: np.ndarray, d: float) -> np.ndarray:
+        """T(d)^-1 L0 T_y(d), directly (rows (0,1), (6,7) by +d; columns (0,1) by -d)."""
         c, s = math.cos(d), math.sin(d)
-        K0, L0, K, L = t.K_fixed, t.L_fixed, self._K, self._L
-        for i, j in self._pairs:  # K0 @ T(d): columns (i, j) times [[c, s], [-s, c]]
-            K[:, i] = c * K0[:, i] - s * K0[:, j]
-            K[:, j] = s * K0[:, i] + c * K0[:, j]
-        # L = T(d)^-1 L0 T_y(d): rotate rows (0,1),(6,7) by +d and columns (0,1) by -d
         M = L0.copy()
         M[:, 0], M[:, 1] = c * L0[:, 0] - s * L0[:, 1], s * L0[:, 0] + c * L0[:, 1]
+        L = M.copy()
         for i, j in ((0, 1), (6, 7)):
             L[i], L[j] = c * M[i] - s * M[j], s * M[i] + c * M[j]
-        L[2:6] = M[2:6]
-        L[8:] = M[8:]
+        return L
+
+    def update(self, psi: float) -> None:
+        d = psi - self._psi_f
+        c, s = math.cos(d), math.sin(d)
+        K, L = self._K, self._L
+        np.multiply(self._Ka, c, out=K)
+        K += self._Kc
+        K += s * self._Kb
+        L0, L1, L2, L3, L4 = self._Lcoef
+        np.multiply(L1, c, out=L)
+        L += L0
+        L += s * L2
+        L += math.cos(2 * d) * L3
+        L += math.sin(2 * d) * L4
         self.K, self.L = K, L
-        self.sector = t.sector_of(psi)  # for display; the schedule is continuous, no switches
+        self.sector = self.table.sector_of(psi)  # for display; the schedule is continuous
         self.psi_star = psi
 
 
