@@ -381,3 +381,63 @@ def test_flies_over_a_serial_link(tmp_path):
     assert p.returncode == 0, p.stdout + p.stderr
     m = json.loads(out.read_text())
     assert m["outcome"] == "landed" and m["max_pos_err_m"] < 0.5
+
+
+def test_sigterm_mid_flight_lands_before_exit(tmp_path, vehicle):
+    import signal
+    import time
+
+    port = vehicle()
+    out = tmp_path / "fly.json"
+    proc = subprocess.Popen(gsq_command("fly", "--connect", f"udpout:127.0.0.1:{port}", "--timing", "event",
+                                        "--scenario", "hover", "--set", "duration=600", "--json", str(out)),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = []
+        t_end = time.monotonic() + 60
+        for line in proc.stdout:  # wait until it is flying
+            lines.append(line)
+            if "flying a" in line or time.monotonic() > t_end:
+                break
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGTERM)
+        rest, _ = proc.communicate(timeout=120)
+    finally:
+        stop_process(proc)
+    text = "".join(lines) + rest
+    assert proc.returncode == 0, text
+    assert "SIGTERM received: landing" in text
+    m = json.loads(out.read_text())
+    assert m["outcome"] == "landed" and m["disarmed"]
+    assert m["duration_s"] < 300  # it did not fly the 600 s hover
+
+
+def test_profile_none_waits_for_the_user_to_arm(tmp_path, vehicle):
+    import os
+    import time
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    port = vehicle()
+    out = tmp_path / "fly.json"
+    proc = subprocess.Popen(gsq_command("fly", "--connect", f"udpout:127.0.0.1:{port}", "--timing", "event",
+                                        "--profile", "none", "--scenario", "hover", "--set", "duration=2",
+                                        "--json", str(out)),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    user = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+    try:
+        time.sleep(2.0)  # the bridge streams idle setpoints and waits
+        assert proc.poll() is None
+        for _ in range(3):  # the user: OFFBOARD, then arm (bounded retries)
+            user.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
+            time.sleep(0.3)
+            user.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            time.sleep(0.3)
+        text, _ = proc.communicate(timeout=120)
+    finally:
+        user.close()
+        stop_process(proc)
+    assert proc.returncode == 0, text
+    m = json.loads(out.read_text())
+    assert m["outcome"] == "landed" and m["profile"] == "none"
