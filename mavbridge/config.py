@@ -56,6 +56,9 @@ class BridgeConfig:
         Rate requested for LOCAL_POSITION_NED and ATTITUDE with SET_MESSAGE_INTERVAL.
     signing_key : str
         Key file for MAVLink 2 signing ("" = off).
+    table : str
+        Gain table file (.npz) for ``gsq fly --config`` ("" = design one from the config, which
+        needs the design extra; on a companion computer give the file).
     connect_timeout : float
         Seconds to wait for the vehicle's heartbeat and first telemetry.
     handshake_timeout : float
@@ -80,6 +83,7 @@ class BridgeConfig:
     climb_rate: float = 1.0
     telemetry_hz: float = 50.0
     signing_key: str = ""
+    table: str = ""
     connect_timeout: float = 15.0
     handshake_timeout: float = 10.0
 
@@ -107,8 +111,9 @@ class BridgeConfig:
             raise ValueError("bridge: need 0 <= thrust_min < thrust_max <= 1 and 0 < hover_thrust < 1")
         if self.max_tilt_deg >= 90:
             raise ValueError(f"bridge.max_tilt_deg must be below 90, got {self.max_tilt_deg}")
-        if not isinstance(self.signing_key, str):
-            raise ValueError("bridge.signing_key must be a path (string)")
+        for name in ("signing_key", "table"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"bridge.{name} must be a path (string)")
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "BridgeConfig":

@@ -68,6 +68,8 @@ def run(args) -> int:
     from tools.flight_report import flight_metrics, print_summary, write_outputs
 
     cfg = bridge_config_from_args(args)
+    if not args.table and cfg.table:
+        args.table = cfg.table
     mission = trajectory_from_args(args)
     table, scheduler, switch_tol, force = table_and_config(args)
     ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force)

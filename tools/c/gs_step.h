@@ -1,0 +1,111 @@
+/*
+ * gs_step.h - the gain-scheduled core's step in C99 for firmware (no malloc, no I/O).
+ *
+ * A line-by-line port of gs_core/controller.py (Controller.step) for output feedback
+ * y = (x, y, z, psi) with the "sector" scheduler of gs_core/schedule.py (eq. 6.1 with its
+ * hysteresis), P (5.2) or PI (2.19 with + u_ss) control, input saturation, anti-windup by
+ * conditional integration, and the observer: current-estimator correction with the L active
+ * since the previous step, prediction by one RK4 step of the model (4.4) with the consistent
+ * gravity term (zdd = u1 cos(theta) cos(phi) - g - k3/m zd).
+ *
+ * Frames and units as in the Python core: world ENU, body FLU, ZYX Euler angles, SI, rad.
+ * State x = (x, y, z, theta, phi, psi, xd, yd, zd, thetad, phid, psid);
+ * u = (u1 thrust/mass m/s^2, u2 pitch, u3 roll, u4 yaw angular accelerations rad/s^2).
+ *
+ * The gain table comes from `gsq export --table table.npz --out DIR` (DIR/gs_table.h defines
+ * `static const gs_table_t GS_TABLE`; include it in exactly one .c file).
+ *
+ * Usage:
+ *     #include "gs_table.h"
+ *     static gs_ctl_t ctl;
+ *     gs_reset(&ctl, &GS_TABLE);
+ *     every dt = GS_DT seconds:
+ *         double u[4];
+ *         int rc = gs_step(&ctl, have_new_sample ? y : NULL, r, 4, u);
+ *
+ * Agreement with the Python core: compiled with -std=c99 -ffp-contract=off (no fused
+ * multiply-add, which would change rounding) against the same libm, the outputs agree with
+ * gs_core to about 2e-14 relative (tests/tools/test_export_c.py, gcc 12; the residue is the
+ * order in which numpy's BLAS sums the 4- and 16-term dot products).
+ */
+#ifndef GS_STEP_H
+#define GS_STEP_H
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define GS_NX 12   /* model state */
+#define GS_NY 4    /* measurement and reference (x, y, z, psi) */
+#define GS_NU 4    /* input */
+#define GS_NR_FULL 16 /* full reference (x_ref (12), u_ref (4)) */
+
+/* Return codes of gs_step. On any error the controller state is left as it was, except
+ * (as in the Python core) the scheduler, which has already seen the step's yaw for
+ * GS_E_DIVERGED. */
+enum {
+    GS_OK = 0,
+    GS_E_ARG = 1,         /* NULL pointer or r_len not 4 or 16 */
+    GS_E_NOINIT = 2,      /* the first step needs a measurement */
+    GS_E_NONFINITE = 3,   /* y or r holds NaN or inf */
+    GS_E_DIVERGED = 4     /* non-finite input or prediction (diverged estimate) */
+};
+
+/* A gain table (see gsq export). Arrays are row-major. */
+typedef struct {
+    int n_sectors;            /* n, sectors of width 2 pi / n */
+    int nk;                   /* columns of K: 12 (P) or 16 (PI: [K1 K2]) */
+    double dt;                /* fixed step, s */
+    double g;                 /* gravity, m/s^2 */
+    double drag[6];           /* k1/m, k2/m, k3/m, k4 l/I1, k5 l/I2, k6/I3 (Params.drag) */
+    double u_lo[GS_NU];       /* saturation: u1_min, -u_ang_max */
+    double u_hi[GS_NU];       /*             u1_max, +u_ang_max */
+    double sector_width;      /* 2 pi / n, rad */
+    double keep;              /* sector_width / 2 + hysteresis, rad */
+    const double *psi_star;   /* [n] sector centres (k + 1/2) sector_width */
+    const double *K;          /* [n][4][nk] */
+    const double *L;          /* [n][12][4] */
+    const double *K_fixed;    /* [4][nk], active before the first selection */
+    const double *L_fixed;    /* [12][4] */
+    const char *hash;         /* gs_core table content hash (sha256 hex) */
+} gs_table_t;
+
+/* The controller: everything Controller.step keeps between steps. */
+typedef struct {
+    const gs_table_t *t;
+    double x_hat[GS_NX];      /* predicted estimate for the next step (x^-) */
+    double sigma[GS_NY];      /* integrator (PI) */
+    double u[GS_NU];          /* last saturated input */
+    int saturated[GS_NU];     /* which inputs the last step clipped */
+    int initialised;
+    /* sector scheduler */
+    int sector;               /* active sector, -1 before the first selection */
+    double psi_star;          /* unwrapped centre of the active sector, NaN before */
+    long switches;
+    const double *K;          /* active gains */
+    const double *L;
+    long steps, measurements;
+} gs_ctl_t;
+
+/* Controller.reset(): zero estimate and integrator, u = (g, 0, 0, 0), scheduler reset. */
+void gs_reset(gs_ctl_t *c, const gs_table_t *t);
+
+/* Controller.step(y, r): one fixed step.
+ *   y      new measurement (x, y, z, psi) (yaw wrapped or not), or NULL if none arrived;
+ *   r      reference, r_len = 4: (x, y, z, psi) (psi unwrapped), or r_len = 16:
+ *          (x_ref (12), u_ref (4)) as gs_core.reference.full_reference;
+ *   u_out  the saturated input (4).
+ * Returns GS_OK or an error code (u_out untouched on error). */
+int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_out[GS_NU]);
+
+/* Helpers shared with the step (exposed for tests). */
+double gs_wrap_pi(double a);  /* to (-pi, pi], as gs_core.angles.wrap_pi */
+void gs_rk4_step(const gs_table_t *t, const double x[GS_NX], const double u[GS_NU], double h,
+                 double out[GS_NX]);
+void gs_sector_update(gs_ctl_t *c, double psi);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* GS_STEP_H */
