@@ -1,0 +1,104 @@
+"""The simulated vehicle without any I/O: airframe, commander, parameters, telemetry builder.
+
+:meth:`Vehicle.advance` runs plant steps; every ``guidance_div`` steps (100 Hz) the commander
+updates timers and failsafes and picks the attitude command (so the outer logic runs at the
+same simulated instants whatever the wall clock does: lockstep runs are deterministic).
+A new setpoint or mode refreshes the command at once (:meth:`Vehicle.refresh`).
+
+The server (:mod:`sim.vehicle.server`) owns sockets and clocks and calls into this object.
+"""
+from __future__ import annotations
+
+from gs_core.params import Params
+
+from .attitude import AttitudeLoop
+from .commander import Commander
+from .config import VehicleConfig
+from .dynamics import Airframe
+from .guidance import Guidance
+from .params_store import ParamStore, Tunables
+from .personality import personality as get_personality
+from .stats import Stats
+from .telemetry import Snapshot, Telemetry
+
+__all__ = ["Vehicle", "GUIDANCE_RATE"]
+
+#: rate of the commander/guidance update, Hz
+GUIDANCE_RATE = 100.0
+
+
+class Vehicle:
+    """Airframe + commander + parameters + telemetry (module docstring).
+
+    Parameters
+    ----------
+    cfg : VehicleConfig
+    link_clock : callable or None
+        The clock of the setpoint-stream rules (lockstep: the wall clock); None: simulated
+        time.
+    """
+
+    def __init__(self, cfg: VehicleConfig, link_clock=None) -> None:
+        self.cfg = cfg
+        self.personality = get_personality(cfg.autopilot)
+        self.params: Params = cfg.params
+        self.tunables = Tunables.from_config(cfg)
+        self.stats = Stats()
+        tun = self.tunables
+        self.airframe = Airframe(self.params, rate=cfg.plant_rate, limits=cfg.limits,
+                                 motor_tau=tun.motor_tau, loop=self._loop(),
+                                 wind=cfg.wind, noise=cfg.noise, seed=cfg.seed)
+        self.commander = Commander(self.personality, tun, g=self.params.g,
+                                   guidance=Guidance(self.params.g))
+        self.param_store = ParamStore(self.personality, tun, on_change=self._param_changed)
+        self.telemetry = Telemetry(self)
+        self.guidance_div = max(1, int(round(cfg.plant_rate / GUIDANCE_RATE)))
+        self.link_clock = link_clock
+        self._snap: Snapshot | None = None
+
+    def _loop(self) -> AttitudeLoop:
+        t = self.tunables
+        return AttitudeLoop(t.att_wn, t.att_zeta, t.yaw_wn, t.yaw_zeta, drag=self.params.drag[3:])
+
+    def _param_changed(self, name: str) -> None:
+        if name.startswith("SIM_ATT") or name.startswith("SIM_YAW"):
+            self.airframe.loop = self._loop()
+        elif name == "SIM_MOT_TAU":
+            self.airframe.set_motor_tau(self.tunables.motor_tau)
+
+    # -- time --------------------------------------------------------------------
+    @property
+    def steps(self) -> int:
+        return self.airframe.steps
+
+    @property
+    def t(self) -> float:
+        return self.airframe.t
+
+    def link_t(self) -> float:
+        return self.airframe.t if self.link_clock is None else self.link_clock()
+
+    def advance(self, n: int) -> None:
+        """Run ``n`` plant steps."""
+        af, cmdr, div = self.airframe, self.commander, self.guidance_div
+        lc = self.link_clock
+        link_now = None if lc is None else lc()
+        for _ in range(n):
+            if af.steps % div == 0:
+                t = af.t
+                cmdr.update(af._x, af.on_ground, t, t if link_now is None else link_now)
+            af.step(cmdr.command)
+
+    def refresh(self) -> None:
+        """Re-run the commander now (after a setpoint, a mode change or arming)."""
+        af = self.airframe
+        self.commander.update(af._x, af.on_ground, af.t, self.link_t())
+
+    # -- telemetry ---------------------------------------------------------------
+    def snapshot(self) -> Snapshot:
+        """The vehicle now (cached per step, so noise is drawn once per instant)."""
+        s = self._snap
+        af = self.airframe
+        if s is None or s.step != af.steps:
+            s = self._snap = Snapshot(af.steps, af.t, af._x, af.measure())
+        return s

@@ -1,0 +1,179 @@
+"""The airframe: the offline simulation's plant plus what an autopilot and the ground add.
+
+One step of ``h = 1 / rate`` (default 1 ms)::
+
+    u_cmd = limits(attitude_loop(command, state))        # motors off when disarmed: u_cmd = 0
+    u     = u + (1 - exp(-h / motor_tau)) (u_cmd - u)     # first-order motor lag (exact ZOH)
+    ground contact, else  state = rk4_step(state, u, h)   # RK4 of (4.4), as sim.plant.Plant
+
+Ground: z = 0 is the ground and z >= 0 always. On the ground the vehicle rests level, at rest
+(velocities, rates, roll and pitch zero) and is not integrated until its thrust lifts it,
+``u1 + wind_z > g``. When a step ends below z = 0 it touches down: z = 0 and the velocities,
+rates, roll and pitch are zeroed (a landing gear that absorbs the impact; ``touchdown_speed``
+keeps the vertical speed of the last touchdown). A non-finite state (the integration blew up)
+puts the vehicle back on the ground at its last finite position and counts ``resets``.
+
+The integration is the plant's: :class:`sim.plant.Plant` holds the state, the wind and the
+seeded measurement noise, and each step is :func:`gs_core.model.rk4_step` with the plant's
+parameters, step and wind, the very function ``Plant.step`` calls. It is called directly
+because u changes at every step here (attitude loop, motor lag), where ``Plant.step``'s input
+validation would cost more than the integration itself (19 us against 8 us per step); the
+plant's state is synchronised before every measurement.
+
+Pure: no I/O, no clock; the same commands give the same states bit for bit.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gs_core.config import Limits
+from gs_core.model import NX, rk4_step
+from gs_core.params import Params
+from sim.plant import Plant
+
+from .attitude import AttitudeCommand, AttitudeLoop
+
+__all__ = ["Airframe"]
+
+
+class Airframe:
+    """Plant + attitude loop + motor limits + motor lag + ground (module docstring).
+
+    Parameters
+    ----------
+    params : Params
+        Physical parameters (thesis Appendix A by default).
+    rate : float
+        Plant (and attitude loop) rate, Hz.
+    limits : Limits or None
+        Motor limits on u (None: none).
+    motor_tau : float
+        Motor time constant, s (0: no lag).
+    loop : AttitudeLoop, optional
+        Default: wn 25, zeta 0.8 (roll/pitch), 12 / 0.9 (yaw), with the params' drag.
+    wind : (3,) or None
+        Constant disturbance acceleration, world ENU, m/s^2.
+    noise : (pos_std, yaw_std)
+        Measurement noise of :meth:`measure` (m, rad), seeded with ``seed``.
+    x0 : (12,), optional
+        Initial state (default: at rest on the ground at the origin, yaw 0).
+    """
+
+    def __init__(self, params: Params | None = None, *, rate: float = 1000.0,
+                 limits: Limits | None = None, motor_tau: float = 0.02,
+                 loop: AttitudeLoop | None = None, wind=None, noise=(0.0, 0.0),
+                 seed: int | None = 0, x0=None) -> None:
+        self.params = Params() if params is None else params
+        pos, yaw = (float(v) for v in noise)
+        self.plant = Plant(self.params, rate=rate, wind=wind, output_noise=(pos, pos, pos, yaw),
+                           seed=seed)
+        self.rate = self.plant.rate
+        self.h = self.plant.h
+        if motor_tau < 0 or not math.isfinite(motor_tau):
+            raise ValueError(f"motor_tau must be >= 0, got {motor_tau!r}")
+        self.motor_tau = float(motor_tau)
+        self._alpha = 1.0 if motor_tau == 0 else 1.0 - math.exp(-self.h / motor_tau)
+        self.limits = limits
+        self._lo = None if limits is None else tuple(limits.lower)
+        self._hi = None if limits is None else tuple(limits.upper)
+        self.loop = loop if loop is not None else AttitudeLoop(drag=self.params.drag[3:])
+        self._wind = self.plant.wind  # validated (None when zero)
+        self._wz = 0.0 if self._wind is None else float(self._wind[2])
+        self.reset(x0)
+
+    def set_motor_tau(self, tau: float) -> None:
+        """Change the motor time constant (a parameter write)."""
+        if tau < 0 or not math.isfinite(tau):
+            raise ValueError(f"motor_tau must be >= 0, got {tau!r}")
+        self.motor_tau = float(tau)
+        self._alpha = 1.0 if tau == 0 else 1.0 - math.exp(-self.h / tau)
+
+    def reset(self, x0=None) -> None:
+        """State ``x0`` (default: on the ground at the origin), motors off, time 0."""
+        x0 = np.zeros(NX) if x0 is None else np.array(x0, dtype=float)
+        if x0[2] < 0:
+            raise ValueError(f"initial altitude must be >= 0, got {x0[2]}")
+        self.plant.reset(x0)
+        self._x = self.plant.x.tolist()
+        self.steps = 0
+        self.u = [0.0, 0.0, 0.0, 0.0]      # actual (lagged) input
+        self.u_cmd = [0.0, 0.0, 0.0, 0.0]  # commanded input after limits
+        self.on_ground = x0[2] <= 0.0 and not np.any(x0[6:9])
+        if self.on_ground:
+            self._settle()
+        self.touchdown_speed = 0.0
+        self.resets = 0
+
+    # -- state -----------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Simulated time, s (``steps * h``)."""
+        return self.steps * self.h
+
+    @property
+    def x(self) -> list[float]:
+        """True state (12,) as a list (a copy), model frame, yaw unwrapped."""
+        return list(self._x)
+
+    def measure(self) -> list[float]:
+        """(x, y, z, psi) plus the seeded noise; psi wrapped to (-pi, pi]."""
+        self.plant.x = np.array(self._x)
+        return self.plant.measure_output().tolist()
+
+    def _settle(self) -> None:
+        """Rest on the ground: z = 0, level, no motion (x, y, yaw kept)."""
+        x = self._x
+        x[2] = 0.0
+        x[3] = x[4] = 0.0
+        for i in range(6, 12):
+            x[i] = 0.0
+
+    # -- stepping --------------------------------------------------------------
+    def step(self, cmd: AttitudeCommand | None) -> None:
+        """One plant step with the attitude loop tracking ``cmd`` (None: motors off)."""
+        x = self._x
+        if cmd is None:
+            c1 = c2 = c3 = c4 = 0.0
+        else:
+            c1, c2, c3, c4 = self.loop(cmd, x[3], x[4], x[5], x[9], x[10], x[11])
+            if self._lo is not None:  # unrolled: this runs at 1 kHz
+                lo, hi = self._lo, self._hi
+                c1 = lo[0] if c1 < lo[0] else hi[0] if c1 > hi[0] else c1
+                c2 = lo[1] if c2 < lo[1] else hi[1] if c2 > hi[1] else c2
+                c3 = lo[2] if c3 < lo[2] else hi[2] if c3 > hi[2] else c3
+                c4 = lo[3] if c4 < lo[3] else hi[3] if c4 > hi[3] else c4
+        self.u_cmd = [c1, c2, c3, c4]
+        a = self._alpha
+        u = self.u
+        u[0] += a * (c1 - u[0])
+        u[1] += a * (c2 - u[1])
+        u[2] += a * (c3 - u[2])
+        u[3] += a * (c4 - u[3])
+        self.steps += 1
+        if self.on_ground:
+            if u[0] + self._wz <= self.params.g:
+                return  # resting: nothing moves
+            self.on_ground = False
+        try:
+            xn = rk4_step(np.array(x), np.array(u), self.params, self.h, self._wind).tolist()
+        except (ValueError, OverflowError):
+            xn = [math.nan]
+        if not all(map(math.isfinite, xn)):
+            self.resets += 1
+            self.on_ground = True
+            self._settle()
+            return
+        if xn[2] < 0.0:
+            self.touchdown_speed = -xn[8]
+            self._x = xn
+            self.on_ground = True
+            self._settle()
+            return
+        self._x = xn
+
+    def advance(self, cmd: AttitudeCommand | None, n: int) -> None:
+        """``n`` steps with the same command."""
+        for _ in range(n):
+            self.step(cmd)

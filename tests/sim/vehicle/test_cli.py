@@ -1,0 +1,51 @@
+"""``gsq vehicle`` options -> VehicleConfig (no sockets)."""
+from __future__ import annotations
+
+import pytest
+
+from tools.cli import build_parser, main
+from tools.cmd_vehicle import config_from_args
+
+
+def parse(*argv):
+    return build_parser().parse_args(["vehicle", *argv])
+
+
+def test_flags_override_the_config_file(tmp_path):
+    p = tmp_path / "v.toml"
+    p.write_text('[vehicle]\nautopilot = "ardupilot"\nseed = 4\nlatency = 0.1\n')
+    cfg = config_from_args(parse("--config", str(p), "--seed", "9", "--home", "1,2,3",
+                                 "--noise", "0.1,0.02", "--wind", "0.5,0,0", "--lockstep",
+                                 "--lockstep-period", "0.02", "--hover-thrust", "0.45",
+                                 "--loss-in", "0.1", "--loss-out", "0.2", "--sysid", "3",
+                                 "--gcs", "udpin:127.0.0.1:14550", "--duration", "5"))
+    assert cfg.autopilot == "ardupilot" and cfg.seed == 9 and cfg.latency == 0.1
+    assert cfg.home == (1.0, 2.0, 3.0) and cfg.noise == (0.1, 0.02) and cfg.wind == (0.5, 0, 0)
+    assert cfg.lockstep and cfg.period_steps == 20 and cfg.hover == 0.45
+    assert (cfg.loss_in, cfg.loss_out, cfg.sysid, cfg.duration) == (0.1, 0.2, 3, 5.0)
+    assert cfg.gcs == "udpin:127.0.0.1:14550"
+    d = config_from_args(parse())
+    assert d.connect == "udpin:127.0.0.1:14540" and d.autopilot == "px4" and not d.lockstep
+
+
+def test_help_documents_the_parameters(capsys):
+    with pytest.raises(SystemExit):
+        parse("--help")
+    out = capsys.readouterr().out
+    for word in ("--lockstep", "--signing-key", "--ready-file", "att_wn", "motor_tau",
+                 "offboard_loss_timeout", "guid_timeout", "[vehicle.rates]", "[vehicle.limits]",
+                 "default stream rates"):
+        assert word in out
+
+
+@pytest.mark.parametrize("argv,msg", [
+    (["--home", "1,2"], "--home"),
+    (["--loss-in", "1.5"], "loss_in"),
+    (["--sysid", "0"], "sysid"),
+    (["--lockstep-period", "0.0005"], "lockstep_period"),
+    (["--signing-key", "/nonexistent/key"], "signing key"),
+])
+def test_user_errors_are_one_line(capsys, argv, msg):
+    assert main(["vehicle", *argv, "--duration", "0.01", "--connect", "udpin:127.0.0.1:0"]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and err.count("\n") == 1

@@ -1,0 +1,153 @@
+"""Unit tests of the airframe: attitude loop, motors, ground (pure, no sockets)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gs_core.config import Limits
+from gs_core.params import Params
+from mavbridge import frames
+from sim.vehicle.attitude import AttitudeCommand, AttitudeLoop
+from sim.vehicle.config import vehicle_limits
+from sim.vehicle.dynamics import Airframe
+
+G = Params().g
+
+
+def hover_state(z=5.0, psi=0.0):
+    x = np.zeros(12)
+    x[2] = z
+    x[5] = psi
+    return x
+
+
+def airframe(**kw):
+    kw.setdefault("limits", vehicle_limits())
+    return Airframe(Params(), **kw)
+
+
+def u1_for(thrust, hover=0.5):
+    """The bridge's mapping inverted: u1 = g thrust / hover."""
+    return G * thrust / hover
+
+
+def test_hover_thrust_holds_altitude():
+    af = airframe(x0=hover_state(5.0))
+    af.u = [G, 0.0, 0.0, 0.0]  # motors already spun up
+    cmd = AttitudeCommand(u1=u1_for(0.5))
+    af.advance(cmd, 3000)
+    x = af.x
+    assert abs(x[2] - 5.0) < 1e-6
+    assert max(abs(v) for v in x[6:9]) < 1e-6
+    assert af.t == pytest.approx(3.0)
+
+
+def test_below_hover_stays_on_the_ground():
+    af = airframe()
+    assert af.on_ground
+    for thrust in (0.0, 0.3, 0.49, 0.5):
+        af.advance(AttitudeCommand(u1=u1_for(thrust)), 500)
+        assert af.on_ground and af.x[2] == 0.0
+    af.advance(None, 100)  # disarmed
+    assert af.x[2] == 0.0
+
+
+def test_lifts_off_above_hover_and_never_goes_below_ground():
+    af = airframe()
+    af.advance(AttitudeCommand(u1=u1_for(0.6)), 1500)
+    assert not af.on_ground and af.x[2] > 0.5 and af.x[8] > 0
+    zs = []
+    for _ in range(400):  # cut the motors: it falls and lands
+        af.advance(None, 10)
+        zs.append(af.x[2])
+    assert min(zs) >= 0.0
+    assert af.on_ground and af.x[2] == 0.0 and af.touchdown_speed > 1.0
+    assert all(v == 0.0 for v in af.x[6:12])
+
+
+@pytest.mark.parametrize("roll,pitch,yaw", [(10, -5, 30), (-20, 15, -170), (0, 0, 179)])
+def test_attitude_is_tracked_within_degrees_in_300ms(roll, pitch, yaw):
+    psi0 = frames.model_euler_from_mavlink(0.0, 0.0, math.radians(yaw - 15))[2]
+    af = airframe(x0=hover_state(20.0, float(psi0)))
+    af.u = [G, 0.0, 0.0, 0.0]
+    th, ph, ps = frames.model_euler_from_mavlink(math.radians(roll), math.radians(pitch),
+                                                 math.radians(yaw))
+    cmd = AttitudeCommand(float(th), float(ph), float(ps), u1=G)
+    af.advance(cmd, 300)
+    r, p, y = frames.mavlink_euler_from_model(af.x[3], af.x[4], af.x[5])
+    assert abs(math.degrees(r) - roll) < 2.0
+    assert abs(math.degrees(p) - pitch) < 2.0
+    assert abs(math.degrees(frames.shortest_angle(y, math.radians(yaw)))) < 3.0
+
+
+def test_step_response_is_well_damped():
+    af = airframe(x0=hover_state(20.0))
+    af.u = [G, 0.0, 0.0, 0.0]
+    step = math.radians(10)
+    peak = 0.0
+    for _ in range(600):
+        af.step(AttitudeCommand(phi=step, u1=G))
+        peak = max(peak, af.x[4])
+    assert peak - step < math.radians(1.0)          # overshoot below 1 deg
+    assert abs(af.x[4] - step) < math.radians(0.1)
+
+
+def test_rate_feedforward_tracks_a_ramp():
+    af = airframe(x0=hover_state(20.0))
+    af.u = [G, 0.0, 0.0, 0.0]
+    rate = 0.5  # rad/s of yaw
+    for k in range(1000):
+        t = (k + 1) * af.h
+        af.step(AttitudeCommand(psi=rate * t, psi_dot=rate, u1=G))
+    assert abs(af.x[5] - rate * 1.0) < math.radians(0.5)
+
+
+def test_motor_lag_first_order():
+    tau = 0.02
+    af = airframe(x0=hover_state(50.0), motor_tau=tau, limits=None)
+    af.u = [0.0, 0.0, 0.0, 0.0]
+    n = int(round(tau / af.h))
+    af.advance(AttitudeCommand(u1=10.0), n)
+    assert af.u[0] == pytest.approx(10.0 * (1 - math.exp(-1)), rel=1e-9)
+    af.set_motor_tau(0.0)
+    af.step(AttitudeCommand(u1=3.0))
+    assert af.u[0] == 3.0
+
+
+def test_motor_limits_clip_the_command():
+    lim = Limits(u1_min=1.0, u1_max=15.0, u_ang_max=(5.0, 6.0, 2.0))
+    af = airframe(x0=hover_state(50.0), limits=lim, motor_tau=0.0)
+    af.step(AttitudeCommand(theta=1.0, phi=-1.0, psi=1.0, u1=100.0))
+    assert af.u_cmd == [15.0, 5.0, -6.0, 2.0]
+    af.step(AttitudeCommand(u1=-3.0))
+    assert af.u_cmd[0] == 1.0
+
+
+def test_deterministic_and_seeded_noise():
+    def run(seed):
+        af = airframe(noise=(0.05, 0.01), seed=seed)
+        ys = []
+        for k in range(50):
+            af.advance(AttitudeCommand(u1=u1_for(0.6), phi=0.05), 10)
+            ys.append(af.measure())
+        return af.x, ys
+    x1, y1 = run(3)
+    x2, y2 = run(3)
+    x3, y3 = run(4)
+    assert x1 == x2 and y1 == y2
+    assert y1 != y3 and x1 == x3  # noise only on the measurement
+
+
+def test_nonfinite_state_resets_to_ground():
+    af = airframe(x0=hover_state(5.0), limits=None, motor_tau=0.0)
+    af.step(AttitudeCommand(u1=float("inf")))
+    assert af.resets == 1 and af.on_ground and all(map(math.isfinite, af.x))
+
+
+def test_attitude_loop_validates_gains():
+    with pytest.raises(ValueError):
+        AttitudeLoop(wn=0.0)
+    with pytest.raises(ValueError):
+        AttitudeLoop(zeta=float("nan"))
