@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from gs_core.mixer import QUAD_X_ORDER, ROTOR_POSITIONS, SPIN, Mixer
@@ -192,17 +192,22 @@ def _lexicographic_lp(mx, u):
     A += [[0, 1, 0, -1], [0, -1, 0, -1]]
     b += [0, 0]
     bounds = [(0, 1), (None, None), (0, 1), (0, None)]
-    r1 = linprog([-1, 0, 0, 0], A_ub=A, b_ub=b, bounds=bounds)
-    alpha = r1.x[0]
-    bounds[0] = (alpha - 1e-9, alpha)
-    r2 = linprog([0, 0, 0, 1], A_ub=A, b_ub=b, bounds=bounds)
-    a = r2.x[3]
-    bounds[3] = (0, a + 1e-9)
-    r3 = linprog([0, 0, -1, 0], A_ub=A, b_ub=b, bounds=bounds)
-    return alpha, a, r3.x[2]
+    def solve(c):
+        r = linprog(c, A_ub=A, b_ub=b, bounds=bounds)
+        assert r.status == 0, r.message
+        return r.x
+
+    alpha = solve([-1, 0, 0, 0])[0]
+    # fix each optimum before the next objective, within the LP solver's own tolerance (a window
+    # of 1e-9 made HiGHS report the next stage infeasible, e.g. at u = (0, 0, 10, 0.0125))
+    bounds[0] = (alpha - 1e-7, alpha + 1e-7)
+    a = solve([0, 0, 0, 1])[3]
+    bounds[3] = (0, a + 1e-7)
+    return alpha, a, solve([0, 0, -1, 0])[2]
 
 
 @given(st.lists(st.floats(-30, 30), min_size=4, max_size=4), st.floats(0.0, 25.0))
+@example(u=[0.0, 0.0, 10.0, 0.125], u1=0.0)  # once made the reference LP fail (CI)
 @settings(max_examples=150, deadline=None)
 def test_priority_is_lexicographically_optimal(u, u1):
     """rp_scale is the largest possible, then |thrust_shift| the smallest, then yaw the most."""
@@ -212,9 +217,11 @@ def test_priority_is_lexicographically_optimal(u, u1):
     res = mx.mix(u)
     alpha, a, beta = _lexicographic_lp(mx, u)
     assert res.rp_scale == pytest.approx(alpha, abs=1e-6)
-    assert abs(res.thrust_shift) == pytest.approx(a, abs=1e-6)
+    # the LP's windows of 1e-7 on the earlier optima move the later ones by up to ~1e-7 times
+    # the force per unit of roll/pitch scale (here up to ~20 N)
+    assert abs(res.thrust_shift) == pytest.approx(a, abs=1e-5)
     w = abs(mx.M_inv[0, 3] * u[3])  # yaw force per motor at full scale, N
-    assert abs(res.yaw_scale - beta) * w < 1e-6
+    assert abs(res.yaw_scale - beta) * w < 1e-5
 
 
 def test_forces_are_continuous_in_u():
