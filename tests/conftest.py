@@ -7,6 +7,12 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+# CI runs the property tests with a fixed seed: a failure there is reproducible, not a coin toss
+settings.register_profile("ci", derandomize=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 #: the shared, read-only flight logs (never copied into the repository)
 SHARED_LOGS = Path(__file__).resolve().parents[2] / "shared" / "logs"
