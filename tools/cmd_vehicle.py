@@ -33,6 +33,8 @@ configuration file (--config FILE, table [vehicle]; the flags below override it)
   gcs_sysids = []                  only these source system ids may send untargeted messages
   bundle_datagrams = "auto"        UDP: one datagram per instant (as PX4) or per message (as
                                    pymavlink); auto: per instant in lockstep, per message else
+  motor_input = "", motor_timeout = 0.1, motor_f_max = 0 (m g), motor_thrust_model = 1.0,
+  motor_node = 0                   HIL motor-command input (docs/hil.md)
   [vehicle.rates]   NAME = Hz      stream rates: HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE,
                                    HOME_POSITION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
                                    ODOMETRY, ATTITUDE_QUATERNION, ATTITUDE_TARGET, ATTITUDE
@@ -49,6 +51,7 @@ examples:
   gsq vehicle --connect udpout:127.0.0.1:14540       # for MAVSDK listening on udpin://:14540
   gsq vehicle --autopilot ardupilot --connect tcpin:127.0.0.1:5760
   gsq vehicle --lockstep --noise 0.02,0.01 --seed 3
+  gsq vehicle --motor-input udp_multicast            # HIL: motor commands from gsq hil
 
 Ctrl-C (SIGINT) or SIGTERM stops it cleanly (exit 0) after one statistics line."""
 
@@ -93,6 +96,15 @@ def register(subparsers) -> None:
                    help="normalised thrust that hovers (default PX4 0.5, ArduPilot 0.39)")
     g.add_argument("--home", metavar="LAT,LON,ALT",
                    help="home position, deg, deg, m AMSL (default 47.397742,8.545594,488)")
+    g = p.add_argument_group("HIL motor input (docs/hil.md)")
+    g.add_argument("--motor-input", metavar="CANSPEC",
+                   help="fly DroneCAN RawCommand motor commands from this CAN bus (udp_multicast"
+                        "[:GROUP[:PORT]], virtual[:CH], socketcan:IF) instead of attitude setpoints: "
+                        "no attitude loop; armed while commands arrive")
+    g.add_argument("--motor-timeout", type=float, metavar="S",
+                   help="motors stop when no command came for this long (default 0.1)")
+    g.add_argument("--motor-f-max", type=float, metavar="N",
+                   help="rotor force at full command, N (default m g); must match gsq hil's")
     g = p.add_argument_group("faults (all seeded)")
     g.add_argument("--noise", metavar="POS_STD,YAW_STD",
                    help="telemetry noise std: position m, yaw rad")
@@ -121,7 +133,9 @@ def config_from_args(args):
                       ("plant_rate", "plant_rate"), ("duration", "duration"),
                       ("hover_thrust", "hover_thrust"), ("latency", "latency"),
                       ("loss_in", "loss_in"), ("loss_out", "loss_out"), ("seed", "seed"),
-                      ("log", "log"), ("ready_file", "ready_file")):
+                      ("log", "log"), ("ready_file", "ready_file"),
+                      ("motor_input", "motor_input"), ("motor_timeout", "motor_timeout"),
+                      ("motor_f_max", "motor_f_max")):
         v = getattr(args, flag, None)
         if v is not None:
             ch[key] = v

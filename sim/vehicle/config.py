@@ -43,6 +43,13 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     duration = 0.0              # exit after this many wall-clock seconds (0: run until signalled)
     ready_file = ""             # written (JSON) once the endpoints are bound
     stats_interval = 10.0       # STATUSTEXT with the counters this often when they changed, s
+    motor_input = ""            # HIL: a CAN bus spec (mavbridge.can_bus.open_bus, e.g. "udp_multicast"):
+                                # fly the DroneCAN RawCommand motor commands received there, with no
+                                # attitude loop (docs/hil.md); "" = attitude setpoints over MAVLink
+    motor_f_max = 0.0           # HIL: rotor force at full command, N (0: m g, thrust-to-weight 4)
+    motor_thrust_model = 1.0    # HIL: force model k, F / f_max = (1 - k) c + k c^2 (PX4 THR_MDL_FAC)
+    motor_timeout = 0.1         # HIL: motors stop when no command came for this long, s
+    motor_node = 0              # HIL: accept RawCommand only from this DroneCAN node (0: any)
     bundle_datagrams = "auto"   # UDP: send the state messages of one instant (LOCAL_POSITION_NED,
                                 # ODOMETRY, ATTITUDE_QUATERNION, ATTITUDE) in one datagram, or
                                 # one datagram per message (as pymavlink); "auto": bundled in
@@ -163,13 +170,18 @@ class VehicleConfig:
     ready_file: str = ""
     stats_interval: float = 10.0
     bundle_datagrams: bool | str = "auto"
+    motor_input: str = ""
+    motor_f_max: float = 0.0
+    motor_thrust_model: float = 1.0
+    motor_timeout: float = 0.1
+    motor_node: int = 0
     rates: dict = field(default_factory=dict)
     limits: Limits = field(default_factory=vehicle_limits)
     params: Params = field(default_factory=Params)
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        for k in ("connect", "gcs", "log", "signing_key", "ready_file"):
+        for k in ("connect", "gcs", "log", "signing_key", "ready_file", "motor_input"):
             _str(k, getattr(self, k))
         if not self.connect:
             raise ValueError("vehicle.connect must not be empty")
@@ -205,6 +217,12 @@ class VehicleConfig:
         for k in ("motor_tau", "failsafe_hold", "land_disarm_delay", "preflight_disarm",
                   "guid_timeout", "latency", "duration"):
             set_(k, _num(k, getattr(self, k), lo=0.0))
+        set_("motor_f_max", _num("motor_f_max", self.motor_f_max, lo=0.0))
+        set_("motor_thrust_model", _num("motor_thrust_model", self.motor_thrust_model, lo=0.0, hi=1.0))
+        set_("motor_timeout", _num("motor_timeout", self.motor_timeout, lo=0.0, lo_open=True))
+        set_("motor_node", _int("motor_node", self.motor_node, 0, 127))
+        if self.motor_input and self.lockstep:
+            raise ValueError("vehicle.motor_input runs in real time only; drop lockstep")
         set_("guid_options", _int("guid_options", self.guid_options, 0, 2**31 - 1))
         noise = _vec("noise", self.noise, 2)
         if min(noise) < 0:

@@ -16,6 +16,7 @@ from .commander import Commander
 from .config import VehicleConfig
 from .dynamics import Airframe
 from .guidance import Guidance
+from .motor_input import DirectInput, MotorInput, hil_mixer
 from .params_store import ParamStore, Tunables
 from .personality import personality as get_personality
 from .stats import Stats
@@ -48,6 +49,14 @@ class Vehicle:
         self.airframe = Airframe(self.params, rate=cfg.plant_rate, limits=cfg.limits,
                                  motor_tau=tun.motor_tau, loop=self._loop(),
                                  wind=cfg.wind, noise=cfg.noise, seed=cfg.seed)
+        #: HIL motor-command input (``cfg.motor_input``), else None
+        self.motor: MotorInput | None = None
+        if cfg.motor_input:
+            # no attitude loop and no limits on u: the rotor forces are bounded by the commands
+            self.airframe.loop = DirectInput()
+            self.airframe.limits = self.airframe._lo = self.airframe._hi = None
+            self.motor = MotorInput(hil_mixer(self.params, cfg.motor_f_max or None,
+                                              cfg.motor_thrust_model), cfg.motor_timeout)
         self.commander = Commander(self.personality, tun, g=self.params.g,
                                    guidance=Guidance(self.params.g))
         self.param_store = ParamStore(self.personality, tun, on_change=self._param_changed)
@@ -61,6 +70,8 @@ class Vehicle:
         return AttitudeLoop(t.att_wn, t.att_zeta, t.yaw_wn, t.yaw_zeta, drag=self.params.drag[3:])
 
     def _param_changed(self, name: str) -> None:
+        if self.motor is not None and (name.startswith("SIM_ATT") or name.startswith("SIM_YAW")):
+            return  # no attitude loop in motor-input mode
         if name.startswith("SIM_ATT") or name.startswith("SIM_YAW"):
             self.airframe.loop = self._loop()
         elif name == "SIM_MOT_TAU":
@@ -81,6 +92,9 @@ class Vehicle:
     def advance(self, n: int) -> None:
         """Run ``n`` plant steps."""
         af, cmdr, div = self.airframe, self.commander, self.guidance_div
+        if self.motor is not None:
+            self._advance_motors(n)
+            return
         lc = self.link_clock
         link_now = None if lc is None else lc()
         for _ in range(n):
@@ -88,6 +102,18 @@ class Vehicle:
                 t = af.t
                 cmdr.update(af._x, af.on_ground, t, t if link_now is None else link_now)
             af.step(cmdr.command)
+
+    def _advance_motors(self, n: int) -> None:
+        """Motor-input mode: the plant flies the last motor command (None when it is stale);
+        armed (in the HEARTBEAT) while the motors turn."""
+        af, mi, cmdr, div = self.airframe, self.motor, self.commander, self.guidance_div
+        for _ in range(n):
+            if af.steps % div == 0:
+                active = mi.active(af.t)
+                if active != cmdr.armed:
+                    cmdr.armed = active
+                    cmdr.changed = True
+            af.step(mi.command(af.t))
 
     def refresh(self) -> None:
         """Re-run the commander now (after a setpoint, a mode change or arming)."""

@@ -110,7 +110,15 @@ class VehicleServer:
         self.faults = Faults(loss_in=cfg.loss_in, loss_out=cfg.loss_out, latency=cfg.latency,
                              seed=cfg.seed)
         self.links: list[Link] = []
+        #: HIL: the CAN bus of the motor commands and its RawCommand reader
+        self.can_bus = None
+        self.motor_reader = None
         try:
+            if cfg.motor_input:
+                from mavbridge.can_bus import MotorCommandReader, open_bus
+                self.can_bus = open_bus(cfg.motor_input)
+                self.motor_reader = MotorCommandReader(
+                    self.can_bus, source_node_id=cfg.motor_node or None)
             self.links.append(Link("main", cfg.connect, cfg.sysid, COMPID, faults=self.faults,
                                    stats=self.stats, tlog=self.tlog, key=key, link_id=0,
                                    bundle=cfg.bundle))
@@ -272,7 +280,22 @@ class VehicleServer:
         return t
 
     # -- receiving ---------------------------------------------------------------
+    def _receive_motors(self) -> None:
+        """HIL: take the motor commands waiting on the CAN bus (the newest one counts)."""
+        cmd = self.motor_reader.poll(0.0)
+        if cmd is not None:
+            self.vehicle.motor.accept(cmd.throttles, self.vehicle.t)
+
+    def _can_fileno(self):
+        try:
+            fd = self.can_bus.fileno()
+        except (NotImplementedError, AttributeError, OSError):
+            return None
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
     def _receive(self, now: float) -> None:
+        if self.motor_reader is not None:
+            self._receive_motors()
         for l in self.links:
             for msg in l.poll(now):
                 try:
@@ -511,12 +534,15 @@ class VehicleServer:
                 "gcs_port": self.links[1].port if len(self.links) > 1 else None,
                 "autopilot": self.personality.name, "sysid": self.cfg.sysid,
                 "mode": c.mode_name, "armed": c.armed, "lockstep": self.lockstep,
-                "lockstep_period": self.cfg.lockstep_period}
+                "lockstep_period": self.cfg.lockstep_period,
+                "motor_input": self.cfg.motor_input}
 
     def ready_line(self) -> str:
         i = self.ready_info()
         clock = (f"lockstep {self.cfg.lockstep_period:g} s per setpoint" if self.lockstep
                  else "real time")
+        if self.cfg.motor_input:
+            clock += f", motor input on CAN {self.cfg.motor_input}"
         return (f"gsq vehicle: ready on {', '.join(i['endpoints'])}; personality {i['autopilot']}, "
                 f"mode {i['mode']}, {'armed' if i['armed'] else 'disarmed'}, sysid {i['sysid']}, "
                 f"{clock}")
@@ -567,6 +593,12 @@ class VehicleServer:
                     timeout = min(timeout, max(0.0, start + cfg.duration - time.monotonic()))
                 fds = [fd for fd in (l.fileno() for l in self.links) if fd is not None]
                 polled = any(not l.udp for l in self.links)
+                if self.can_bus is not None:
+                    cfd = self._can_fileno()
+                    if cfd is None:
+                        timeout = min(timeout, 0.001)
+                    else:
+                        fds.append(cfd)
                 if polled:
                     timeout = min(timeout, 0.005)
                 if timeout > 0:
@@ -575,12 +607,21 @@ class VehicleServer:
                     except (OSError, ValueError):
                         time.sleep(min(timeout, 0.005))
         finally:
+            motors = ""
+            if self.motor_reader is not None:
+                c = self.motor_reader.counters
+                motors = (f"; motor commands {c['ok']} (frames {c['frames']}, stale {c['stale']}, "
+                          f"malformed {c['malformed']}, ignored {c['ignored']}), "
+                          f"timeouts {self.vehicle.motor.timeouts}")
             print(f"gsq vehicle: stats: {self.stats.line()}; sim {self.vehicle.t:.3f} s, "
-                  f"ticks {self.ticks}, slips {self.slips}", file=self.out, flush=True)
+                  f"ticks {self.ticks}, slips {self.slips}{motors}", file=self.out, flush=True)
             self.close()
         return 0
 
     def close(self) -> None:
+        if self.can_bus is not None:
+            self.can_bus.shutdown()
+            self.can_bus = None
         for l in self.links:
             l.close()   # flushes what is queued
         if self.tlog is not None:
