@@ -33,7 +33,7 @@ from .flightlog import FlightLog
 from .link import Link, mavlink
 from .profiles import HandshakeError, make_handshake
 from .setpoint import AttitudeSetpoint, SetpointMapping, attitude_setpoint
-from .telemetry import Telemetry
+from .telemetry import Telemetry, acquire
 
 __all__ = ["Bridge", "FlightResult", "BridgeError"]
 
@@ -132,24 +132,13 @@ class Bridge:
     # -- phases --------------------------------------------------------------------
     def connect(self) -> None:
         cfg, link = self.cfg, self.link
-        t0 = self.clock()
-        requested = -math.inf
-        while not self.telem.has_position:
-            now = self.clock()
-            if now - t0 > cfg.connect_timeout:
-                what = "no HEARTBEAT from an autopilot" if not link.locked else \
-                    "no LOCAL_POSITION_NED/ATTITUDE (or ODOMETRY) telemetry"
-                raise BridgeError(f"{what} within {cfg.connect_timeout:.0f} s on {cfg.connect} "
-                                  f"(received: {dict(link.stats)})")
-            link.heartbeat(now)
-            if link.locked and now - requested > 1.0:
-                requested = now
-                for msg_id, hz in ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, cfg.telemetry_hz),
-                                   (mavlink.MAVLINK_MSG_ID_ATTITUDE, cfg.telemetry_hz),
-                                   (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0)):
-                    link.set_message_interval(msg_id, hz)
-            link.wait_readable(0.02)
-            self._drain()
+        streams = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: cfg.telemetry_hz,
+                   mavlink.MAVLINK_MSG_ID_ATTITUDE: cfg.telemetry_hz,
+                   mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0}
+        try:
+            acquire(link, self.telem, streams, timeout=cfg.connect_timeout, clock=self.clock)
+        except TimeoutError as e:
+            raise BridgeError(str(e)) from None
         self._say(f"connected to system {link.target_system} component {link.target_component}; "
                   f"position ({', '.join(f'{v:.2f}' for v in self.telem.pos)}) m ENU")
 

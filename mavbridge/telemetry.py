@@ -9,6 +9,7 @@ into a failsafe), samples older than or as old as the last one (out of order, du
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 
 import numpy as np
@@ -16,7 +17,7 @@ import numpy as np
 from . import frames
 from .link import Received, mavlink
 
-__all__ = ["Telemetry"]
+__all__ = ["Telemetry", "acquire"]
 
 
 def _finite(*vals) -> bool:
@@ -175,3 +176,32 @@ class Telemetry:
         r, p, y = frames.mavlink_euler_from_model(th, ph, ps)
         self._attitude(t, float(r), float(p), float(y), "ODOMETRY")
         return "position"
+
+
+def acquire(link, telem: Telemetry, streams: dict, *, timeout: float, clock=time.monotonic) -> None:
+    """Connect: send our HEARTBEAT, lock onto the vehicle, request ``streams``
+    ({message id: Hz}, re-sent every second) with SET_MESSAGE_INTERVAL, and wait until the first
+    position and yaw have arrived.
+
+    Raises
+    ------
+    TimeoutError
+        After ``timeout`` s, naming what is missing and what was received.
+    """
+    t0 = clock()
+    requested = -math.inf
+    while not telem.has_position:
+        now = clock()
+        if now - t0 > timeout:
+            what = "no HEARTBEAT from an autopilot" if not link.locked else \
+                "no LOCAL_POSITION_NED/ATTITUDE (or ODOMETRY) telemetry"
+            raise TimeoutError(f"{what} within {timeout:g} s on {link.connect} "
+                               f"(received: {dict(link.stats)})")
+        link.heartbeat(now)
+        if link.locked and now - requested > 1.0:
+            requested = now
+            for msg_id, hz in streams.items():
+                link.set_message_interval(msg_id, hz)
+        link.wait_readable(0.02)
+        for rx in link.poll():
+            telem.update(rx)

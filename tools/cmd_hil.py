@@ -168,23 +168,15 @@ class Firmware:
     # -- phases ----------------------------------------------------------------
     def connect(self) -> None:
         from mavbridge.link import mavlink
+        from mavbridge.telemetry import acquire
 
-        a, link = self.args, self.link
-        t0 = time.monotonic()
-        requested = -math.inf
-        while not self.telem.has_position:
-            now = time.monotonic()
-            if now - t0 > a.connect_timeout:
-                raise RuntimeError(f"no position/attitude telemetry within {a.connect_timeout:g} s "
-                                   f"on {a.connect} (received: {dict(link.stats)})")
-            link.heartbeat(now)
-            if link.locked and now - requested > 1.0:
-                requested = now
-                for mid in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                            mavlink.MAVLINK_MSG_ID_ATTITUDE):
-                    link.set_message_interval(mid, a.telemetry_hz)
-            self._wait(0.02)
-            self._drain()
+        a = self.args
+        streams = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: a.telemetry_hz,
+                   mavlink.MAVLINK_MSG_ID_ATTITUDE: a.telemetry_hz}
+        try:
+            acquire(self.link, self.telem, streams, timeout=a.connect_timeout)
+        except TimeoutError as e:
+            raise RuntimeError(str(e)) from None
         # give the requested rate a moment to take effect
         t1 = time.monotonic() + 0.3
         while time.monotonic() < t1:
