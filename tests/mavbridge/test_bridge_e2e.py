@@ -441,3 +441,26 @@ def test_profile_none_waits_for_the_user_to_arm(tmp_path, vehicle):
     assert proc.returncode == 0, text
     m = json.loads(out.read_text())
     assert m["outcome"] == "landed" and m["profile"] == "none"
+
+
+def test_flies_over_tcp(tmp_path):
+    """pymavlink's TCP connection strings: the vehicle listens (tcpin), the bridge connects."""
+    import socket
+
+    with socket.socket() as s:  # a free TCP port on loopback
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ready = tmp_path / "v.ready"
+    with open(tmp_path / "v.out", "w") as log:
+        proc = start_ready(gsq_command("vehicle", "--connect", f"tcpin:127.0.0.1:{port}", "--lockstep",
+                                       "--ready-file", str(ready)), ready, log=log)
+        try:
+            out_json = tmp_path / "fly.json"
+            p = subprocess.run(gsq_command("fly", "--connect", f"tcp:127.0.0.1:{port}", "--timing", "event",
+                                           "--scenario", "hover", "--set", "duration=2", "--json", str(out_json)),
+                               capture_output=True, text=True, timeout=120)
+        finally:
+            stop_process(proc)
+    assert p.returncode == 0, p.stdout + p.stderr
+    m = json.loads(out_json.read_text())
+    assert m["outcome"] == "landed" and m["max_pos_err_m"] < 0.5
