@@ -9,7 +9,6 @@ refused control, 1 anything else.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 
 
@@ -64,6 +63,7 @@ def run(args) -> int:
     from mavbridge.bridge import Bridge, BridgeError
     from mavbridge.link import Link
     from tools.cli import UserError
+    from tools.procs import on_stop_signals
     from tools.cmd_simulate import table_and_config, trajectory_from_args
     from tools.flight_report import flight_metrics, print_summary, write_outputs
 
@@ -91,17 +91,12 @@ def run(args) -> int:
     bridge = Bridge(cfg, link, ctl, plan, feedforward=args.feedforward,
                     echo=lambda s: print(s, flush=True))
 
-    def on_signal(signum, frame):
-        bridge.request_stop(f"{signal.Signals(signum).name} received")
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        result = bridge.run()
+        with on_stop_signals(lambda name: bridge.request_stop(f"{name} received")):
+            result = bridge.run()
     except BridgeError as e:
         raise UserError(str(e)) from None
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
         link.close()
     m = flight_metrics(bridge, result, mission, scheduler=scheduler, feedforward=args.feedforward)
     print_summary(m, result)

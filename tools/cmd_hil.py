@@ -23,7 +23,6 @@ import argparse
 import json
 import math
 import select
-import signal
 import sys
 import time
 
@@ -313,6 +312,7 @@ def run(args) -> int:
     from sim.vehicle.motor_input import hil_mixer
     from tools.cli import UserError
     from tools.cmd_simulate import table_and_config, trajectory_from_args
+    from tools.procs import on_stop_signals
 
     if not 0.0 <= args.drop_motor < 1.0:
         raise UserError(f"--drop-motor must be in [0, 1), got {args.drop_motor}")
@@ -339,17 +339,11 @@ def run(args) -> int:
         link = Link(args.connect, source_system=1, source_component=191)
         fw = Firmware(args, ctl, mission, link, bus, mixer, echo=lambda s: print(s, flush=True))
 
-        def on_signal(signum, frame):
-            fw.stop = signal.Signals(signum).name
-
-        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
-            m = fw.run()
+            with on_stop_signals(lambda name: setattr(fw, "stop", name)):
+                m = fw.run()
         except RuntimeError as e:
             raise UserError(str(e)) from None
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
     finally:
         if link is not None:
             link.close()

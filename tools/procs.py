@@ -2,14 +2,31 @@
 as real processes on loopback, wait until they are ready, and end only what we started."""
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-__all__ = ["free_udp_port", "gsq_command", "start_ready", "stop_process"]
+__all__ = ["free_udp_port", "gsq_command", "start_ready", "stop_process", "on_stop_signals"]
+
+
+@contextlib.contextmanager
+def on_stop_signals(callback):
+    """Call ``callback(signal_name)`` on SIGINT and SIGTERM inside the block (a flight lands
+    instead of dying), restoring the previous handlers afterwards."""
+    def handler(signum, frame):
+        callback(signal.Signals(signum).name)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def free_udp_port() -> int:
