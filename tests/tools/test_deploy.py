@@ -3,7 +3,7 @@ configuration and the systemd unit.
 
 The integration test builds the project's wheel, installs it with the ``bridge`` extra into a
 fresh virtual environment, checks that no design-time package (scipy, python-control, ...)
-came with it, and flies a short hover with that environment's ``gsq fly`` (configured by
+came with it, and flies the demo's Lissajous with that environment's ``gsq fly`` (configured by
 docs/deploy/bridge.example.toml, table designed here) against ``gsq vehicle`` of the main
 environment over UDP loopback (lockstep vehicle, event timing). pip may download numpy and
 pymavlink for the fresh environment (its cache makes repeated runs fast).
@@ -153,8 +153,11 @@ def test_runtime_install_has_no_design_dependencies(runtime_venv, tmp_path):
 
 
 @pytest.mark.integration
-def test_runtime_install_flies_a_hover_with_the_example_config(runtime_venv, table_pi, tmp_path):
-    """gsq fly from the fresh venv, configured by bridge.example.toml, lands the vehicle."""
+def test_runtime_install_flies_the_demo_with_the_example_config(runtime_venv, table_pi, tmp_path):
+    """gsq fly from the fresh venv, configured by bridge.example.toml, flies the demo's mission
+    (the thesis' Lissajous, gsq demo's scenario) against gsq vehicle and lands."""
+    from tools.cmd_demo import DEMO_SCENARIO
+
     py, gsq, setup_s = runtime_venv
     t0 = time.monotonic()
     table = tmp_path / "table.npz"
@@ -169,14 +172,14 @@ def test_runtime_install_flies_a_hover_with_the_example_config(runtime_venv, tab
             p = subprocess.run(
                 [str(gsq), "fly", "--config", str(EXAMPLE), "--table", str(table),
                  "--connect", f"udpout:127.0.0.1:{port}", "--timing", "event",
-                 "--scenario", "hover", "--set", "duration=2", "--json", str(out)],
+                 *DEMO_SCENARIO, "--json", str(out)],
                 capture_output=True, text=True, timeout=120, cwd=tmp_path, env=_clean_env())
         finally:
             stop_process(vehicle)
     assert p.returncode == 0, p.stdout + p.stderr
     m = json.loads(out.read_text())
     assert m["outcome"] == "landed" and m["disarmed"], m
-    assert m["max_pos_err_m"] < 0.5
+    assert m["scenario"] == "lissajous" and m["rmse_pos_m"] < 4.0  # offline: 2.5 m
     assert "Traceback" not in p.stderr
     # and the firmware export runs on the runtime install too (numpy only)
     fw = tmp_path / "fw"
