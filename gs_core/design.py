@@ -40,8 +40,8 @@ __all__ = [
 
 
 def _single_threaded(fn):
-    """Run ``fn`` with one BLAS thread: for these 12-28 state matrices OpenBLAS' thread
-    start-up costs 100x the arithmetic (expm of 16x16: 2.8 ms threaded, 0.02 ms not)."""
+    """Run ``fn`` with one BLAS thread: for these 12-28 state matrices OpenBLAS' threads can
+    cost far more than the arithmetic under load (docs/design.md, "Numerics")."""
 
     @functools.wraps(fn)
     def wrapper(*a, **kw):
