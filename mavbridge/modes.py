@@ -6,7 +6,8 @@ ArduCopter: ``custom_mode`` is the mode number; DO_SET_MODE param2 = number.
 """
 from __future__ import annotations
 
-__all__ = ["PX4_MAIN", "PX4_AUTO_SUB", "px4_mode", "px4_mode_name", "ARDUCOPTER", "arducopter_mode_name"]
+__all__ = ["PX4_MAIN", "PX4_AUTO_SUB", "px4_custom_mode", "px4_mode", "px4_mode_name", "ARDUCOPTER",
+           "arducopter_mode_name"]
 
 #: PX4 main modes
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6,
@@ -15,10 +16,15 @@ PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOA
 PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
 
 
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4's custom_mode encoding of numeric modes: ``main << 16 | sub << 24``."""
+    return (int(main) & 0xFF) << 16 | (int(sub) & 0xFF) << 24
+
+
 def px4_mode(main: str, sub: str | None = None) -> int:
-    """custom_mode of a PX4 mode, e.g. ``px4_mode("OFFBOARD")`` = 6 << 16,
+    """custom_mode of a PX4 mode by name, e.g. ``px4_mode("OFFBOARD")`` = 6 << 16,
     ``px4_mode("AUTO", "LAND")``."""
-    return PX4_MAIN[main] << 16 | (PX4_AUTO_SUB[sub] << 24 if sub else 0)
+    return px4_custom_mode(PX4_MAIN[main], PX4_AUTO_SUB[sub] if sub else 0)
 
 
 def px4_mode_name(custom_mode: int) -> str:

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavbridge.modes import ARDUCOPTER, px4_custom_mode
+
 __all__ = ["Mode", "Personality", "PX4", "ARDUPILOT", "personality", "px4_custom_mode",
            "ParamSpec"]
 
@@ -39,11 +41,6 @@ _AUTO_FLAGS = (M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
 _MAN = M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
 _STAB = M.MAV_MODE_FLAG_STABILIZE_ENABLED
 _GUID = M.MAV_MODE_FLAG_GUIDED_ENABLED
-
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    """PX4's custom_mode encoding: ``main << 16 | sub << 24``."""
-    return (int(main) & 0xFF) << 16 | (int(sub) & 0xFF) << 24
 
 
 @dataclass(frozen=True)
@@ -193,14 +190,14 @@ PX4 = Personality(
 )
 
 _ARDU_MODES = (
-    Mode("STABILIZE", 0, "hold"),
-    Mode("ALT_HOLD", 2, "hold"),
-    Mode("GUIDED", 4, "setpoint", _GUID),
-    Mode("LOITER", 5, "hold", _GUID),
-    Mode("RTL", 6, "land", _GUID, armable=False),
-    Mode("LAND", 9, "land", armable=False),
-    Mode("BRAKE", 17, "hold", _GUID),
-    Mode("GUIDED_NOGPS", 20, "setpoint"),
+    Mode("STABILIZE", ARDUCOPTER["STABILIZE"], "hold"),
+    Mode("ALT_HOLD", ARDUCOPTER["ALT_HOLD"], "hold"),
+    Mode("GUIDED", ARDUCOPTER["GUIDED"], "setpoint", _GUID),
+    Mode("LOITER", ARDUCOPTER["LOITER"], "hold", _GUID),
+    Mode("RTL", ARDUCOPTER["RTL"], "land", _GUID, armable=False),
+    Mode("LAND", ARDUCOPTER["LAND"], "land", armable=False),
+    Mode("BRAKE", ARDUCOPTER["BRAKE"], "hold", _GUID),
+    Mode("GUIDED_NOGPS", ARDUCOPTER["GUIDED_NOGPS"], "setpoint"),
 )
 
 ARDUPILOT = Personality(
