@@ -9,10 +9,11 @@ import math
 
 import numpy as np
 
-__all__ = ["tracking_metrics", "json_safe"]
+__all__ = ["tracking_metrics", "json_safe", "wrap_angles"]
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
+def wrap_angles(a: np.ndarray) -> np.ndarray:
+    """Angles (rad, any shape) wrapped to [-pi, pi): the shortest-way error of an array."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
@@ -48,7 +49,7 @@ def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndar
                     u_jump_max=none4)
     e = pos - r[:, :3]
     e_norm = np.linalg.norm(e, axis=1)
-    e_psi = _wrap(psi - r[:, 3])
+    e_psi = wrap_angles(psi - r[:, 3])
 
     def rms(a):
         return float(np.sqrt(np.mean(np.square(a))))

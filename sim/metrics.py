@@ -36,17 +36,13 @@ import json
 
 import numpy as np
 
-from gs_core.metrics import json_safe, tracking_metrics
+from gs_core.metrics import json_safe, tracking_metrics, wrap_angles
 from gs_core.model import IPHI, IPSI, ITHETA
 
 __all__ = ["metrics", "json_safe", "dumps", "observer_error_at", "OBSERVER_T"]
 
 #: time at which the observer error is reported, s (the thesis' figures 5.15, 5.17 span 0..3 s)
 OBSERVER_T = 3.0
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def dumps(d: dict, **kw) -> str:
@@ -120,5 +116,5 @@ def observer_error_at(result, t: float) -> float | None:
         return None
     k = int(np.argmin(np.abs(res.t - t)))
     e = res.x_hat[k] - res.x[k]
-    v = np.array([e[0], e[1], e[2], _wrap(e[IPSI])])
+    v = np.array([e[0], e[1], e[2], wrap_angles(e[IPSI])])
     return float(np.linalg.norm(v))
