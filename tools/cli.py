@@ -19,7 +19,8 @@ import sys
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 #: subcommand -> module; a module that is not there yet (a later issue) is skipped
-COMMANDS = ("design", "bench", "simulate", "report", "vehicle", "fly", "demo", "replay", "hil", "export")
+COMMANDS = ("design", "bench", "simulate", "report", "vehicle", "fly", "demo", "replay", "hil", "export",
+            "identify", "autopilot")
 
 
 class UserError(Exception):
