@@ -29,6 +29,10 @@ Tables and their defaults (the thesis' values where the thesis gives one)::
     u1_min = 0.0        # thrust / mass, m/s^2
     u1_max = 19.6       # 2 g
     u_ang_max = [20.0, 20.0, 10.0]        # |u2|, |u3|, |u4|, rad/s^2
+    max_tilt = 0.6108652381980153         # rad (35 deg): thesis model, |theta|, |phi| of the
+                                          # estimate kept within it by braking u2, u3; profile
+                                          # model, |(theta_sp, phi_sp)| <= max_tilt
+    max_yaw_offset = 0.5                  # profile model: |psi_sp - psi_ref| <= this, rad
     [schedule]
     scheduler = "sector"   # fixed | switch | sector | interp | exact
     switch_resolution = 0.017453292519943295   # grid of the "switch" table, rad (1 deg)
@@ -124,16 +128,24 @@ class ObserverConfig:
 
 @dataclass(frozen=True)
 class Limits:
-    """Input saturation: u1_min <= u1 <= u1_max, |u_i| <= u_ang_max[i-2] (6.4)."""
+    """Input saturation: u1_min <= u1 <= u1_max, |u_i| <= u_ang_max[i-2] (6.4), and the tilt
+    limit (module docstring; docs/design.md, "Tilt limit")."""
 
     u1_min: float = 0.0
     u1_max: float = 19.6
     u_ang_max: tuple[float, float, float] = (20.0, 20.0, 10.0)
+    max_tilt: float = math.radians(35.0)
+    max_yaw_offset: float = 0.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "u1_min", _num("limits.u1_min", self.u1_min, nonneg=True))
         object.__setattr__(self, "u1_max", _num("limits.u1_max", self.u1_max, positive=True))
         object.__setattr__(self, "u_ang_max", _vec("limits.u_ang_max", self.u_ang_max, 3, positive=True))
+        object.__setattr__(self, "max_tilt", _num("limits.max_tilt", self.max_tilt, positive=True))
+        if self.max_tilt >= math.pi / 2:
+            raise ValueError(f"limits.max_tilt must be below pi/2 rad, got {self.max_tilt}")
+        object.__setattr__(self, "max_yaw_offset",
+                           _num("limits.max_yaw_offset", self.max_yaw_offset, positive=True))
         if self.u1_min >= self.u1_max:
             raise ValueError(f"limits.u1_min ({self.u1_min}) must be below limits.u1_max ({self.u1_max})")
 

@@ -14,6 +14,23 @@ The reference r is either (x, y, z, psi) (the thesis' x_ref = C^T r, u_ref = u_s
 full reference (16,) = (x_ref (12,), u_ref (4,)) such as the flatness feedforward of
 :mod:`gs_core.reference`.
 
+For a table designed with a vehicle profile (the profile model of :mod:`gs_core.profile_model`,
+``table.model_kind == "profile"``) the same step runs with
+
+- y = (x, y, z, theta, phi, psi) (6,) for output feedback (the attitude of ATTITUDE);
+- u = (u1 m/s^2, theta_sp, phi_sp, psi_sp rad): the attitude setpoint to send, psi_sp absolute
+  (in the turns of the yaw reference), u_ss = (g, 0, 0, psi_ref);
+- the transport delay: every channel is equalised to n_delay steps (a channel with a shorter
+  delay is held back in the core), the observer predicts with the input the vehicle applies
+  now (computed n_delay steps ago), and the control law acts on the estimate predicted over the
+  n_delay buffered inputs (a state predictor, docs/design.md); the reference is propagated over
+  the same horizon with its own input (for a hover reference C^T r it is unchanged);
+- the tilt limit: (theta_sp, phi_sp) scaled back to |.| <= limits.max_tilt, psi_sp within
+  limits.max_yaw_offset of the reference.
+
+For the thesis model the tilt limit brakes u2, u3 so that the estimate's pitch and roll stay
+within limits.max_tilt (docs/design.md, "Tilt limit").
+
 The step is pure: no I/O, no clock, no randomness; the same sequence of inputs gives
 bit-identical outputs. Invalid inputs raise ``ValueError`` before any state is changed.
 """
@@ -25,7 +42,7 @@ import numpy as np
 
 from .angles import wrap_pi as _wrap
 from .config import Limits
-from .model import C_OUT, IPSI, NU, NX, NY, rk4_step
+from .model import IPHI, IPSI, ITHETA, NU, NX, NY
 from .schedule import Scheduler, make_scheduler
 from .table import GainTable
 
@@ -40,8 +57,8 @@ class Controller:
         Precomputed designs (``gs_core.design.build_table`` or ``GainTable.load``). Its
         ``dt``, control mode (P/PI), params and default limits are used.
     feedback : {"output", "state"}
-        ``"output"``: y = (x, y, z, psi) (4,) and the nonlinear observer of 5.4;
-        ``"state"``: y is the full state (12,).
+        ``"output"``: y = (x, y, z, psi) (4,) (profile model: (x, y, z, theta, phi, psi) (6,))
+        and the nonlinear observer of 5.4; ``"state"``: y is the full state (12,).
     scheduler : {"fixed", "switch", "sector", "interp", "exact"} or Scheduler
     limits : Limits, optional
         Input saturation; default: the table's.
@@ -67,7 +84,15 @@ class Controller:
         self.table = table
         self.feedback = feedback
         self.dt = table.dt
-        self.params = table.params
+        self.model = table.model
+        self.params = self.model.params  # profile model: with the profile's drag
+        self.profile_model = self.model.kind == "profile"
+        self._C = self.model.C_meas
+        self._ny = self._C.shape[0] if feedback == "output" else NX
+        self._iy_psi = IPSI if self._ny in (NX, 6) else 3
+        #: transport delay every channel is equalised to, steps of dt
+        self.n_delay = int(self.model.n_delay)
+        self._hold = [self.n_delay - n for n in self.model.delay_steps]
         self.pi = table.control == "pi"
         self.limits = table.limits if limits is None else limits
         if isinstance(scheduler, Scheduler):
@@ -93,6 +118,10 @@ class Controller:
         self._u_ss_l = self._u_ss.tolist()
         self._lo_l = list(self.limits.lower)
         self._hi_l = list(self.limits.upper)
+        self._tilt = float(self.limits.max_tilt)
+        # thesis model: braking deceleration of the tilt limit, rad/s^2 (half the input limit,
+        # so that the brake never needs the whole authority)
+        self._brake = [0.5 * a for a in self.limits.u_ang_max[:2]]
         self._xi = np.zeros(NX + NY)  # work buffer of the control law
         self.reset()
 
@@ -107,9 +136,19 @@ class Controller:
         self.initialised = x_hat0 is not None
         self.sigma = np.zeros(NY)
         self.u = self._u_ss.copy()
+        self._ubuf = []  # profile model: the last n_delay + 1 computed inputs, oldest first
+        if x_hat0 is not None:
+            self._fill_buffer(x_hat0.tolist())
         self._saturated = [False] * NU
         self.steps = 0
         self.measurements = 0
+
+    def _fill_buffer(self, x: list) -> None:
+        """Start the input history at the setpoint that holds the attitude of x (profile model)."""
+        if self.profile_model:
+            u0 = [self.params.g, x[ITHETA], x[IPHI], x[IPSI]]
+            self._ubuf = [list(u0) for _ in range(self.n_delay + 1)]
+            self.u = np.array(u0)
 
     @property
     def sector(self) -> int:
@@ -164,83 +203,116 @@ class Controller:
             state is left unchanged.
         """
         rl = self._vector(r, ((NY,), (NX + NU,)), "r")
-        ny = NY if self.feedback == "output" else NX
+        ny = self._ny
         if y is not None:
             yl = self._vector(y, ((ny,),), "y")
         elif not self.initialised:
             raise ValueError("the first step needs a measurement y to initialise the estimate")
         sched = self.scheduler
+        model = self.model
+        dt = self.dt
+        iy = self._iy_psi
 
         # 1. measurement: unwrap yaw; initialise, replace (state feedback) or correct (5.4)
         if y is not None:
-            iy = IPSI if ny == NX else 3
             if self.initialised:
                 psi_prev = float(self.x_hat[IPSI])
                 yl[iy] = psi_prev + _wrap(yl[iy] - psi_prev)
             if ny == NX:
                 x_hat = np.array(yl)
             elif not self.initialised:
-                x_hat = C_OUT.T @ np.array(yl)
+                x_hat = self._C.T @ np.array(yl)
             else:
                 xl = self.x_hat.tolist()
-                innov = np.array([yl[0] - xl[0], yl[1] - xl[1], yl[2] - xl[2], yl[3] - xl[IPSI]])
+                innov = np.array([a - b for a, b in zip(yl, (self._C @ self.x_hat).tolist())])
                 x_hat = self.x_hat + sched.L @ innov  # L of the design active since last step
-            y_out = yl if ny == NY else [yl[0], yl[1], yl[2], yl[IPSI]]
+            y_out = [yl[0], yl[1], yl[2], yl[iy]]
         else:
             x_hat = self.x_hat
             xl = x_hat.tolist()
             y_out = [xl[0], xl[1], xl[2], xl[IPSI]]
+        ubuf = self._ubuf
+        if self.profile_model and not ubuf:
+            ubuf = [[self.params.g, float(x_hat[ITHETA]), float(x_hat[IPHI]), float(x_hat[IPSI])]
+                    for _ in range(self.n_delay + 1)]
 
         # 2. schedule on the (corrected) yaw
         psi = float(x_hat[IPSI])
         sched.update(psi)
         K = sched.K
 
-        # 3. control law: xi = (x^ - x_ref, sigma), u = u_ref - K xi
+        # 3. profile model: predict the estimate over the delay with the inputs the vehicle will
+        #    apply meanwhile (computed n_delay .. 1 steps ago); the first step is the observer's
+        #    own prediction to the next sample
+        x_next = None
+        x_ctl = x_hat
+        if self.profile_model:
+            xs = x_hat.tolist()
+            for j in range(1, self.n_delay + 1):
+                xs = model.step_lists(xs, ubuf[j], dt)
+                if j == 1:
+                    x_next = xs
+            x_ctl = np.array(xs) if self.n_delay else x_hat
+
+        # 4. control law: xi = (x_ctl - x_ref, sigma), u = u_ref - K xi
         xi = self._xi
+        psi_c = float(x_ctl[IPSI])
         if len(rl) == NY:
             r_out = rl
-            u_ref = self._u_ss_l
-            np.copyto(xi[:NX], x_hat)
+            u_ref = model.u_ss(rl[3])
+            np.copyto(xi[:NX], x_ctl)
             xi[0] -= rl[0]
             xi[1] -= rl[1]
             xi[2] -= rl[2]
-            xi[IPSI] = _wrap(psi - rl[3])  # shortest-way yaw error, any number of turns
+            xi[IPSI] = _wrap(psi_c - rl[3])  # shortest-way yaw error, any number of turns
         else:
             r_out = [rl[0], rl[1], rl[2], rl[IPSI]]
-            u_ref = rl[NX:]
-            np.subtract(x_hat, rl[:NX], out=xi[:NX])
-            xi[IPSI] = _wrap(psi - rl[IPSI])
+            x_ref = rl[:NX]
+            u_ref = model.u_ref(x_ref, rl[NX:])
+            if self.n_delay:  # the reference over the same horizon, its own input held
+                for _ in range(self.n_delay):
+                    x_ref = model.step_lists(x_ref, u_ref, dt)
+                u_ref = model.u_ref(x_ref, rl[NX:])
+            np.subtract(x_ctl, x_ref, out=xi[:NX])
+            xi[IPSI] = _wrap(psi_c - x_ref[IPSI])
         sigma = self.sigma
         if self.pi:
             xi[NX:] = sigma
             Kxi = (K @ xi).tolist()
         else:
             Kxi = (K @ xi[:NX]).tolist()
-        lo, hi = self._lo_l, self._hi_l
         u_raw = [a - b for a, b in zip(u_ref, Kxi)]
-        u = [min(max(v, l), h) for v, l, h in zip(u_raw, lo, hi)]
+        u = self._saturate(u_raw, u_ref, x_hat)
         if not all(map(math.isfinite, u)):
             raise ValueError("controller produced a non-finite input (diverged estimate?); state unchanged")
         saturated = [v != w for v, w in zip(u, u_raw)]
 
-        # 4. integrator sigma' = y - r (5.2) with anti-windup by conditional integration: the
+        # 5. integrator sigma' = y - r (5.2) with anti-windup by conditional integration: the
         #    step is skipped when it would drive a saturated input further into its limit
         if self.pi:
-            dt = self.dt
             d_sigma = [dt * (y_out[0] - r_out[0]), dt * (y_out[1] - r_out[1]),
                        dt * (y_out[2] - r_out[2]), dt * _wrap(y_out[3] - r_out[3])]
             integrate = True
             if any(saturated):
                 du = (-(K[:, NX:] @ np.array(d_sigma))).tolist()
-                integrate = not any(s and (v > h and d > 0.0 or v < l and d < 0.0)
-                                    for s, v, l, h, d in zip(saturated, u_raw, lo, hi, du))
+                integrate = not any(s and (v - w) * d > 0.0
+                                    for s, v, w, d in zip(saturated, u_raw, u, du))
             if integrate:
                 sigma = sigma + np.array(d_sigma)
 
-        # 5. predict the estimate to the next step (RK4 of the nonlinear model, ZOH of u)
-        u_arr = np.array(u)
-        x_next = rk4_step(x_hat, u_arr, self.params, self.dt)
+        # 6. predict the estimate to the next step (RK4 of the nonlinear model, ZOH of the input
+        #    the vehicle applies during this step) and what to send now
+        if self.profile_model:
+            if x_next is None:  # no delay: the input applied is this step's
+                x_next = model.step_lists(x_hat.tolist(), u, dt)
+            x_next = np.array(x_next)
+            ubuf = ubuf[1:] + [u]
+            # channel i is held back so that every channel reaches the vehicle n_delay late
+            u_send = [ubuf[self.n_delay - h][i] for i, h in enumerate(self._hold)]
+            u_arr = np.array(u_send)
+        else:
+            u_arr = np.array(u)
+            x_next = np.array(model.step_lists(x_hat.tolist(), u, dt))
         if not all(map(math.isfinite, x_next.tolist())):
             raise ValueError("observer prediction is non-finite (diverged); state unchanged")
 
@@ -248,12 +320,42 @@ class Controller:
         self.x_hat = x_next
         self.sigma = sigma
         self.u = u_arr
+        self._ubuf = ubuf
         self._saturated = saturated
         self.initialised = True
         self.steps += 1
         if y is not None:
             self.measurements += 1
         return u_arr.copy()
+
+    def _saturate(self, u_raw: list, u_ref: list, x_hat: np.ndarray) -> list:
+        """The input limits (module docstring): u1 and the box of (6.4); the tilt limit."""
+        lo, hi = self._lo_l, self._hi_l
+        u1 = min(max(u_raw[0], lo[0]), hi[0])
+        tilt = self._tilt
+        if self.profile_model:
+            th, ph = u_raw[1], u_raw[2]
+            n = math.hypot(th, ph)
+            if n > tilt:  # |(theta, phi)| bounds the tilt: acos(cos th cos ph) <= hypot(th, ph)
+                th, ph = th * (tilt / n), ph * (tilt / n)
+            m = self.limits.max_yaw_offset
+            ps = min(max(u_raw[3], u_ref[3] - m), u_ref[3] + m)
+            return [u1, th, ph, ps]
+        u = [u1]
+        # braking curve: the rate toward the limit may not exceed sqrt(2 a (tilt - angle)),
+        # a = half the input limit, evaluated one step ahead
+        dt = self.dt
+        for i, (ia, a) in enumerate(((ITHETA, self._brake[0]), (IPHI, self._brake[1]))):
+            v = min(max(u_raw[1 + i], lo[1 + i]), hi[1 + i])
+            ang, rate = float(x_hat[ia]), float(x_hat[ia + 6])
+            ahead = ang + rate * dt
+            w_hi = math.copysign(math.sqrt(2.0 * a * abs(tilt - ahead)), tilt - ahead)
+            w_lo = -math.copysign(math.sqrt(2.0 * a * abs(tilt + ahead)), tilt + ahead)
+            v = min(v, max((w_hi - rate) / dt, lo[1 + i]))
+            v = max(v, min((w_lo - rate) / dt, hi[1 + i]))
+            u.append(v)
+        u.append(min(max(u_raw[3], lo[3]), hi[3]))
+        return u
 
     @property
     def saturated(self) -> np.ndarray:

@@ -13,11 +13,18 @@ For each linearisation yaw psi* the core's fixed step dt is designed for directl
    stability of the continuous LQR closed loop and of the discrete closed loop with and without
    the observer (spectral radius), and delta_crit, the largest frozen yaw deviation
    |psi - psi*| for which plant A(psi) under the design at psi* stays stable.
+
+The design model is (4.4) (the thesis, default) or, with a
+:class:`gs_core.vehicle_profile.VehicleProfile`, the profile model of
+:mod:`gs_core.profile_model` (attitude setpoints through the autopilot's lag, y (6,)); one
+implementation serves both through the model interface (``linearise``, ``C_meas``,
+``n_delay``). For the profile model every closed-loop check includes the transport delay
+(``n_delay`` steps) and the controller's state predictor (:func:`closed_loop`).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import functools
 import warnings
@@ -28,15 +35,35 @@ import scipy.linalg
 from threadpoolctl import threadpool_limits
 
 from .config import Config
-from .model import C_OUT, NU, NX, NY, T_yaw, augment_pi, linearise_hover
+import json
+
+from .model import C_OUT, NU, NX, NY, T_yaw, ThesisModel, augment_pi
+from .profile_model import ProfileModel
 from .schedule import Scheduler
 from .table import GainTable
+from .vehicle_profile import VehicleProfile
 
 __all__ = [
     "discretise", "PointDesign", "design_point", "closed_loop", "spectral_radius",
     "structural_checks", "critical_yaw_deviation", "build_table", "OnlineSwitchScheduler",
-    "SectorReport",
+    "SectorReport", "design_model", "delay_margin",
 ]
+
+
+def design_model(cfg: Config, profile: VehicleProfile | None = None):
+    """The design model: (4.4) without a profile, else the profile model at ``cfg.design.dt``."""
+    if profile is None:
+        return ThesisModel(cfg.params)
+    return ProfileModel(cfg.params, profile, cfg.design.dt)
+
+
+def _profile_key(profile: VehicleProfile | None) -> str | None:
+    """A hashable stand-in for a profile (its ``fit`` dict makes it unhashable)."""
+    return None if profile is None else json.dumps(profile.to_dict(), sort_keys=True)
+
+
+def _profile_of(key: str | None) -> VehicleProfile | None:
+    return None if key is None else VehicleProfile.from_dict(json.loads(key))
 
 
 def _single_threaded(fn):
@@ -81,9 +108,12 @@ class PointDesign:
     Ad: np.ndarray
     Bd: np.ndarray
     K_p: np.ndarray      # the P design (reference poles for the "place" observer)
+    n_delay: int = 0     # transport delay the closed-loop checks include, steps
+    C_meas: np.ndarray = field(default_factory=lambda: C_OUT)  # measured outputs
 
 
-def _observer_gain(cfg: Config, Ad: np.ndarray, K_p: np.ndarray, Bd: np.ndarray) -> np.ndarray:
+def _observer_gain(cfg: Config, Ad: np.ndarray, K_p: np.ndarray, Bd: np.ndarray,
+                   C: np.ndarray = C_OUT) -> np.ndarray:
     dt = cfg.design.dt
     ob = cfg.observer
     if ob.method == "kalman":
@@ -95,44 +125,50 @@ def _observer_gain(cfg: Config, Ad: np.ndarray, K_p: np.ndarray, Bd: np.ndarray)
         G[6:, :6] = dt * np.eye(6)
         G[[0, 1, 2, 5], 6:] = np.eye(4)
         QN = np.diag(np.concatenate([np.square(ob.accel_std), np.square(ob.pos_std)]))
-        RN = np.diag(np.square(ob.meas_std))
-        _, P, _ = control.dlqe(Ad, G, C_OUT, QN, RN)  # P: prior (predicted) covariance
-        S = C_OUT @ P @ C_OUT.T + RN
-        return np.linalg.solve(S, C_OUT @ P).T  # L = P C^T S^-1
+        std = ob.meas_std if C.shape[0] == NY else \
+            ob.meas_std[:3] + (ob.meas_std[3],) * 3  # profile model: roll, pitch std = yaw's
+        RN = np.diag(np.square(std))
+        _, P, _ = control.dlqe(Ad, G, C, QN, RN)  # P: prior (predicted) covariance
+        S = C @ P @ C.T + RN
+        return np.linalg.solve(S, C @ P).T  # L = P C^T S^-1
     # pole placement of (I - L C) Ad at ``factor`` times the P closed loop's poles (continuous-
     # time equivalent: z_obs = exp(factor ln(z))). MIMO placement is not unique.
     z = np.linalg.eigvals(Ad - Bd @ K_p)
     z_obs = np.exp(ob.factor * np.log(z.astype(complex)))
-    CA = C_OUT @ Ad
+    CA = C @ Ad
     with warnings.catch_warnings():
         # scipy's YT robustness iteration may stop early on repeated poles; the poles are
         # still placed, which is checked below
         warnings.filterwarnings("ignore", message="Convergence was not reached", category=UserWarning)
         L = np.asarray(control.place(Ad.T, CA.T, z_obs)).T
-    got = np.sort_complex(np.linalg.eigvals((np.eye(NX) - L @ C_OUT) @ Ad))
+    got = np.sort_complex(np.linalg.eigvals((np.eye(NX) - L @ C) @ Ad))
     if not np.allclose(got, np.sort_complex(z_obs), rtol=1e-6, atol=1e-9):
         raise ValueError("observer pole placement failed to place the requested poles")
     return L
 
 
-def _output_rotation(psi: float) -> np.ndarray:
+def _output_rotation(psi: float, ny: int = NY) -> np.ndarray:
     """T_y(psi): rotates the (x, y) outputs by -psi, as T_yaw does the states."""
     c, s = math.cos(psi), math.sin(psi)
-    Ty = np.eye(NY)
+    Ty = np.eye(ny)
     Ty[:2, :2] = [[c, s], [-s, c]]
     return Ty
 
 
 @functools.lru_cache(maxsize=8)
-def _placed_gain_at_zero(cfg: Config) -> np.ndarray:
-    return design_point(0.0, cfg).L
+def _placed_gain_at_zero(cfg: Config, profile_key: str | None = None) -> np.ndarray:
+    return design_point(0.0, cfg, _profile_of(profile_key)).L
 
 
 @_single_threaded
-def design_point(psi: float, cfg: Config) -> PointDesign:
-    """Discrete LQR (P or PI) and observer gains for hover at yaw psi (rad)."""
+def design_point(psi: float, cfg: Config, profile: VehicleProfile | None = None) -> PointDesign:
+    """Discrete LQR (P or PI) and observer gains for hover at yaw psi (rad), for the thesis
+    model (4.4) or, with ``profile``, the profile model (:mod:`gs_core.profile_model`; the
+    gains are those of the delay-free model, the controller predicts over the delay)."""
     d = cfg.design
-    A, B = linearise_hover(psi, cfg.params)
+    model = design_model(cfg, profile)
+    C = model.C_meas
+    A, B = model.linearise(psi)
     Ad, Bd = discretise(A, B, d.dt)
     Q = np.diag(d.Q_diag)
     R = np.diag(d.wu)
@@ -146,41 +182,87 @@ def design_point(psi: float, cfg: Config) -> PointDesign:
     if cfg.observer.method == "place" and psi != 0.0 and cfg.params.k1 == cfg.params.k2:
         # placement is not unique: place once at psi* = 0 and transport the gain with the exact
         # yaw rotation L(psi) = T(psi)^-1 L(0) T_y(psi), so the table is continuous in psi
-        L = np.linalg.inv(T_yaw(psi)) @ _placed_gain_at_zero(cfg) @ _output_rotation(psi)
+        ny = C.shape[0]
+        L = np.linalg.inv(T_yaw(psi)) @ _placed_gain_at_zero(cfg, _profile_key(profile)) \
+            @ _output_rotation(psi, ny)
     else:
-        L = _observer_gain(cfg, Ad, K_p, Bd)
-    return PointDesign(float(psi), np.asarray(K), np.asarray(L), Ad, Bd, np.asarray(K_p))
+        L = _observer_gain(cfg, Ad, K_p, Bd, C)
+    return PointDesign(float(psi), np.asarray(K), np.asarray(L), Ad, Bd, np.asarray(K_p),
+                       n_delay=model.n_delay, C_meas=C)
 
 
 def closed_loop(Ad_plant: np.ndarray, Bd: np.ndarray, K: np.ndarray, L: np.ndarray | None,
-                dt: float) -> np.ndarray:
+                dt: float, *, C: np.ndarray = C_OUT, n_delay: int = 0,
+                n_predict: int | None = None) -> np.ndarray:
     """Discrete closed-loop matrix of plant (Ad_plant, Bd) under gains K (and observer L).
 
     The observer predicts with the plant's own model (the nonlinear observer's model is
-    exact) and corrects in current-estimator form. State order: (x, [x^-], [sigma]).
+    exact) and corrects in current-estimator form with the measured outputs ``C``.
+
+    With a transport delay of ``n_delay`` steps the plant applies the input computed
+    ``n_delay`` steps earlier; the controller (:class:`gs_core.controller.Controller`) keeps
+    its last ``n_predict`` (default ``n_delay``) inputs, lets the observer predict with the
+    one the plant applies now, and computes u from the estimate predicted over them::
+
+        x[k+1]   = Ad x[k] + Bd u[k - n_delay]
+        x^[k]    = x^-[k] + L C (x[k] - x^-[k])
+        x_p[k]   = Ad^n x^[k] + sum_j Ad^(n-1-j) Bd u[k - n + j]        (n = n_predict)
+        u[k]     = -K1 x_p[k] - K2 sigma[k],   sigma[k+1] = sigma[k] + dt C_OUT x[k]
+        x^-[k+1] = Ad x^[k] + Bd u[k - n]
+
+    ``n_predict != n_delay`` is a mismatched delay (see :func:`delay_margin`). State order:
+    (x, [x^-], [sigma], u[k - nb] .. u[k - 1]) with nb = max(n_delay, n_predict).
     """
+    n_predict = n_delay if n_predict is None else int(n_predict)
     pi = K.shape[1] == NX + NY
     K1 = K[:, :NX]
-    blocks_n = NX * (2 if L is not None else 1) + (NY if pi else 0)
-    M = np.zeros((blocks_n, blocks_n))
+    nb = max(n_delay, n_predict)
+    io = NX if L is not None else None              # x^- block
+    isg = NX * (2 if L is not None else 1)           # sigma block
+    ib = isg + (NY if pi else 0)                     # input buffer, oldest first
+    n = ib + NU * nb
     I = np.eye(NX)
+
+    def buf(j: int) -> slice:  # u[k - nb + j]
+        return slice(ib + NU * j, ib + NU * (j + 1))
+
+    # x^[k] as a row block over the closed-loop state
+    Xh = np.zeros((NX, n))
     if L is None:
-        M[:NX, :NX] = Ad_plant - Bd @ K1
-        s0 = NX
+        Xh[:, :NX] = I
     else:
-        LC = L @ C_OUT
-        M[:NX, :NX] = Ad_plant - Bd @ K1 @ LC
-        M[:NX, NX:2 * NX] = -Bd @ K1 @ (I - LC)
-        M[NX:2 * NX, :NX] = Ad_plant @ LC - Bd @ K1 @ LC
-        M[NX:2 * NX, NX:2 * NX] = (Ad_plant - Bd @ K1) @ (I - LC)
-        s0 = 2 * NX
+        LC = L @ C
+        Xh[:, :NX] = LC
+        Xh[:, io:io + NX] = I - LC
+    # x_p[k]: predict x^[k] over n_predict buffered inputs
+    Xp = Xh.copy()
+    for j in range(n_predict):
+        Xp = Ad_plant @ Xp
+        Xp[:, buf(nb - n_predict + j)] += Bd
+    U = -K1 @ Xp
     if pi:
-        K2 = K[:, NX:]
-        M[:NX, s0:] = -Bd @ K2
-        if L is not None:
-            M[NX:2 * NX, s0:] = -Bd @ K2
-        M[s0:, :NX] = dt * C_OUT
-        M[s0:, s0:] = np.eye(NY)
+        U[:, isg:isg + NY] -= K[:, NX:]
+
+    def applied(lag: int) -> np.ndarray:  # the input computed ``lag`` steps ago
+        if lag == 0:
+            return U
+        E = np.zeros((NU, n))
+        E[:, buf(nb - lag)] = np.eye(NU)
+        return E
+
+    M = np.zeros((n, n))
+    M[:NX, :NX] = Ad_plant
+    M[:NX] += Bd @ applied(n_delay)
+    if L is not None:
+        M[io:io + NX] = Ad_plant @ Xh + Bd @ applied(n_predict)
+    if pi:
+        M[isg:isg + NY, :NX] = dt * C_OUT
+        M[isg:isg + NY, isg:isg + NY] = np.eye(NY)
+    for j in range(nb - 1):
+        M[buf(j)] = 0.0
+        M[buf(j), buf(j + 1)] = np.eye(NU)
+    if nb:
+        M[buf(nb - 1)] = U
     return M
 
 
@@ -189,29 +271,45 @@ def spectral_radius(M: np.ndarray) -> float:
 
 
 @_single_threaded
-def structural_checks(psi: float, cfg: Config) -> dict:
-    """Ranks of controllability (12), observability (12), (2.17) (16) and of the augmented
-    PI pair (16), continuous and discrete, at hover yaw psi."""
-    A, B = linearise_hover(psi, cfg.params)
+def structural_checks(psi: float, cfg: Config, profile: VehicleProfile | None = None) -> dict:
+    """Ranks of controllability (12), observability (12, with the model's measured outputs),
+    (2.17) (16) and of the augmented PI pair (16), continuous and discrete, at hover yaw psi."""
+    model = design_model(cfg, profile)
+    C = model.C_meas
+    A, B = model.linearise(psi)
     Ad, Bd = discretise(A, B, cfg.design.dt)
     Aa, Ba = augment_pi(A, B)
     Aad, Bad = _augment_discrete(Ad, Bd, cfg.design.dt)
     rank = np.linalg.matrix_rank
     return {
-        "ctrb": int(rank(control.ctrb(A, B))),
-        "obsv": int(rank(control.obsv(A, C_OUT))),
+        "ctrb": _pbh_rank(A, B),
+        "obsv": _pbh_rank(A.T, C.T),
         "rank_2_17": int(rank(np.block([[A, B], [C_OUT, np.zeros((NY, NU))]]))),
-        "ctrb_pi": int(rank(control.ctrb(Aa, Ba))),
-        "ctrb_d": int(rank(control.ctrb(Ad, Bd))),
-        "obsv_d": int(rank(control.obsv(Ad, C_OUT))),
-        "ctrb_pi_d": int(rank(control.ctrb(Aad, Bad))),
+        "ctrb_pi": _pbh_rank(Aa, Ba),
+        "ctrb_d": _pbh_rank(Ad, Bd),
+        "obsv_d": _pbh_rank(Ad.T, C.T),
+        "ctrb_pi_d": _pbh_rank(Aad, Bad),
     }
 
 
-def _continuous_abscissa(psi: float, cfg: Config) -> float:
-    """Spectral abscissa of the continuous LQR closed loop with the same Q, R (thesis 2.4)."""
+def _pbh_rank(A: np.ndarray, B: np.ndarray) -> int:
+    """Controllable rank by the Popov-Belevitch-Hautus test: n minus the largest rank deficit
+    of [A - lambda I, B] over the eigenvalues lambda of A (n when (A, B) is controllable).
+    Equivalent to the rank of the Kalman matrix [B, AB, ..] but well conditioned when A has
+    fast modes (the profile model's wn^2 ~ 64: A^15 B spans 25 decades)."""
+    n = A.shape[0]
+    deficit = 0
+    for lam in np.linalg.eigvals(A):
+        M = np.hstack([A - lam * np.eye(n), B])
+        deficit = max(deficit, n - int(np.linalg.matrix_rank(M)))
+    return n - deficit
+
+
+def _continuous_abscissa(psi: float, cfg: Config, profile: VehicleProfile | None = None) -> float:
+    """Spectral abscissa of the continuous LQR closed loop with the same Q, R (thesis 2.4;
+    delay-free)."""
     d = cfg.design
-    A, B = linearise_hover(psi, cfg.params)
+    A, B = design_model(cfg, profile).linearise(psi)
     Q = np.diag(d.Q_diag)
     R = np.diag(d.wu)
     if d.control == "pi":
@@ -225,17 +323,21 @@ def _continuous_abscissa(psi: float, cfg: Config) -> float:
 
 @_single_threaded
 def critical_yaw_deviation(design: PointDesign, cfg: Config, feedback: str,
-                           step: float = 0.005, tol: float = 1e-4) -> float:
+                           step: float = 0.005, tol: float = 1e-4,
+                           profile: VehicleProfile | None = None) -> float:
     """delta_crit: the largest |psi - psi*| for which the frozen closed loop of plant A(psi)
     under the design at psi* is stable (spectral radius < 1), for ``feedback`` in
-    ``{"state", "output"}``. Returns pi when stable for every deviation."""
+    ``{"state", "output"}``, the transport delay and predictor included for the profile model.
+    Returns pi when stable for every deviation."""
     L = design.L if feedback == "output" else None
+    model = design_model(cfg, profile)
 
     def stable(delta: float) -> bool:
         for sgn in (1.0, -1.0):
-            A, B = linearise_hover(design.psi + sgn * delta, cfg.params)
+            A, B = model.linearise(design.psi + sgn * delta)
             Ad, _ = discretise(A, B, cfg.design.dt)
-            if spectral_radius(closed_loop(Ad, design.Bd, design.K, L, cfg.design.dt)) >= 1.0:
+            if spectral_radius(closed_loop(Ad, design.Bd, design.K, L, cfg.design.dt,
+                                           C=design.C_meas, n_delay=design.n_delay)) >= 1.0:
                 return False
         return True
 
@@ -274,17 +376,48 @@ class SectorReport:
     ranks: dict
 
 
-def _report(k: int, pd: PointDesign, cfg: Config) -> SectorReport:
+def _report(k: int, pd: PointDesign, cfg: Config, profile: VehicleProfile | None = None) -> SectorReport:
     dt = cfg.design.dt
+    kw = {"C": pd.C_meas, "n_delay": pd.n_delay}
     return SectorReport(
         k=k,
         psi_star=pd.psi,
-        rho_state=spectral_radius(closed_loop(pd.Ad, pd.Bd, pd.K, None, dt)),
-        rho_output=spectral_radius(closed_loop(pd.Ad, pd.Bd, pd.K, pd.L, dt)),
-        rho_observer=spectral_radius((np.eye(NX) - pd.L @ C_OUT) @ pd.Ad),
-        abscissa_cont=_continuous_abscissa(pd.psi, cfg),
-        ranks=structural_checks(pd.psi, cfg),
+        rho_state=spectral_radius(closed_loop(pd.Ad, pd.Bd, pd.K, None, dt, **kw)),
+        rho_output=spectral_radius(closed_loop(pd.Ad, pd.Bd, pd.K, pd.L, dt, **kw)),
+        rho_observer=spectral_radius((np.eye(NX) - pd.L @ pd.C_meas) @ pd.Ad),
+        abscissa_cont=_continuous_abscissa(pd.psi, cfg, profile),
+        ranks=structural_checks(pd.psi, cfg, profile),
     )
+
+
+@_single_threaded
+def delay_margin(design: PointDesign, cfg: Config, feedback: str = "output",
+                 max_extra: int = 100) -> dict:
+    """How far the plant's delay may differ from the design's before the discrete closed loop
+    (predictor over ``design.n_delay`` steps) goes unstable.
+
+    Returns
+    -------
+    dict
+        ``{"longer": s, "shorter": s}``: the largest extra (resp. missing) plant delay, in
+        seconds, for which the spectral radius stays below 1 (searched in steps of dt up to
+        ``max_extra`` steps; ``math.inf`` when stable over the whole search).
+    """
+    dt = cfg.design.dt
+    L = design.L if feedback == "output" else None
+    n = design.n_delay
+
+    def ok(n_plant: int) -> bool:
+        return spectral_radius(closed_loop(design.Ad, design.Bd, design.K, L, dt, C=design.C_meas,
+                                           n_delay=n_plant, n_predict=n)) < 1.0
+
+    out = {}
+    for name, sgn, lim in (("longer", 1, max_extra), ("shorter", -1, n)):
+        m = 0
+        while m < lim and ok(n + sgn * (m + 1)):
+            m += 1
+        out[name] = math.inf if (m == lim and name == "longer") else m * dt
+    return out
 
 
 def _n_sectors(width: float) -> int:
@@ -298,12 +431,17 @@ def _n_sectors(width: float) -> int:
 
 @_single_threaded
 def build_table(cfg: Config, sector_width: float | None = None, *, psi_fixed: float = 0.0,
-                progress=None) -> tuple[GainTable, list[SectorReport]]:
+                progress=None, profile: VehicleProfile | None = None
+                ) -> tuple[GainTable, list[SectorReport]]:
     """Design every sector of (6.1) and return the table with a per-sector report.
 
     Parameters
     ----------
     cfg : Config
+    profile : VehicleProfile, optional
+        Design for a vehicle flown through attitude setpoints with this inner loop (the profile
+        model of :mod:`gs_core.profile_model`); default: the thesis model (4.4). The table's
+        metadata records ``model = {"kind": ..., "profile": ...}``.
     sector_width : float, optional
         Width of the sectors, rad; default ``cfg.design.psi_tol``. Must be 2 pi / n (a value
         within 0.01 rad of n times 2 pi is snapped, e.g. 0.5236 -> pi/6).
@@ -323,8 +461,8 @@ def build_table(cfg: Config, sector_width: float | None = None, *, psi_fixed: fl
     it = range(n) if progress is None else progress(range(n))
     Ks, Ls, reports = [], [], []
     for k in it:
-        pd = design_point(float(centres[k]), cfg)
-        rep = _report(k, pd, cfg)
+        pd = design_point(float(centres[k]), cfg, profile)
+        rep = _report(k, pd, cfg, profile)
         bad = {name: r for name, r in rep.ranks.items()
                if r != (NX + NY if name in ("rank_2_17", "ctrb_pi", "ctrb_pi_d") else NX)}
         if bad:
@@ -334,12 +472,18 @@ def build_table(cfg: Config, sector_width: float | None = None, *, psi_fixed: fl
         Ks.append(pd.K)
         Ls.append(pd.L)
         reports.append(rep)
-    fixed = design_point(psi_fixed, cfg)
-    d_state = critical_yaw_deviation(fixed, cfg, "state")
-    d_output = critical_yaw_deviation(fixed, cfg, "output")
+    fixed = design_point(psi_fixed, cfg, profile)
+    d_state = critical_yaw_deviation(fixed, cfg, "state", profile=profile)
+    d_output = critical_yaw_deviation(fixed, cfg, "output", profile=profile)
     ob = cfg.observer
     p = cfg.params
     meta = cfg.to_dict()
+    model = design_model(cfg, profile)
+    if profile is not None:
+        meta["model"] = model.to_meta()
+        meta["model"]["delay_steps"] = list(model.delay_steps)
+        meta["model"]["delay_margin"] = {fb: delay_margin(fixed, cfg, fb)
+                                         for fb in ("state", "output")}
     meta.update(
         psi_fixed=float(psi_fixed),
         sector_width=width,

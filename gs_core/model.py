@@ -21,7 +21,7 @@ from .params import Params
 __all__ = [
     "NX", "NU", "NY", "IX", "IY", "IZ", "ITHETA", "IPHI", "IPSI",
     "f", "rk4_step", "jacobians", "linearise_hover", "C_OUT", "hover_equilibrium", "T_yaw",
-    "augment_pi",
+    "augment_pi", "rk4_lists", "ThesisModel",
 ]
 
 NX, NU, NY = 12, 4, 4
@@ -81,6 +81,18 @@ def f(x: np.ndarray, u: np.ndarray, p: Params, w: np.ndarray | None = None) -> n
     return np.array(_f(x.tolist(), u.tolist(), p, None if w is None else w.tolist()))
 
 
+def rk4_lists(fun, x0: list, ul: list, h: float, *args) -> list:
+    """One classical Runge-Kutta step of ``fun(x, u, *args) -> xdot`` on plain float lists,
+    u held over h (ZOH): the one RK4 of the thesis model and the profile model."""
+    hh = 0.5 * h
+    k1 = fun(x0, ul, *args)
+    k2 = fun([a + hh * b for a, b in zip(x0, k1)], ul, *args)
+    k3 = fun([a + hh * b for a, b in zip(x0, k2)], ul, *args)
+    k4 = fun([a + h * b for a, b in zip(x0, k3)], ul, *args)
+    h6 = h / 6.0
+    return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x0, k1, k2, k3, k4)]
+
+
 def rk4_step(x: np.ndarray, u: np.ndarray, p: Params, h: float,
              w: np.ndarray | None = None) -> np.ndarray:
     """One classical Runge-Kutta step of (4.4) over h seconds with u held constant (ZOH).
@@ -101,17 +113,7 @@ def rk4_step(x: np.ndarray, u: np.ndarray, p: Params, h: float,
     -------
     ndarray, shape (12,)
     """
-    x0 = x.tolist()
-    ul = u.tolist()
-    wl = None if w is None else w.tolist()
-    hh = 0.5 * h
-    k1 = _f(x0, ul, p, wl)
-    k2 = _f([a + hh * b for a, b in zip(x0, k1)], ul, p, wl)
-    k3 = _f([a + hh * b for a, b in zip(x0, k2)], ul, p, wl)
-    k4 = _f([a + h * b for a, b in zip(x0, k3)], ul, p, wl)
-    h6 = h / 6.0
-    return np.array([a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
-                     for a, b1, b2, b3, b4 in zip(x0, k1, k2, k3, k4)])
+    return np.array(rk4_lists(_f, x.tolist(), u.tolist(), h, p, None if w is None else w.tolist()))
 
 
 def jacobians(x: np.ndarray, u: np.ndarray, p: Params) -> tuple[np.ndarray, np.ndarray]:
@@ -237,3 +239,42 @@ def augment_pi(A: np.ndarray, B: np.ndarray, C: np.ndarray = C_OUT) -> tuple[np.
     Ba = np.zeros((n + p_, m))
     Ba[:n] = B
     return Aa, Ba
+
+
+class ThesisModel:
+    """The design model (4.4) behind a table: inputs are thrust/mass and three angular
+    accelerations, measured y = (x, y, z, psi) (4.12), no transport delay.
+
+    :class:`gs_core.profile_model.ProfileModel` has the same interface for a vehicle flown
+    through attitude setpoints; :func:`gs_core.design.build_table` and the controller only use
+    this interface.
+    """
+
+    kind = "thesis"
+    C_meas = C_OUT                 # measured outputs (4, 12)
+    delay_steps = (0, 0, 0, 0)     # per input channel, in core steps
+    n_delay = 0
+
+    def __init__(self, p: Params) -> None:
+        self.params = p
+        self.base_params = p
+
+    def linearise(self, psi: float) -> tuple[np.ndarray, np.ndarray]:
+        """A(psi*), B of (4.9), (4.10)."""
+        return linearise_hover(psi, self.params)
+
+    def u_ss(self, psi: float) -> list:
+        """Hover input (4.7): (g, 0, 0, 0) at any yaw."""
+        return [self.params.g, 0.0, 0.0, 0.0]
+
+    def step_lists(self, x: list, u: list, h: float) -> list:
+        """RK4 of (4.4) over h on float lists (the observer's prediction)."""
+        return rk4_lists(_f, x, u, h, self.params, None)
+
+    def u_ref(self, x_ref: list, u_ref: list) -> list:
+        """The input that realises a full reference of :func:`gs_core.reference.full_reference`:
+        (4.4)'s own u_ref."""
+        return u_ref
+
+    def to_meta(self) -> dict:
+        return {"kind": self.kind}

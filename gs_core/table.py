@@ -37,8 +37,9 @@ class GainTable:
         Sector centres (k - 1/2) sector_width, rad.
     K : ndarray, shape (n, 4, nx)
         Discrete-time LQR gains per sector; nx = 12 (P) or 16 (PI, [K1 K2]).
-    L : ndarray, shape (n, 12, 4)
-        Observer gains per sector (current-estimator form: x^ += L (y - C x^)).
+    L : ndarray, shape (n, 12, ny)
+        Observer gains per sector (current-estimator form: x^ += L (y - C x^)); ny = 4 for
+        the thesis model (4.12), 6 for the profile model (:mod:`gs_core.profile_model`).
     K_fixed, L_fixed : ndarray
         The design at psi* = ``meta["psi_fixed"]`` (0 by default).
     meta : dict
@@ -83,7 +84,34 @@ class GainTable:
     @property
     def limits(self) -> Limits:
         d = self.meta["limits"]
-        return Limits(d["u1_min"], d["u1_max"], tuple(d["u_ang_max"]))
+        extra = {k: d[k] for k in ("max_tilt", "max_yaw_offset") if k in d}
+        return Limits(d["u1_min"], d["u1_max"], tuple(d["u_ang_max"]), **extra)
+
+    @property
+    def model_kind(self) -> str:
+        """``"thesis"`` (4.4) or ``"profile"`` (a vehicle flown through attitude setpoints)."""
+        return self.meta.get("model", {}).get("kind", "thesis")
+
+    @property
+    def profile(self):
+        """The :class:`gs_core.vehicle_profile.VehicleProfile` of a profile table, else None."""
+        if self.model_kind != "profile":
+            return None
+        from .vehicle_profile import VehicleProfile
+
+        return VehicleProfile.from_dict(self.meta["model"]["profile"])
+
+    @property
+    def model(self):
+        """The design model: :class:`gs_core.model.ThesisModel` or
+        :class:`gs_core.profile_model.ProfileModel` (built anew on each access)."""
+        if self.model_kind == "profile":
+            from .profile_model import ProfileModel
+
+            return ProfileModel(self.params, self.profile, self.dt)
+        from .model import ThesisModel
+
+        return ThesisModel(self.params)
 
     @property
     def config(self) -> Config:
@@ -121,11 +149,19 @@ class GainTable:
         nx = self.K.shape[2] if self.K.ndim == 3 else -1
         if self.K.shape != (n, NU, nx) or nx not in (NX, NX + NY):
             raise ValueError(f"gain table: K must have shape ({n}, 4, 12|16), got {self.K.shape}")
-        if self.L.shape != (n, NX, NY):
-            raise ValueError(f"gain table: L must have shape ({n}, 12, 4), got {self.L.shape}")
-        if self.K_fixed.shape != (NU, nx) or self.L_fixed.shape != (NX, NY):
+        kind = self.meta.get("model", {}).get("kind", "thesis") if isinstance(self.meta, dict) \
+            else "thesis"
+        if kind not in ("thesis", "profile"):
+            raise ValueError(f"gain table: unknown model kind {kind!r} (thesis or profile)")
+        if kind == "profile" and "profile" not in self.meta["model"]:
+            raise ValueError("gain table: a profile table's metadata lacks model.profile")
+        ny = NY if kind == "thesis" else 6
+        if self.L.shape != (n, NX, ny):
+            raise ValueError(f"gain table: L must have shape ({n}, 12, {ny}) for the {kind} "
+                             f"model, got {self.L.shape}")
+        if self.K_fixed.shape != (NU, nx) or self.L_fixed.shape != (NX, ny):
             raise ValueError(
-                f"gain table: K_fixed/L_fixed must have shapes (4, {nx}) and (12, 4), "
+                f"gain table: K_fixed/L_fixed must have shapes (4, {nx}) and (12, {ny}), "
                 f"got {self.K_fixed.shape} and {self.L_fixed.shape}")
         for name in _ARRAYS:
             if not np.all(np.isfinite(getattr(self, name))):

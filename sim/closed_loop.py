@@ -240,6 +240,9 @@ def simulate(controller, trajectory, *, duration: float | None = None, plant: Pl
     controller.reset(None if x_hat0 is None else np.asarray(x_hat0, dtype=float))
     feedback = controller.feedback
     output_fb = feedback == "output"
+    # measured outputs of the controller's design model: (x, y, z, psi) for (4.4), with the
+    # attitude for the profile model
+    c_meas = getattr(getattr(controller, "model", None), "C_meas", C_OUT)
 
     T = np.empty(n_steps)
     X = np.empty((n_steps, NX))
@@ -273,7 +276,7 @@ def simulate(controller, trajectory, *, duration: float | None = None, plant: Pl
                 reason = f"controller refused the step: {e}"
                 break
             if x_prior is None:  # the controller initialised its estimate from y
-                x_prior = (C_OUT.T @ y) if output_fb else np.array(y)
+                x_prior = (c_meas.T @ y) if output_fb else np.array(y)
             xh = x_prior.copy()
             xh[IPSI] = x[IPSI] + wrap_angle(float(xh[IPSI] - x[IPSI]))
             T[n] = t
