@@ -31,7 +31,8 @@ Tables and their defaults (the thesis' values where the thesis gives one)::
     u_ang_max = [20.0, 20.0, 10.0]        # |u2|, |u3|, |u4|, rad/s^2
     max_tilt = 0.6108652381980153         # rad (35 deg): thesis model, |theta|, |phi| of the
                                           # estimate kept within it by braking u2, u3; profile
-                                          # model, |(theta_sp, phi_sp)| <= max_tilt
+                                          # model, |(theta_sp, phi_sp)| <= max_tilt;
+                                          # inf: no tilt limit (gsq report, the thesis)
     max_yaw_offset = 0.5                  # profile model: |psi_sp - psi_ref| <= this, rad
     [schedule]
     scheduler = "sector"   # fixed | switch | sector | interp | exact
@@ -141,9 +142,12 @@ class Limits:
         object.__setattr__(self, "u1_min", _num("limits.u1_min", self.u1_min, nonneg=True))
         object.__setattr__(self, "u1_max", _num("limits.u1_max", self.u1_max, positive=True))
         object.__setattr__(self, "u_ang_max", _vec("limits.u_ang_max", self.u_ang_max, 3, positive=True))
-        object.__setattr__(self, "max_tilt", _num("limits.max_tilt", self.max_tilt, positive=True))
-        if self.max_tilt >= math.pi / 2:
-            raise ValueError(f"limits.max_tilt must be below pi/2 rad, got {self.max_tilt}")
+        t = self.max_tilt
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or math.isnan(t) \
+                or not (0 < t < math.pi / 2 or t == math.inf):
+            raise ValueError(f"limits.max_tilt must be in (0, pi/2) rad, or inf for no tilt limit "
+                             f"(the thesis' model as printed), got {t!r}")
+        object.__setattr__(self, "max_tilt", float(t))
         object.__setattr__(self, "max_yaw_offset",
                            _num("limits.max_yaw_offset", self.max_yaw_offset, positive=True))
         if self.u1_min >= self.u1_max:

@@ -341,6 +341,8 @@ class Controller:
             m = self.limits.max_yaw_offset
             ps = min(max(u_raw[3], u_ref[3] - m), u_ref[3] + m)
             return [u1, th, ph, ps]
+        if tilt == math.inf:  # no tilt limit: the box of (6.4) alone
+            return [u1] + [min(max(v, l), h) for v, l, h in zip(u_raw[1:], lo[1:], hi[1:])]
         u = [u1]
         # braking curve: the rate toward the limit may not exceed sqrt(2 a (tilt - angle)),
         # a = half the input limit, evaluated one step ahead

@@ -13,6 +13,11 @@ The core's input u = (u1, u2, u3, u4) is thrust per mass and three Euler angular
 - limits: tilt (both pitch and roll) clipped to ``max_tilt``; body rates clipped to
   ``max_rate``; the quaternion is unit length (ArduPilot rejects others).
 
+For a table designed with a vehicle profile (the profile model, :mod:`gs_core.profile_model`)
+the core's u = (u1, theta_sp, phi_sp, psi_sp) already is the attitude setpoint;
+:func:`profile_setpoint` sends it as it is (the commanded angles, not a prediction), thrust =
+hover_thrust * u1 / g (times cos(tilt) with angle boost), no body rates (type_mask 7).
+
 Frames: the model's ENU/FLU Euler angles become a NED/FRD quaternion and FRD body rates through
 :mod:`mavbridge.frames`, the one conversion module.
 """
@@ -25,8 +30,8 @@ import numpy as np
 
 from . import frames
 
-__all__ = ["SetpointMapping", "AttitudeSetpoint", "attitude_setpoint", "TYPE_MASK_ALL",
-           "TYPE_MASK_NO_RATES"]
+__all__ = ["SetpointMapping", "AttitudeSetpoint", "attitude_setpoint", "profile_setpoint",
+           "TYPE_MASK_ALL", "TYPE_MASK_NO_RATES"]
 
 #: use attitude, body rates and thrust
 TYPE_MASK_ALL = 0
@@ -135,3 +140,48 @@ def attitude_setpoint(u: np.ndarray, x_next: np.ndarray, mapping: SetpointMappin
         mask = TYPE_MASK_NO_RATES
     return AttitudeSetpoint(q=tuple(float(v) for v in q), body_rates=rates,
                             thrust=mapping.thrust(float(u[0])), type_mask=mask)
+
+
+def profile_setpoint(u: np.ndarray, profile, mapping: SetpointMapping | None = None) -> AttitudeSetpoint:
+    """Map the profile model's command to an attitude setpoint.
+
+    Parameters
+    ----------
+    u : ndarray, shape (4,)
+        The core's saturated input for a profile table: (u1 thrust / mass m/s^2, theta_sp,
+        phi_sp, psi_sp rad), model frame (ENU/FLU, ZYX Euler angles; psi_sp any number of turns).
+    profile : gs_core.vehicle_profile.VehicleProfile
+        Its ``hover_thrust`` and ``angle_boost`` are used (``mapping.hover_thrust`` is not).
+    mapping : SetpointMapping, optional
+        g, max_tilt (|(theta_sp, phi_sp)| is scaled back to it, as the core does) and the thrust
+        bounds; default :class:`SetpointMapping` ().
+
+    Returns
+    -------
+    AttitudeSetpoint
+        q = the commanded attitude (unit, FRD -> NED); body rates zero and ignored
+        (type_mask 7: ArduPilot rejects a partial set); thrust = hover_thrust * u1 / g, times
+        cos(theta_sp) cos(phi_sp) when the autopilot applies angle boost (it divides by the same
+        cosine), clipped to [thrust_min, thrust_max].
+    """
+    from gs_core.vehicle_profile import VehicleProfile
+
+    if not isinstance(profile, VehicleProfile):
+        raise ValueError(f"profile must be a VehicleProfile, got {type(profile).__name__}")
+    mapping = SetpointMapping() if mapping is None else mapping
+    u = np.asarray(u, dtype=float)
+    if u.shape != (4,):
+        raise ValueError(f"u must have shape (4,), got {u.shape}")
+    if not np.isfinite(u).all():
+        raise ValueError("non-finite command: no setpoint")
+    u1, theta, phi, psi = (float(v) for v in u)
+    n = math.hypot(theta, phi)
+    if n > mapping.max_tilt:
+        theta, phi = theta * mapping.max_tilt / n, phi * mapping.max_tilt / n
+    q = frames.quat_ned_frd_from_model(theta, phi, frames.wrap_pi(psi))
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q)
+    f = u1 * (math.cos(theta) * math.cos(phi) if profile.angle_boost else 1.0)
+    thrust = min(max(profile.hover_thrust * f / mapping.g, mapping.thrust_min), mapping.thrust_max)
+    return AttitudeSetpoint(q=tuple(float(v) for v in q), body_rates=(0.0, 0.0, 0.0),
+                            thrust=thrust, type_mask=TYPE_MASK_NO_RATES)

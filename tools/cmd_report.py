@@ -111,8 +111,10 @@ def _table(tables: dict, case: Case):
     width = PI / 180 if case.scheduler == "switch" else case.psi_tol
     key = (case.control, case.wu, case.w_sigma, round(width, 9))
     if key not in tables:
+        # the thesis' model as printed: no tilt limit (its divergences are part of chapter 5)
         cfg = Config().replace(design={"control": case.control, "wu": (case.wu,) * 4,
-                                       "w_sigma": case.w_sigma, "psi_tol": case.psi_tol})
+                                       "w_sigma": case.w_sigma, "psi_tol": case.psi_tol},
+                               limits={"max_tilt": math.inf})
         tables[key] = build_table(cfg, width)[0]
     return tables[key]
 

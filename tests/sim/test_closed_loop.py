@@ -7,6 +7,7 @@ schedules remove the switching jumps, feedforward removes the lag.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -34,8 +35,8 @@ def table_switch_p():
 
 
 def run(table, scenario, *, feedback="state", scheduler="sector", duration=None, plant=None,
-        scenario_kw=None, **kw):
-    c = Controller(table, feedback=feedback, scheduler=scheduler)
+        scenario_kw=None, limits=None, **kw):
+    c = Controller(table, feedback=feedback, scheduler=scheduler, limits=limits)
     tr = make_scenario(scenario, **(scenario_kw or {}))
     res = simulate(c, tr, duration=duration, plant=plant or Plant(table.params), **kw)
     return res, metrics(res)
@@ -109,7 +110,10 @@ def test_fixed_gain_tracks_the_constant_yaw_circle(table_p):
 
 
 def test_fixed_gain_loses_the_tangent_yaw_circle(table_p):
-    res, m = run(table_p, "circle-tangent", scheduler="fixed")
+    # the thesis' model as printed: no tilt limit (with it the tilt stays bounded and the run
+    # ends by the position error instead, tested below)
+    no_tilt = dataclasses.replace(table_p.limits, max_tilt=math.inf)
+    res, m = run(table_p, "circle-tangent", scheduler="fixed", limits=no_tilt)
     assert m["diverged"] is True
     assert "tilt" in m["diverged_reason"]
     # the thesis: unstable after about 30 % of the lap (20 s), yaw far beyond delta_crit
@@ -117,6 +121,13 @@ def test_fixed_gain_loses_the_tangent_yaw_circle(table_p):
     assert res.x[-1, 5] > table_p.delta_crit["state"]
     assert np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.u))
     assert_json_clean(m)
+
+
+def test_with_the_tilt_limit_the_fixed_gain_still_loses_the_circle_but_never_flips(table_p):
+    res, m = run(table_p, "circle-tangent", scheduler="fixed")
+    assert m["diverged"] is True
+    assert "position error" in m["diverged_reason"]
+    assert np.max(np.abs(res.x[:, 3:5])) < table_p.limits.max_tilt + 0.05
 
 
 def test_sector_schedule_tracks_the_tangent_yaw_circle(table_p):
@@ -236,7 +247,10 @@ def test_wind_leaves_an_offset_under_p_and_pi_removes_it(table_p, table_pi):
 # -- divergence: never an exception, never NaN -------------------------------------
 
 def test_literal_lissajous_diverges_cleanly(table_p):
-    res, m = run(table_p, "lissajous", duration=10.0, scenario_kw={"time_scale": 1.0})
+    # without the tilt limit (the thesis' model as printed; with it this run flies, 12.6 m rmse)
+    no_tilt = dataclasses.replace(table_p.limits, max_tilt=math.inf)
+    res, m = run(table_p, "lissajous", duration=10.0, scenario_kw={"time_scale": 1.0},
+                 limits=no_tilt)
     assert m["diverged"] is True
     assert isinstance(m["diverged_reason"], str) and m["diverged_reason"]
     assert m["t_end_s"] < 10.0

@@ -125,8 +125,10 @@ def test_json_to_stdout_and_determinism(capsys):
 
 def test_diverged_run_exits_1_with_reason_and_clean_json(tmp_path, capsys):
     out = tmp_path / "m.json"
+    cfg = tmp_path / "no_tilt.toml"  # the thesis' model as printed: no tilt limit
+    cfg.write_text("[limits]\nmax_tilt = inf\n")
     rc = main(["simulate", "--scenario", "lissajous", "--set", "time_scale=1", "--duration", "3",
-               "--feedback", "state", "--control", "p", "--json", str(out)])
+               "--feedback", "state", "--control", "p", "--config", str(cfg), "--json", str(out)])
     assert rc == 1
     assert "DIVERGED" in capsys.readouterr().out
     m = _json(out)
