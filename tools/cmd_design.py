@@ -21,6 +21,9 @@ def add_design_options(p: argparse.ArgumentParser) -> None:
                    help="scheduler the table is for (switch: a fine table)")
     g.add_argument("--force", action="store_true",
                    help="accept a schedule whose worst yaw deviation exceeds delta_crit")
+    g.add_argument("--vehicle-profile", metavar="TOML",
+                   help="design for a vehicle flown through attitude setpoints with this inner "
+                        "loop ([profile] table; the profile model, docs/design.md)")
 
 
 def config_from_args(args):
@@ -42,6 +45,13 @@ def table_sector_width(cfg) -> float:
     """Sector width of the table a scheduler needs: the fine grid for ``switch``."""
     s = cfg.schedule
     return s.switch_resolution if s.scheduler == "switch" else cfg.design.psi_tol
+
+
+def profile_from_args(args):
+    """The VehicleProfile of --vehicle-profile, or None (a bad file is a UserError)."""
+    from tools.cmd_simulate import profile_from_args as _p
+
+    return _p(args)
 
 
 def check_schedule(table, cfg, feedback: str) -> str:
@@ -67,11 +77,29 @@ def register(sub) -> None:
 def run(args) -> int:
     from gs_core.design import build_table
 
+    from tools.cli import UserError
+
     cfg = config_from_args(args)
     width = table_sector_width(cfg)
-    table, reports = build_table(cfg, width)
+    profile = profile_from_args(args)
+    try:
+        table, reports = build_table(cfg, width, profile=profile)
+    except ValueError as e:
+        if profile is None:
+            raise
+        raise UserError(f"design for profile {profile.name!r} failed: {e}") from None
     d = cfg.design
     out = sys.stdout
+    if profile is not None:
+        mm = table.meta["model"]
+        print(f"model: profile {profile.name!r} (attitude setpoints; delays "
+              f"{', '.join(str(n) for n in mm['delay_steps'])} steps for u1, theta, phi, psi; "
+              f"predictor over {max(mm['delay_steps'])} steps); spectral radii include the delay",
+              file=out)
+        dm = mm["delay_margin"]
+        print("delay margin (plant delay longer / shorter than designed, still stable): "
+              + "; ".join(f"{fb} feedback +{dm[fb]['longer']:.2f} / -{dm[fb]['shorter']:.2f} s"
+                          for fb in ("state", "output")), file=out)
     print(f"table: {table.n_sectors} sectors of {table.sector_width:.6f} rad "
           f"({math.degrees(table.sector_width):.3f} deg), control {d.control.upper()}, "
           f"dt {d.dt} s, R = diag({', '.join(f'{w:g}' for w in d.wu)}), "

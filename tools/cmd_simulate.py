@@ -92,6 +92,37 @@ def add_controller_options(p: argparse.ArgumentParser, *, feedback: bool = True)
                    help="run a schedule whose worst yaw deviation exceeds delta_crit")
 
 
+def add_profile_options(p: argparse.ArgumentParser) -> None:
+    """--vehicle-profile and --design-model of ``gsq simulate`` (read by :func:`table_and_config`
+    with ``profile_ok`` and by :func:`run`)."""
+    g = p.add_argument_group("vehicle flown through attitude setpoints")
+    g.add_argument("--vehicle-profile", metavar="TOML",
+                   help="fly the plant behind an inner loop that realises this profile "
+                        "([profile] table: attitude lag and delay, hover thrust, angle boost, "
+                        "drag) and design for it (the profile model)")
+    g.add_argument("--design-model", choices=("profile", "thesis"), default=None,
+                   help="with --vehicle-profile: design for the profile (default) or use the "
+                        "thesis model (4.4) mapped like the bridge's attitude_setpoint (the "
+                        "observer's next-step attitude), for comparison")
+
+
+def profile_from_args(args):
+    """The VehicleProfile of --vehicle-profile, or None."""
+    from gs_core.vehicle_profile import VehicleProfile
+
+    from tools.cli import UserError
+
+    path = getattr(args, "vehicle_profile", None)
+    if getattr(args, "design_model", None) and not path:
+        raise UserError("--design-model needs --vehicle-profile")
+    if not path:
+        return None
+    try:
+        return VehicleProfile.from_toml(path)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "simulate", help="closed-loop simulation of a scenario against the nonlinear model",
@@ -105,6 +136,7 @@ def register(subparsers) -> None:
                    help="initial state (default auto: hover at C^T r(0), or x_ref(0) with "
                         "--feedforward)")
     add_controller_options(p, feedback=True)
+    add_profile_options(p)
     g = p.add_argument_group("plant")
     g.add_argument("--plant-rate", type=float, default=1000.0, metavar="HZ",
                    help="RK4 rate of the plant, a multiple of the control rate (default 1000)")
@@ -227,12 +259,19 @@ def _trajectory(args):
     return make_scenario(name, **over)
 
 
-def _table_and_config(args):
-    """(GainTable, scheduler name, switch psi_tol or None, force)."""
+def _table_and_config(args, *, profile_ok: bool = False):
+    """(GainTable, scheduler name, switch psi_tol or None, force).
+
+    A profile table (designed for a vehicle profile) is refused unless ``profile_ok`` (the
+    bridge does not map its command yet); with --vehicle-profile (and --design-model profile,
+    the default) the table is designed for the profile."""
     from gs_core.config import Config
     from gs_core.table import GainTable
 
     from tools.cli import UserError
+
+    profile = profile_from_args(args) if profile_ok else None
+    design_profile = profile if getattr(args, "design_model", None) != "thesis" else None
 
     cfg = Config.from_toml(args.config, ignore=_CONFIG_IGNORE) if args.config else Config()
     scheduler = args.scheduler or cfg.schedule.scheduler
@@ -254,6 +293,11 @@ def _table_and_config(args):
         switch_tol = None
         if scheduler == "switch":
             switch_tol = tol if tol is not None else float(table.meta["design"]["psi_tol"])
+        if table.model_kind == "profile" and not profile_ok:
+            raise UserError(f"{args.table} was designed for a vehicle profile "
+                            f"({table.profile.name}); this command flies thesis-model tables only")
+        if table.model_kind == "profile" and getattr(args, "design_model", None) == "thesis":
+            raise UserError("--design-model thesis conflicts with a profile table (--table)")
         return table, scheduler, switch_tol, force
 
     from gs_core.design import build_table
@@ -275,14 +319,20 @@ def _table_and_config(args):
         from gs_core.design import critical_yaw_deviation, design_point
 
         fb = getattr(args, "feedback", "output")
-        dc = critical_yaw_deviation(design_point(0.0, cfg), cfg, fb)
+        dc = critical_yaw_deviation(design_point(0.0, cfg, design_profile), cfg, fb,
+                                    profile=design_profile)
         worst = cfg.design.psi_tol + 0.5 * width
         if worst > dc:
             raise UserError(f"scheduler 'switch' allows a yaw deviation of up to {worst:.3f} rad "
                             f"from its design point, beyond delta_crit = {dc:.3f} rad ({fb} feedback): "
                             "the frozen closed loop is unstable there; choose a smaller psi_tol "
                             "(--force runs it anyway)")
-    table, _ = build_table(cfg, sector_width=width)
+    try:
+        table, _ = build_table(cfg, sector_width=width, profile=design_profile)
+    except ValueError as e:
+        if design_profile is None:
+            raise
+        raise UserError(f"design for profile {design_profile.name!r} failed: {e}") from None
     switch_tol = cfg.design.psi_tol if scheduler == "switch" else None
     return table, scheduler, switch_tol, force
 
@@ -358,15 +408,27 @@ def run(args) -> int:
               file=sys.stderr)
     trajectory = _trajectory(args)  # cheap checks before the table design
 
-    table, scheduler, switch_tol, force = _table_and_config(args)
+    table, scheduler, switch_tol, force = _table_and_config(args, profile_ok=True)
+    profile = profile_from_args(args)
+    if table.model_kind == "profile" and profile is None:
+        profile = table.profile  # fly the vehicle the table was designed for
     try:
         controller = Controller(table, feedback=args.feedback, scheduler=scheduler,
                                 psi_tol=switch_tol, force=force)
     except ValueError as e:
         hint = " (--force runs it anyway)" if "delta_crit" in str(e) else ""
         raise UserError(f"{e}{hint}") from None
-    plant = Plant(table.params, rate=args.plant_rate, wind=wind, output_noise=out_noise,
-                  state_noise=state_noise, seed=args.seed)
+    kw = dict(rate=args.plant_rate, wind=wind, output_noise=out_noise, state_noise=state_noise,
+              seed=args.seed)
+    if profile is None:
+        plant = Plant(table.params, **kw)
+    else:
+        from sim.inner_loop import InnerLoopPlant, thesis_bridge_setpoint
+
+        thesis = table.model_kind == "thesis"
+        plant = InnerLoopPlant(table.params, profile, measure_attitude=not thesis,
+                               setpoint_of=thesis_bridge_setpoint(controller) if thesis else None,
+                               **kw)
     duration = trajectory.duration if args.duration is None else args.duration
     n_steps = int(math.floor(duration / controller.dt + 1e-9))
     res = simulate(controller, trajectory, duration=duration, plant=plant,
