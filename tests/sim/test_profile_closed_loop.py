@@ -1,0 +1,94 @@
+"""The profile-aware design against a delayed, lagging plant (sim.inner_loop), and the thesis
+design behind the same plant (issue 10: the regression the real stacks showed).
+
+The plant: ArduCopter-like attitude response (wn 8 rad/s, zeta 0.9; yaw 5 rad/s, zeta 1),
+angle boost, hover thrust 0.39, and a transport delay of 0.2 s or 0.3 s on every attitude axis.
+"Sustained oscillation" is measured as the rms deviation of the true pitch and roll from the
+attitude the flatness reference needs, over the second half of the run.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gs_core.config import Config
+from gs_core.controller import Controller
+from gs_core.design import build_table
+from gs_core.reference import make_scenario
+from gs_core.vehicle_profile import AxisResponse, VehicleProfile
+from sim.closed_loop import simulate
+from sim.inner_loop import InnerLoopPlant, thesis_bridge_setpoint
+
+DURATION = 20.0
+
+
+def arducopter_like(delay: float) -> VehicleProfile:
+    return VehicleProfile(name=f"ac-{delay}", hover_thrust=0.39, angle_boost=True,
+                          roll=AxisResponse(8.0, 0.9, delay), pitch=AxisResponse(8.0, 0.9, delay),
+                          yaw=AxisResponse(5.0, 1.0, delay))
+
+
+@pytest.fixture(scope="module")
+def profile_tables():
+    return {d: build_table(Config(), profile=arducopter_like(d))[0] for d in (0.2, 0.3)}
+
+
+@pytest.fixture(scope="module")
+def thesis_table():
+    return build_table(Config())[0]
+
+
+def _attitude_error_deg(res, traj, params) -> float:
+    h = res.n // 2
+    ref = np.array([traj.full(t, params)[3:5] for t in res.t[h:]])
+    return float(np.degrees(np.sqrt(np.mean((res.x[h:, 3:5] - ref) ** 2))))
+
+
+def _rmse(res) -> float:
+    return float(np.sqrt(np.mean(np.sum((res.x[:, :3] - res.r[:, :3]) ** 2, axis=1))))
+
+
+@pytest.mark.parametrize("delay", [0.2, 0.3])
+@pytest.mark.parametrize("scenario", ["circle-tangent", "helix", "lissajous"])
+@pytest.mark.parametrize("feedforward", [False, True])
+def test_profile_design_flies_the_delayed_plant_without_oscillation(profile_tables, delay,
+                                                                    scenario, feedforward):
+    table = profile_tables[delay]
+    prof = arducopter_like(delay)
+    c = Controller(table)
+    traj = make_scenario(scenario)
+    res = simulate(c, traj, duration=DURATION, plant=InnerLoopPlant(table.params, prof),
+                   feedforward=feedforward)
+    assert not res.diverged, res.reason
+    assert res.t_end == pytest.approx(DURATION)
+    # never more tilt than the limit (the setpoint is clipped; the response overshoots a little)
+    assert np.max(np.hypot(res.u[:, 1], res.u[:, 2])) <= table.limits.max_tilt + 1e-12
+    assert np.max(np.abs(res.x[:, 3:5])) < table.limits.max_tilt + math.radians(3)
+    att = _attitude_error_deg(res, traj, c.params)
+    rmse = _rmse(res)
+    if scenario == "lissajous":  # 5 m/s with steps in z: transients, but bounded
+        assert att < 8.0 and rmse < (2.0 if feedforward else 4.0)
+    else:
+        assert att < 1.0 and rmse < (0.3 if feedforward else 1.4)
+        if feedforward:  # settled: the last quarter tracks to centimetres
+            q = 3 * res.n // 4
+            e = np.linalg.norm(res.x[q:, :3] - res.r[q:, :3], axis=1)
+            assert np.sqrt(np.mean(e ** 2)) < 0.05
+
+
+@pytest.mark.parametrize("delay", [0.2, 0.3])
+@pytest.mark.parametrize("scenario", ["circle-tangent", "helix"])
+def test_thesis_design_behind_the_same_plant_oscillates(thesis_table, delay, scenario):
+    prof = arducopter_like(delay)
+    c = Controller(thesis_table)
+    traj = make_scenario(scenario)
+    plant = InnerLoopPlant(thesis_table.params, prof, measure_attitude=False,
+                           setpoint_of=thesis_bridge_setpoint(c))
+    res = simulate(c, traj, duration=DURATION, plant=plant, feedforward=True)
+    att = _attitude_error_deg(res, traj, c.params)
+    # the attitude swings against its limits instead of following the few degrees the
+    # reference needs, and the vehicle is metres off the path
+    assert res.diverged or att > 20.0
+    assert res.diverged or _rmse(res) > 3.0
