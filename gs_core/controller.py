@@ -28,8 +28,10 @@ For a table designed with a vehicle profile (the profile model of :mod:`gs_core.
 - the tilt limit: (theta_sp, phi_sp) scaled back to |.| <= limits.max_tilt, psi_sp within
   limits.max_yaw_offset of the reference.
 
-For the thesis model the tilt limit brakes u2, u3 so that the estimate's pitch and roll stay
-within limits.max_tilt (docs/design.md, "Tilt limit").
+For the thesis model the tilt limit brakes u2, u3 so that the pitch and roll stay within
+limits.max_tilt: the measured ones (state feedback) or, with the observer, the attitude the
+commanded accelerations integrate to, pulled toward the estimate with a 2 s time constant
+(docs/design.md, "Tilt limit").
 
 The step is pure: no I/O, no clock, no randomness; the same sequence of inputs gives
 bit-identical outputs. Invalid inputs raise ``ValueError`` before any state is changed.
@@ -47,6 +49,9 @@ from .schedule import Scheduler, make_scheduler
 from .table import GainTable
 
 __all__ = ["Controller"]
+
+#: time constant with which the tilt limit's commanded attitude follows the estimate, s
+_ATT_TAU = 2.0
 
 class Controller:
     """Gain-scheduled P / PI controller with state or observer-based output feedback.
@@ -137,6 +142,11 @@ class Controller:
         self.sigma = np.zeros(NY)
         self.u = self._u_ss.copy()
         self._ubuf = []  # profile model: the last n_delay + 1 computed inputs, oldest first
+        # thesis model, output feedback: (theta, theta', phi, phi') the commanded angular
+        # accelerations integrate to, from the initial estimate (the tilt limit's proxy of the
+        # true attitude: the observer's attitude also moves with the position corrections)
+        self._att = None if x_hat0 is None else [x_hat0[ITHETA], x_hat0[ITHETA + 6],
+                                                 x_hat0[IPHI], x_hat0[IPHI + 6]]
         if x_hat0 is not None:
             self._fill_buffer(x_hat0.tolist())
         self._saturated = [False] * NU
@@ -232,6 +242,13 @@ class Controller:
             xl = x_hat.tolist()
             y_out = [xl[0], xl[1], xl[2], xl[IPSI]]
         ubuf = self._ubuf
+        att = self._att
+        if att is None:
+            att = [float(x_hat[ITHETA]), float(x_hat[ITHETA + 6]),
+                   float(x_hat[IPHI]), float(x_hat[IPHI + 6])]
+        if ny == NX:  # state feedback: the measured attitude
+            att = [float(x_hat[ITHETA]), float(x_hat[ITHETA + 6]),
+                   float(x_hat[IPHI]), float(x_hat[IPHI + 6])]
         if self.profile_model and not ubuf:
             ubuf = [[self.params.g, float(x_hat[ITHETA]), float(x_hat[IPHI]), float(x_hat[IPSI])]
                     for _ in range(self.n_delay + 1)]
@@ -282,7 +299,7 @@ class Controller:
         else:
             Kxi = (K @ xi[:NX]).tolist()
         u_raw = [a - b for a, b in zip(u_ref, Kxi)]
-        u = self._saturate(u_raw, u_ref, x_hat)
+        u = self._saturate(u_raw, u_ref, att)
         if not all(map(math.isfinite, u)):
             raise ValueError("controller produced a non-finite input (diverged estimate?); state unchanged")
         saturated = [v != w for v, w in zip(u, u_raw)]
@@ -313,6 +330,16 @@ class Controller:
         else:
             u_arr = np.array(u)
             x_next = np.array(model.step_lists(x_hat.tolist(), u, dt))
+            # the commanded attitude: integrate u2, u3 and pull it toward the estimate with the
+            # time constant _ATT_TAU (short term the commands, long term the observer)
+            d = self.params.drag
+            a_th, a_ph = u[1] - d[3] * att[1], u[2] - d[4] * att[3]
+            xn = x_next.tolist()
+            k = dt / _ATT_TAU
+            att = [att[0] + dt * (att[1] + 0.5 * dt * a_th), att[1] + dt * a_th,
+                   att[2] + dt * (att[3] + 0.5 * dt * a_ph), att[3] + dt * a_ph]
+            att = [a + k * (b - a) for a, b in zip(att, (xn[ITHETA], xn[ITHETA + 6],
+                                                         xn[IPHI], xn[IPHI + 6]))]
         if not all(map(math.isfinite, x_next.tolist())):
             raise ValueError("observer prediction is non-finite (diverged); state unchanged")
 
@@ -321,6 +348,7 @@ class Controller:
         self.sigma = sigma
         self.u = u_arr
         self._ubuf = ubuf
+        self._att = att
         self._saturated = saturated
         self.initialised = True
         self.steps += 1
@@ -328,8 +356,9 @@ class Controller:
             self.measurements += 1
         return u_arr.copy()
 
-    def _saturate(self, u_raw: list, u_ref: list, x_hat: np.ndarray) -> list:
-        """The input limits (module docstring): u1 and the box of (6.4); the tilt limit."""
+    def _saturate(self, u_raw: list, u_ref: list, att: list) -> list:
+        """The input limits (module docstring): u1 and the box of (6.4); the tilt limit
+        (thesis model: braking on ``att`` = (theta, theta', phi, phi'))."""
         lo, hi = self._lo_l, self._hi_l
         u1 = min(max(u_raw[0], lo[0]), hi[0])
         tilt = self._tilt
@@ -347,9 +376,9 @@ class Controller:
         # braking curve: the rate toward the limit may not exceed sqrt(2 a (tilt - angle)),
         # a = half the input limit, evaluated one step ahead
         dt = self.dt
-        for i, (ia, a) in enumerate(((ITHETA, self._brake[0]), (IPHI, self._brake[1]))):
+        for i, a in enumerate(self._brake):
             v = min(max(u_raw[1 + i], lo[1 + i]), hi[1 + i])
-            ang, rate = float(x_hat[ia]), float(x_hat[ia + 6])
+            ang, rate = att[2 * i], att[2 * i + 1]
             ahead = ang + rate * dt
             w_hi = math.copysign(math.sqrt(2.0 * a * abs(tilt - ahead)), tilt - ahead)
             w_lo = -math.copysign(math.sqrt(2.0 * a * abs(tilt + ahead)), tilt + ahead)

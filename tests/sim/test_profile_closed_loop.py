@@ -72,6 +72,7 @@ def test_profile_design_flies_the_delayed_plant_without_oscillation(profile_tabl
         assert att < 8.0 and rmse < (2.0 if feedforward else 4.0)
     else:
         assert att < 1.0 and rmse < (0.3 if feedforward else 1.4)
+        assert _pitch_peak(res)[1] < 3.0  # bounded by the reference's own attitude (a few deg)
         if feedforward:  # settled: the last quarter tracks to centimetres
             q = 3 * res.n // 4
             e = np.linalg.norm(res.x[q:, :3] - res.r[q:, :3], axis=1)
@@ -87,8 +88,20 @@ def test_thesis_design_behind_the_same_plant_oscillates(thesis_table, delay, sce
     plant = InnerLoopPlant(thesis_table.params, prof, measure_attitude=False,
                            setpoint_of=thesis_bridge_setpoint(c))
     res = simulate(c, traj, duration=DURATION, plant=plant, feedforward=True)
-    att = _attitude_error_deg(res, traj, c.params)
-    # the attitude swings against its limits instead of following the few degrees the
-    # reference needs, and the vehicle is metres off the path
-    assert res.diverged or att > 20.0
-    assert res.diverged or _rmse(res) > 3.0
+    # the attitude swings at a fraction of a hertz (ArduCopter SITL: 0.33 Hz) instead of
+    # following the few degrees the reference needs, and the vehicle is metres off the path
+    assert res.diverged or _attitude_error_deg(res, traj, c.params) > 10.0
+    assert res.diverged or _rmse(res) > 1.5
+    if not res.diverged:
+        f, amp = _pitch_peak(res)
+        assert 0.1 <= f <= 0.6 and amp > 10.0
+
+
+def _pitch_peak(res) -> tuple[float, float]:
+    """(frequency Hz, amplitude deg) of the largest spectral line of the pitch over the second
+    half of the run (mean removed)."""
+    h = res.n // 2
+    x = res.x[h:, 3] - np.mean(res.x[h:, 3])
+    spec = np.abs(np.fft.rfft(x))
+    k = int(np.argmax(spec))
+    return float(np.fft.rfftfreq(len(x), res.dt)[k]), float(np.degrees(2 * spec[k] / len(x)))
