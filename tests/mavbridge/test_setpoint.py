@@ -71,3 +71,51 @@ def test_tlog_is_read_back_by_pymavlink(tmp_path):
         got.append((m.time_boot_ms, round(m.roll, 6), m._timestamp))
     assert [g[0] for g in got] == [0, 10, 20, 30, 40]
     assert got[2][2] == pytest.approx(1_700_000_002.0)
+
+
+# -- the profile model's command (mavbridge.setpoint.profile_setpoint) ---------------------
+
+def _profile(boost=False):
+    from gs_core.vehicle_profile import AxisResponse, VehicleProfile
+
+    return VehicleProfile(name="p", hover_thrust=0.39, angle_boost=boost,
+                          roll=AxisResponse(8.0), pitch=AxisResponse(8.0), yaw=AxisResponse(5.0))
+
+
+def test_profile_setpoint_sends_the_commanded_attitude_without_rates():
+    from mavbridge.setpoint import profile_setpoint
+
+    sp = profile_setpoint(np.array([G, 0.2, -0.1, 1.0 + 4 * math.pi]), _profile())
+    assert sp.type_mask == TYPE_MASK_NO_RATES == 7 and sp.body_rates == (0.0, 0.0, 0.0)
+    assert np.linalg.norm(sp.q) == pytest.approx(1.0, abs=1e-12)
+    th, ph, ps = frames.model_euler_from_quat_ned_frd(np.array(sp.q))
+    assert (th, ph) == (pytest.approx(0.2), pytest.approx(-0.1))
+    assert ps == pytest.approx(1.0)  # any number of turns: the same heading
+    assert sp.thrust == pytest.approx(0.39)
+
+
+def test_profile_setpoint_thrust_with_angle_boost_and_tilt_clip():
+    from mavbridge.setpoint import profile_setpoint
+
+    u = np.array([G, 0.3, 0.2, 0.0])
+    plain = profile_setpoint(u, _profile(False))
+    boost = profile_setpoint(u, _profile(True))
+    assert plain.thrust == pytest.approx(0.39)
+    assert boost.thrust == pytest.approx(0.39 * math.cos(0.3) * math.cos(0.2))
+    sp = profile_setpoint(np.array([2 * G, 0.8, 0.6, 0.0]), _profile(), SetpointMapping(max_tilt=0.5))
+    th, ph, _ = frames.model_euler_from_quat_ned_frd(np.array(sp.q))
+    assert math.hypot(th, ph) == pytest.approx(0.5)
+    assert th / ph == pytest.approx(0.8 / 0.6)
+    assert sp.thrust == pytest.approx(0.78)
+    assert profile_setpoint(np.array([10 * G, 0, 0, 0]), _profile()).thrust == 1.0
+
+
+def test_profile_setpoint_bad_input():
+    from mavbridge.setpoint import profile_setpoint
+
+    with pytest.raises(ValueError, match="non-finite"):
+        profile_setpoint(np.array([G, np.inf, 0, 0]), _profile())
+    with pytest.raises(ValueError, match="shape"):
+        profile_setpoint(np.zeros(3), _profile())
+    with pytest.raises(ValueError, match="VehicleProfile"):
+        profile_setpoint(np.array([G, 0, 0, 0]), SetpointMapping())
