@@ -234,7 +234,11 @@ class Controller:
                 x_hat = self._C.T @ np.array(yl)
             else:
                 xl = self.x_hat.tolist()
-                innov = np.array([a - b for a, b in zip(yl, (self._C @ self.x_hat).tolist())])
+                if ny == NY:  # (x, y, z, psi)
+                    innov = np.array([yl[0] - xl[0], yl[1] - xl[1], yl[2] - xl[2],
+                                      yl[3] - xl[IPSI]])
+                else:  # (x, y, z, theta, phi, psi): the first six states
+                    innov = np.array([a - b for a, b in zip(yl, xl[:6])])
                 x_hat = self.x_hat + sched.L @ innov  # L of the design active since last step
             y_out = [yl[0], yl[1], yl[2], yl[iy]]
         else:
@@ -338,8 +342,10 @@ class Controller:
             k = dt / _ATT_TAU
             att = [att[0] + dt * (att[1] + 0.5 * dt * a_th), att[1] + dt * a_th,
                    att[2] + dt * (att[3] + 0.5 * dt * a_ph), att[3] + dt * a_ph]
-            att = [a + k * (b - a) for a, b in zip(att, (xn[ITHETA], xn[ITHETA + 6],
-                                                         xn[IPHI], xn[IPHI + 6]))]
+            att[0] += k * (xn[ITHETA] - att[0])
+            att[1] += k * (xn[ITHETA + 6] - att[1])
+            att[2] += k * (xn[IPHI] - att[2])
+            att[3] += k * (xn[IPHI + 6] - att[3])
         if not all(map(math.isfinite, x_next.tolist())):
             raise ValueError("observer prediction is non-finite (diverged); state unchanged")
 
@@ -376,15 +382,24 @@ class Controller:
         # braking curve: the rate toward the limit may not exceed sqrt(2 a (tilt - angle)),
         # a = half the input limit, evaluated one step ahead
         dt = self.dt
-        for i, a in enumerate(self._brake):
-            v = min(max(u_raw[1 + i], lo[1 + i]), hi[1 + i])
+        sqrt = math.sqrt
+        for i in (0, 1):
+            a2 = 2.0 * self._brake[i]
             ang, rate = att[2 * i], att[2 * i + 1]
             ahead = ang + rate * dt
-            w_hi = math.copysign(math.sqrt(2.0 * a * abs(tilt - ahead)), tilt - ahead)
-            w_lo = -math.copysign(math.sqrt(2.0 * a * abs(tilt + ahead)), tilt + ahead)
-            v = min(v, max((w_hi - rate) / dt, lo[1 + i]))
-            v = max(v, min((w_lo - rate) / dt, hi[1 + i]))
-            u.append(v)
+            l, h = lo[1 + i], hi[1 + i]
+            m = tilt - ahead  # room to the upper limit
+            w = sqrt(a2 * m) if m > 0.0 else -sqrt(-a2 * m)
+            b = (w - rate) / dt
+            if b < h:
+                h = b if b > l else l
+            m = tilt + ahead  # room to the lower limit
+            w = -sqrt(a2 * m) if m > 0.0 else sqrt(-a2 * m)
+            b = (w - rate) / dt
+            if b > l:
+                l = b if b < h else h
+            v = u_raw[1 + i]
+            u.append(h if v > h else l if v < l else v)
         u.append(min(max(u_raw[3], lo[3]), hi[3]))
         return u
 

@@ -81,6 +81,59 @@ def bench_switch_cost(table_fine, n: int) -> dict:
             "ratio_online_over_table": round(res["online"] / res["table"], 1)}
 
 
+def bench_profile_step(reps: int, block: int, delays=(0.2, 0.3)) -> list[dict]:
+    """Controller.step of the profile model (predictor over the delay) vs the thesis model,
+    PI, sector, output feedback, with and without the full (feedforward) reference; round
+    robin so that every case sees the same load. Ratios are to the thesis model's median."""
+    from gs_core.config import Config
+    from gs_core.controller import Controller
+    from gs_core.design import build_table
+    from gs_core.reference import make_scenario
+    from gs_core.vehicle_profile import AxisResponse, VehicleProfile
+
+    cases = {"thesis": build_table(Config())[0]}
+    for d in delays:
+        prof = VehicleProfile(name=f"bench-{d}", hover_thrust=0.39, angle_boost=True,
+                              roll=AxisResponse(8.0, 0.9, d), pitch=AxisResponse(8.0, 0.9, d),
+                              yaw=AxisResponse(5.0, 1.0, d))
+        cases[f"profile {d:g} s"] = build_table(Config(), profile=prof)[0]
+    traj = make_scenario("circle-tangent")
+    ctrls, inputs = {}, {}
+    for name, table in cases.items():
+        c = Controller(table)
+        for ff in (False, True):
+            ctrls[(name, ff)] = c
+            ys, rs = [], []
+            for k in range(block):
+                t = 0.01 * k
+                full = traj.full(t, c.params)
+                x = full[:12]
+                y = x[[0, 1, 2, 5]] if table.model_kind == "thesis" else x[[0, 1, 2, 3, 4, 5]]
+                ys.append(np.array(y) + 0.001)
+                rs.append(full if ff else np.asarray(traj.output(t)))
+            inputs[(name, ff)] = (ys, rs)
+    samples = {m: [] for m in ctrls}
+    clock = time.perf_counter_ns
+    for _ in range(reps):
+        for m, ctl in ctrls.items():
+            ctl.reset()
+            ys, rs = inputs[m]
+            out = samples[m]
+            for y, r in zip(ys, rs):
+                t0 = clock()
+                ctl.step(y, r)
+                out.append(clock() - t0)
+    rows = []
+    for m in ctrls:
+        med, p99 = _percentiles(samples[m][10:])
+        rows.append({"model": m[0], "feedforward": m[1], "n_delay": ctrls[m].n_delay,
+                     "median_us": round(med, 2), "p99_us": round(p99, 2)})
+    base = {r["feedforward"]: r["median_us"] for r in rows if r["model"] == "thesis"}
+    for r in rows:
+        r["ratio"] = round(r["median_us"] / base[r["feedforward"]], 2)
+    return rows
+
+
 def bench_build(cfg, sizes=(12, 36, 360)) -> list[dict]:
     from gs_core.design import build_table
 
@@ -111,7 +164,15 @@ def run(args) -> list[dict]:
     sw = bench_switch_cost(tables[("pi", "fine")], 20 if quick else 100)
     print(f"\ncost per switch (switch scheduler, PI): table lookup {sw['table_switch_us']} us, "
           f"online Riccati {sw['online_switch_us']} us: online/table = {sw['ratio_online_over_table']}x")
+    prof = bench_profile_step(reps=2 if quick else 6, block=300 if quick else 1000)
+    print("\nController.step, thesis model vs profile model (PI, sector, output feedback; "
+          "microseconds per step, ratio to the thesis model):")
+    print("| model | feedforward | n_delay | median | p99 | ratio |")
+    print("|---|---|---:|---:|---:|---:|")
+    for r in prof:
+        print(f"| {r['model']} | {'yes' if r['feedforward'] else 'no'} | {r['n_delay']} | "
+              f"{r['median_us']:.1f} | {r['p99_us']:.1f} | {r['ratio']:.2f} |")
     build = bench_build(cfgs["pi"], (12, 36) if quick else (12, 36, 360))
     print("\ntable build time (PI, all checks): " +
           ", ".join(f"{b['sectors']} sectors {b['build_s']} s" for b in build))
-    return [{"step": rows}, {"switch": sw}, {"build": build}]
+    return [{"step": rows}, {"switch": sw}, {"profile_step": prof}, {"build": build}]
