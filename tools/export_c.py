@@ -40,6 +40,9 @@ def _check(table: GainTable, force: bool) -> dict:
     from gs_core.controller import Controller
     from gs_core.schedule import SectorScheduler
 
+    if table.model_kind != "thesis":
+        raise ValueError(f"the C step implements the thesis model (4.4) only; this table was "
+                         f"designed for the vehicle profile {table.profile.name!r}")
     sched = SectorScheduler(table)  # validates the hysteresis as the core does
     try:
         ctl = Controller(table, feedback="output", scheduler=sched, force=force)

@@ -77,3 +77,29 @@ def test_bad_profile_and_misuse_are_one_line_errors(tmp_path, profile_file, caps
     assert "bad.toml" in err and "Traceback" not in err
     assert main(["simulate", "--scenario", "hover", "--design-model", "thesis"]) == 2
     assert "--design-model needs --vehicle-profile" in capsys.readouterr().err
+
+
+def test_export_refuses_a_profile_table(tmp_path, profile_file, capsys):
+    table = tmp_path / "t.npz"
+    assert main(["design", "--vehicle-profile", str(profile_file), "--out", str(table),
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["export", "--table", str(table), "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "thesis model" in err and "Traceback" not in err
+
+
+def test_commands_that_fly_the_bridge_refuse_a_profile_table(tmp_path, profile_file):
+    import argparse
+
+    from tools.cli import UserError
+    from tools.cmd_simulate import add_controller_options, table_and_config
+
+    table = tmp_path / "t.npz"
+    assert main(["design", "--vehicle-profile", str(profile_file), "--out", str(table),
+                 "--quiet"]) == 0
+    p = argparse.ArgumentParser()
+    add_controller_options(p, feedback=False)  # as gsq fly and gsq hil build theirs
+    args = p.parse_args(["--table", str(table)])
+    with pytest.raises(UserError, match="designed for a vehicle profile"):
+        table_and_config(args)
