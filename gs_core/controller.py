@@ -194,17 +194,21 @@ class Controller:
         Parameters
         ----------
         y : ndarray or None
-            New measurement in the model frame: (x, y, z, psi) (4,) for output feedback,
-            the full state (12,) for state feedback; yaw may be wrapped or unwrapped.
-            ``None`` when no new measurement arrived this step (the observer predicts).
+            New measurement in the model frame: (x, y, z, psi) (4,) for output feedback
+            ((x, y, z, theta, phi, psi) (6,) for a profile table), the full state (12,) for
+            state feedback; yaw may be wrapped or unwrapped. ``None`` when no new measurement
+            arrived this step (the observer predicts).
         r : ndarray, shape (4,) or (16,)
             Reference (x, y, z, psi) in m and rad (psi unwrapped, any number of turns),
-            or a full reference (x_ref (12,), u_ref (4,)).
+            or a full reference (x_ref (12,), u_ref (4,)) of (4.4) (for a profile table the
+            core converts u_ref into the attitude setpoint that realises it).
 
         Returns
         -------
         ndarray, shape (4,)
-            Saturated input u = (u1 m/s^2, u2, u3, u4 rad/s^2), a new array.
+            Saturated input, a new array: u = (u1 m/s^2, u2, u3, u4 rad/s^2) for the thesis
+            model; for a profile table the command to send now, (u1 m/s^2, theta_sp, phi_sp,
+            psi_sp rad), each channel held back to the common delay.
 
         Raises
         ------

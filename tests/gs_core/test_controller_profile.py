@@ -114,3 +114,22 @@ def test_limits_refuse_a_bad_tilt():
         with pytest.raises(ValueError, match="max_tilt"):
             Limits(max_tilt=bad)
     assert Limits(max_tilt=math.inf).max_tilt == math.inf
+
+
+def test_a_profile_without_delay_and_the_kalman_observer():
+    # n_delay = 0: no predictor, the observer predicts with this step's input
+    from gs_core.vehicle_profile import IDEAL
+    from sim.inner_loop import InnerLoopPlant
+
+    table = build_table(Config().replace(observer={"method": "kalman"}), profile=IDEAL)[0]
+    assert table.meta["margins"]["rho_observer_max"] < 1.0
+    c = Controller(table)
+    assert c.n_delay == 0
+    res = simulate(c, make_scenario("circle-tangent"), feedforward=True,
+                   plant=InnerLoopPlant(table.params, IDEAL))
+    assert not res.diverged
+    # the estimate starts at rest on the moving reference; the Kalman gain converges slowly
+    # (measured rms over 2 s windows: 0.66 m at the start, 0.047 m at the end)
+    e = np.linalg.norm(res.x[:, :3] - res.r[:, :3], axis=1)
+    assert np.sqrt(np.mean(e[-200:] ** 2)) < 0.06
+    assert np.sqrt(np.mean(e[-200:] ** 2)) < 0.2 * np.sqrt(np.mean(e[:200] ** 2))
