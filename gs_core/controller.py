@@ -71,6 +71,11 @@ class Controller:
         Switching tolerance of the ``switch`` scheduler (default: the table's design psi_tol).
     force : bool
         Accept a schedule whose worst yaw deviation exceeds the table's delta_crit.
+    preview : bool
+        Profile model: the caller passes the reference for t + ``delay`` (``preview_s``
+        seconds ahead, e.g. ``trajectory.full(t + c.preview_s, params)``), and the core uses it
+        as it is; default False: the core predicts the reference over the delay itself (exact
+        for a hover reference, an extrapolation with the reference's input held otherwise).
     hysteresis : float, optional
         Of the ``sector`` scheduler, rad (default: the table's ``schedule.hysteresis``).
 
@@ -83,7 +88,7 @@ class Controller:
 
     def __init__(self, table: GainTable, feedback: str = "output", scheduler: str | Scheduler = "sector",
                  limits: Limits | None = None, psi_tol: float | None = None, force: bool = False,
-                 hysteresis: float | None = None) -> None:
+                 hysteresis: float | None = None, preview: bool = False) -> None:
         if feedback not in ("output", "state"):
             raise ValueError(f"feedback must be 'output' or 'state', got {feedback!r}")
         self.table = table
@@ -98,6 +103,11 @@ class Controller:
         #: transport delay every channel is equalised to, steps of dt
         self.n_delay = int(self.model.n_delay)
         self._hold = [self.n_delay - n for n in self.model.delay_steps]
+        if not isinstance(preview, bool):
+            raise ValueError(f"preview must be True or False, got {preview!r}")
+        self.preview = preview
+        #: how far ahead the reference is expected with ``preview``, s
+        self.preview_s = self.n_delay * self.dt
         self.pi = table.control == "pi"
         self.limits = table.limits if limits is None else limits
         if isinstance(scheduler, Scheduler):
@@ -142,6 +152,7 @@ class Controller:
         self.sigma = np.zeros(NY)
         self.u = self._u_ss.copy()
         self._ubuf = []  # profile model: the last n_delay + 1 computed inputs, oldest first
+        self._rbuf = []  # preview: the last n_delay output references, oldest first
         # thesis model, output feedback: (theta, theta', phi, phi') the commanded angular
         # accelerations integrate to, from the initial estimate (the tilt limit's proxy of the
         # true attitude: the observer's attitude also moves with the position corrections)
@@ -294,7 +305,7 @@ class Controller:
             r_out = [rl[0], rl[1], rl[2], rl[IPSI]]
             x_ref = rl[:NX]
             u_ref = model.u_ref(x_ref, rl[NX:])
-            if self.n_delay:  # the reference over the same horizon, its own input held
+            if self.n_delay and not self.preview:  # the reference over the same horizon
                 for _ in range(self.n_delay):
                     x_ref = model.step_lists(x_ref, u_ref, dt)
                 u_ref = model.u_ref(x_ref, rl[NX:])
@@ -314,6 +325,12 @@ class Controller:
 
         # 5. integrator sigma' = y - r (5.2) with anti-windup by conditional integration: the
         #    step is skipped when it would drive a saturated input further into its limit
+        rbuf = self._rbuf
+        if self.preview and self.n_delay:
+            # the integrator compares the measurement with the reference for now: the one
+            # given n_delay steps ago (before that, the first one)
+            rbuf = (rbuf or [r_out] * self.n_delay) + [r_out]
+            r_out, rbuf = rbuf[0], rbuf[1:]
         if self.pi:
             d_sigma = [dt * (y_out[0] - r_out[0]), dt * (y_out[1] - r_out[1]),
                        dt * (y_out[2] - r_out[2]), dt * _wrap(y_out[3] - r_out[3])]
@@ -358,6 +375,7 @@ class Controller:
         self.sigma = sigma
         self.u = u_arr
         self._ubuf = ubuf
+        self._rbuf = rbuf
         self._att = att
         self._saturated = saturated
         self.initialised = True

@@ -133,3 +133,40 @@ def test_a_profile_without_delay_and_the_kalman_observer():
     e = np.linalg.norm(res.x[:, :3] - res.r[:, :3], axis=1)
     assert np.sqrt(np.mean(e[-200:] ** 2)) < 0.06
     assert np.sqrt(np.mean(e[-200:] ** 2)) < 0.2 * np.sqrt(np.mean(e[:200] ** 2))
+
+
+class _Ahead:
+    """A trajectory evaluated ``d`` seconds ahead (what a caller with preview passes)."""
+
+    def __init__(self, tr, d):
+        self.tr, self.d, self.duration, self.name = tr, d, tr.duration, tr.name
+
+    def output(self, t):
+        return self.tr.output(t + self.d)
+
+    def full(self, t, p):
+        return self.tr.full(t + self.d, p)
+
+
+def test_preview_takes_the_reference_for_t_plus_the_delay():
+    from sim.inner_loop import InnerLoopPlant
+
+    table = build_table(Config(), profile=PROFILE)[0]
+    tr = make_scenario("helix")
+    errs = {}
+    for name, preview, shift in (("preview", True, True), ("unshifted", True, False),
+                                 ("extrapolated", False, False)):
+        c = Controller(table, preview=preview)
+        traj = _Ahead(tr, c.preview_s if shift else 0.0)
+        res = simulate(c, traj, duration=20.0, feedforward=True, x0=tr.full(0.0, c.params)[:12],
+                       plant=InnerLoopPlant(table.params, PROFILE))
+        ref = np.array([tr.output(t)[:3] for t in res.t])
+        e = np.linalg.norm(res.x[:, :3] - ref, axis=1)[res.n // 2:]
+        errs[name] = float(np.sqrt(np.mean(e ** 2)))
+    assert Controller(table, preview=True).preview_s == pytest.approx(0.2)
+    # measured over the second half of 20 s: 0.0154 m (preview), 0.0150 m (extrapolated),
+    # 0.31 m (unshifted)
+    assert errs["preview"] < 0.03 and errs["extrapolated"] < 0.03
+    assert errs["unshifted"] > 0.1  # a reference for now, taken as one for t + 0.2 s: it lags
+    with pytest.raises(ValueError, match="preview"):
+        Controller(table, preview=1)
