@@ -12,6 +12,9 @@ Tables and their defaults (the thesis' values where the thesis gives one)::
     wpsi = 10.0
     w_rest = 1.0        # the ones of (5.1)
     wu = [0.001, 0.001, 0.001, 0.001]   # R = diag(wu)                         (5.1)
+    wu_profile = [0.001, 1.0, 1.0, 1.0]  # R of the profile model (thrust, theta_sp, phi_sp,
+                                        # psi_sp): cheap attitude setpoints amplify the
+                                        # measurement noise (docs/design.md)
     w_sigma = 1.0       # Q_sigma = w_sigma I4                                 (5.4)
     psi_tol = 0.5235987755982988        # sector width / switch tolerance, rad (pi/6)
     [observer]
@@ -87,6 +90,7 @@ class DesignConfig:
     wpsi: float = 10.0
     w_rest: float = 1.0
     wu: tuple[float, float, float, float] = (0.001, 0.001, 0.001, 0.001)
+    wu_profile: tuple[float, float, float, float] = (0.001, 1.0, 1.0, 1.0)
     w_sigma: float = 1.0
     psi_tol: float = math.pi / 6
 
@@ -96,6 +100,8 @@ class DesignConfig:
         for name in ("dt", "wx", "wy", "wz", "wpsi", "w_rest", "w_sigma", "psi_tol"):
             object.__setattr__(self, name, _num(f"design.{name}", getattr(self, name), positive=True))
         object.__setattr__(self, "wu", _vec("design.wu", self.wu, 4, positive=True))
+        object.__setattr__(self, "wu_profile",
+                           _vec("design.wu_profile", self.wu_profile, 4, positive=True))
         if self.psi_tol > 2 * math.pi:
             raise ValueError(f"design.psi_tol must be <= 2 pi, got {self.psi_tol}")
 

@@ -171,7 +171,7 @@ def design_point(psi: float, cfg: Config, profile: VehicleProfile | None = None)
     A, B = model.linearise(psi)
     Ad, Bd = discretise(A, B, d.dt)
     Q = np.diag(d.Q_diag)
-    R = np.diag(d.wu)
+    R = np.diag(d.wu if profile is None else d.wu_profile)
     K_p, _, _ = control.dlqr(Ad, Bd, Q, R)
     if d.control == "pi":
         Aa, Ba = _augment_discrete(Ad, Bd, d.dt)
@@ -311,7 +311,7 @@ def _continuous_abscissa(psi: float, cfg: Config, profile: VehicleProfile | None
     d = cfg.design
     A, B = design_model(cfg, profile).linearise(psi)
     Q = np.diag(d.Q_diag)
-    R = np.diag(d.wu)
+    R = np.diag(d.wu if profile is None else d.wu_profile)
     if d.control == "pi":
         Aa, Ba = augment_pi(A, B)
         Qa = scipy.linalg.block_diag(Q, d.w_sigma * np.eye(NY))

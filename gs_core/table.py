@@ -118,7 +118,9 @@ class GainTable:
         m = self.meta
         return Config(
             params=self.params,
-            design=DesignConfig(**{**m["design"], "wu": tuple(m["design"]["wu"])}),
+            design=DesignConfig(**{**m["design"], "wu": tuple(m["design"]["wu"]),
+                                    **({"wu_profile": tuple(m["design"]["wu_profile"])}
+                                       if "wu_profile" in m["design"] else {})}),
             observer=ObserverConfig(**{k: tuple(v) if isinstance(v, list) else v
                                        for k, v in m["observer"].items()}),
             limits=self.limits,

@@ -33,7 +33,9 @@ def config_from_args(args):
     cfg = Config.from_toml(args.config, ignore=("vehicle", "bridge", "sim")) if args.config else Config()
     design = {k: v for k, v in {
         "control": args.control, "psi_tol": args.psi_tol, "w_sigma": args.w_sigma, "dt": args.dt,
-        "wu": None if args.wu is None else (args.wu,) * 4}.items() if v is not None}
+        # --wu sets the R of the model being designed (wu_profile with --vehicle-profile)
+        ("wu_profile" if getattr(args, "vehicle_profile", None) else "wu"):
+            None if args.wu is None else (args.wu,) * 4}.items() if v is not None}
     observer = {k: v for k, v in {"method": args.observer, "factor": args.observer_factor}.items()
                 if v is not None}
     schedule = {k: v for k, v in {"scheduler": args.scheduler,
@@ -102,7 +104,7 @@ def run(args) -> int:
                           for fb in ("state", "output")), file=out)
     print(f"table: {table.n_sectors} sectors of {table.sector_width:.6f} rad "
           f"({math.degrees(table.sector_width):.3f} deg), control {d.control.upper()}, "
-          f"dt {d.dt} s, R = diag({', '.join(f'{w:g}' for w in d.wu)}), "
+          f"dt {d.dt} s, R = diag({', '.join(f'{w:g}' for w in (d.wu if profile is None else d.wu_profile))}), "
           f"observer {cfg.observer.method}", file=out)
     if not args.quiet and len(reports) > 36:
         print(f"(per-sector lines are printed for up to 36 sectors; {len(reports)} here: "

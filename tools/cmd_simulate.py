@@ -307,8 +307,8 @@ def _table_and_config(args, *, profile_ok: bool = False):
         design["control"] = args.control
     if args.psi_tol is not None:
         design["psi_tol"] = args.psi_tol
-    if args.wu is not None:
-        design["wu"] = (args.wu,) * 4
+    if args.wu is not None:  # the R of the model being designed
+        design["wu" if design_profile is None else "wu_profile"] = (args.wu,) * 4
     if args.w_sigma is not None:
         design["w_sigma"] = args.w_sigma
     if design:
@@ -426,7 +426,10 @@ def run(args) -> int:
         from sim.inner_loop import InnerLoopPlant, thesis_bridge_setpoint
 
         thesis = table.model_kind == "thesis"
+        # measured roll and pitch: the noise of the attitude in --noise (as the state's)
+        att_noise = None if state_noise is None else [state_noise[3], state_noise[4]]
         plant = InnerLoopPlant(table.params, profile, measure_attitude=not thesis,
+                               attitude_noise=att_noise,
                                setpoint_of=thesis_bridge_setpoint(controller) if thesis else None,
                                **kw)
     duration = trajectory.duration if args.duration is None else args.duration

@@ -55,7 +55,7 @@ def test_simulate_profile_design_vs_thesis_design_on_the_same_vehicle(tmp_path, 
                    "--vehicle-profile", str(profile_file), "--design-model", model,
                    "--json", str(out), "--quiet"])
         runs[model] = (rc, json.loads(out.read_text()))
-    assert runs["profile"][0] == 0 and runs["profile"][1]["rmse_pos_m"] < 0.5
+    assert runs["profile"][0] == 0 and runs["profile"][1]["rmse_pos_m"] < 0.7  # 10 s: the start
     assert runs["thesis"][1]["rmse_pos_m"] > 4 * runs["profile"][1]["rmse_pos_m"]
 
 
