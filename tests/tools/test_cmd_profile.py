@@ -51,11 +51,11 @@ def test_simulate_profile_design_vs_thesis_design_on_the_same_vehicle(tmp_path, 
     runs = {}
     for model in ("profile", "thesis"):
         out = tmp_path / f"{model}.json"
-        rc = main(["simulate", "--scenario", "circle-tangent", "--feedforward", "--duration", "10",
+        rc = main(["simulate", "--scenario", "circle-tangent", "--feedforward", "--duration", "20",
                    "--vehicle-profile", str(profile_file), "--design-model", model,
                    "--json", str(out), "--quiet"])
         runs[model] = (rc, json.loads(out.read_text()))
-    assert runs["profile"][0] == 0 and runs["profile"][1]["rmse_pos_m"] < 0.7  # 10 s: the start
+    assert runs["profile"][0] == 0 and runs["profile"][1]["rmse_pos_m"] < 0.5
     assert runs["thesis"][1]["rmse_pos_m"] > 4 * runs["profile"][1]["rmse_pos_m"]
 
 
