@@ -191,8 +191,9 @@ class Controller:
             xl = x_hat.tolist()
             y_out = [xl[0], xl[1], xl[2], xl[IPSI]]
 
-        # 2. schedule on the (corrected) yaw
+        # 2. schedule on the (corrected) yaw; a refusal below restores the schedule
         psi = float(x_hat[IPSI])
+        snap = sched.snapshot()
         sched.update(psi)
         K = sched.K
 
@@ -221,6 +222,7 @@ class Controller:
         u_raw = [a - b for a, b in zip(u_ref, Kxi)]
         u = [min(max(v, l), h) for v, l, h in zip(u_raw, lo, hi)]
         if not all(map(math.isfinite, u)):
+            sched.restore(snap)
             raise ValueError("controller produced a non-finite input (diverged estimate?); state unchanged")
         saturated = [v != w for v, w in zip(u, u_raw)]
 
@@ -242,6 +244,7 @@ class Controller:
         u_arr = np.array(u)
         x_next = rk4_step(x_hat, u_arr, self.params, self.dt)
         if not all(map(math.isfinite, x_next.tolist())):
+            sched.restore(snap)
             raise ValueError("observer prediction is non-finite (diverged); state unchanged")
 
         # commit

@@ -74,6 +74,25 @@ class Scheduler:
     def update(self, psi: float) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def snapshot(self) -> dict:
+        """The schedule's state, for :meth:`restore` (a refused controller step undoes its
+        :meth:`update`, so a refusal changes nothing)."""
+        return vars(self).copy()
+
+    def restore(self, snap: dict) -> None:
+        """Return to a :meth:`snapshot`."""
+        self.__dict__.update(snap)
+
+
+class _ContinuousScheduler(Scheduler):
+    """A schedule whose gains are a function of the last yaw alone, evaluated into buffers
+    that :meth:`update` overwrites: :meth:`restore` re-evaluates them at the restored yaw."""
+
+    def restore(self, snap: dict) -> None:
+        super().restore(snap)
+        if self.sector >= 0:
+            self.update(self.psi_star)
+
 
 class FixedScheduler(Scheduler):
     """One design for all yaw angles (5.1)."""
@@ -154,7 +173,7 @@ class SwitchScheduler(Scheduler):
         self.psi_star = c + TWO_PI * round((psi - c) / TWO_PI)
 
 
-class InterpScheduler(Scheduler):
+class InterpScheduler(_ContinuousScheduler):
     """Linear interpolation of K and L between neighbouring sector centres (6.2)."""
 
     name = "interp"
@@ -181,7 +200,7 @@ class InterpScheduler(Scheduler):
         self.psi_star = psi
 
 
-class ExactScheduler(Scheduler):
+class ExactScheduler(_ContinuousScheduler):
     """The exact continuous schedule K(psi) = K(psi_f) T(psi - psi_f) of DESIGN.md.
 
     T rotates the horizontal position, velocity (and integrator) errors into the frame of

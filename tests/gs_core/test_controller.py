@@ -217,3 +217,27 @@ def test_runtime_path_imports_neither_scipy_nor_control(table_pi, tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "LOADED []" in out
+
+
+@pytest.mark.parametrize("scheduler", ["sector", "switch", "interp", "exact"])
+@pytest.mark.filterwarnings("ignore:overflow|invalid value:RuntimeWarning")
+def test_a_late_refusal_leaves_the_schedule_untouched(table_pi, scheduler):
+    """A huge but finite measurement passes the input checks, moves the yaw estimate into
+    another sector, then makes the prediction overflow: the step is refused and the scheduler's
+    sector, switch count and gains are as before (the message says 'state unchanged')."""
+    c = Controller(table_pi, scheduler=scheduler, force=True)
+    for k in range(20):
+        c.step(np.array([0.0, 0.0, 2.0, 0.0]), R0)
+    before = (c.sector, c.switches, c.psi_star, c.scheduler.K.copy(), c.scheduler.L.copy(),
+              c.x_hat.copy(), c.sigma.copy())
+    with pytest.raises(ValueError, match="state unchanged"):
+        c.step(np.array([1.7e308, -1.7e308, 2.0, 2.5]), R0)
+    after = (c.sector, c.switches, c.psi_star, c.scheduler.K, c.scheduler.L, c.x_hat, c.sigma)
+    for a, b in zip(before, after):
+        assert np.array_equal(a, b)
+    # and the controller goes on exactly as one that never saw the refused sample
+    twin = Controller(table_pi, scheduler=scheduler, force=True)
+    for k in range(20):
+        twin.step(np.array([0.0, 0.0, 2.0, 0.0]), R0)
+    assert np.array_equal(c.step(np.array([0.0, 0.0, 2.0, 0.3]), R0),
+                          twin.step(np.array([0.0, 0.0, 2.0, 0.3]), R0))
