@@ -1,59 +1,93 @@
-"""The bridge: telemetry -> measurement -> ``Controller.step`` -> command -> setpoint, safely.
+"""The bridge: telemetry -> measurement -> ``ControlLoop.tick`` -> command -> setpoint, safely.
 
 One :class:`Bridge` flies one flight plan (take-off, mission, landing; see
 :func:`gs_core.reference.flight_plan`) on one vehicle over a :class:`~mavbridge.link.Link`:
 
-``connect``   our HEARTBEAT, lock onto the vehicle, request LOCAL_POSITION_NED, ATTITUDE and
-              EXTENDED_SYS_STATE with SET_MESSAGE_INTERVAL, wait for the first position and yaw;
-``handshake`` stream idle setpoints (level, zero thrust) while the profile switches mode and arms;
-``fly``       the core steps at its fixed dt; plan time is steps x dt;
-``touchdown`` idle setpoints, disarm, wait for the HEARTBEAT to show it;
-``failsafe``  (stale or non-finite telemetry, a refused step) :class:`~mavbridge.failsafe.Failsafe`:
-              level attitude, slow descent, disarm on the ground.
+``connect``    our HEARTBEAT, lock onto the vehicle, request LOCAL_POSITION_NED, ATTITUDE,
+               EXTENDED_SYS_STATE and ATTITUDE_TARGET, wait for the first position and yaw; build
+               the plan and check it (:func:`gs_core.feasibility.check_reference`): a reference
+               below the ground or beyond the speed, acceleration and tilt limits is refused
+               before take-off, with the first offending time;
+``handshake``  stream idle setpoints (level, zero thrust) while the profile switches mode and arms;
+``fly``        the :class:`gs_core.loop.ControlLoop` decides each control period (step on a
+               sample's arrival, predict when it is late, stale / refused / diverged);
+``touchdown``  once the vehicle is on the ground: idle setpoints, disarm, wait for the HEARTBEAT;
+``handover``   the failsafe (:class:`~mavbridge.handover.Handover`): stop streaming, command the
+               autopilot's own LAND (or hold, then LAND) mode and watch it land and disarm.
 
-Timing (``BridgeConfig.timing``): ``rate`` steps on a fixed-rate monotonic clock (jitter measured);
-``event`` steps once per control period of *vehicle* time, as the vehicle's timestamped telemetry
-arrives (no waiting: the lowest latency, and the mode for a lockstep vehicle: each setpoint
-advances it one period and it answers with telemetry). A stop request (SIGINT/SIGTERM, see
-``request_stop``) while flying replaces the rest of the plan by a landing from where the vehicle is.
+The failsafe is entered on: stale position telemetry (every timing mode, on the monotonic clock
+too), a telemetry fault (non-finite or implausible samples), a refused step, an estimate beyond
+the loop's bounds (tracking error, tilt), a second controller (:mod:`mavbridge.crosscheck`), a
+plan that ends with the vehicle still in the air, or a stop request (SIGINT/SIGTERM). The bridge
+never cuts thrust in the air, sends its HEARTBEAT at 1 Hz or more in every state and answers a
+stop request within one control period; a second stop request during the hand-over exits at once
+(the autopilot keeps control). Outcomes: :mod:`mavbridge.outcome`.
+
+Timing (``BridgeConfig.timing``): the loop's clock is the monotonic clock (``rate``) or the
+vehicle's own timestamps (``event``, the mode for a lockstep vehicle and for SITL with
+``--speedup``); in both, a tick runs as soon as the position sample for its control period
+arrives (within half a period of the nominal tick) and predicts when none came by half a period
+after it (docs/bridge.md).
 """
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from gs_core.reference import FlightPlan, TransferTrajectory
+from gs_core.feasibility import ReferenceLimits, check_reference
+from gs_core.loop import ControlLoop, LoopBounds
+from gs_core.reference import FlightPlan
 
 from .config import BridgeConfig
-from .failsafe import Failsafe
+from .crosscheck import CrossCheck
 from .flightlog import FlightLog
+from .handover import Handover
 from .link import Link, mavlink
+from .outcome import judge
 from .profiles import HandshakeError, make_handshake
 from .setpoint import AttitudeSetpoint, SetpointMapping, attitude_setpoint
 from .telemetry import Telemetry, acquire
 
 __all__ = ["Bridge", "FlightResult", "BridgeError"]
 
-#: the fixed-rate loop busy-waits this long before each step (select() wakes late under load)
+#: the fixed-rate loop busy-waits this long before a deadline (select() wakes late under load)
 SPIN_S = 0.001
+#: longest single wait, s: stop requests, HEARTBEATs and wall-clock checks are never later
+MAX_WAIT_S = 0.05
+#: event timing: repeat the last setpoint when the vehicle's clock did not move for this long
+#: (starts a lockstep vehicle, recovers a lost packet, keeps PX4's offboard stream above 2 Hz)
+KEEPALIVE_S = 0.25
 
 
 class BridgeError(RuntimeError):
-    """The flight could not start or had to be abandoned (reason in the message)."""
+    """The flight could not start (reason in the message); the vehicle did not take off."""
+
+
+class _Stopped(Exception):
+    """A stop request before take-off."""
 
 
 @dataclass
 class FlightResult:
     """What happened, for the summary, the metrics JSON and the tests."""
 
-    outcome: str = "not started"      # "landed", "failsafe-landed", "aborted"
+    outcome: str = "not started"
     failsafe_reason: str = ""
+    failsafe_kind: str = ""       # stale | implausible | refused | diverged | second-controller |
+                                  # airborne-at-end | stop
     touchdown: str = ""
+    touchdown_speed: float | None = None  # descent speed just before touchdown, m/s (Bridge._watch_touchdown)
+    took_off: bool = False
     disarmed: bool = False
+    disarm_refused: bool = False
+    link_lost: bool = False
+    handover_stage: str = ""
     steps: int = 0
+    ticks: dict = field(default_factory=dict)
     wall_s: float = 0.0
     period_jitter_us: list = field(default_factory=list)
     latency_us: list = field(default_factory=list)
@@ -75,8 +109,10 @@ class Bridge:
         Builds the flight plan from the vehicle's ground position (ENU, m) and yaw (rad).
     feedforward : bool
         Regulate to the flatness reference (x_ref, u_ref) instead of x_ref = C^T r.
-    clock, sleep : callables
-        Monotonic clock and sleep (tests may pass their own).
+    clock : callable
+        Monotonic clock, s.
+    echo : callable
+        Where progress lines go.
     """
 
     def __init__(self, cfg: BridgeConfig, link: Link, controller, plan_factory, *,
@@ -95,16 +131,26 @@ class Bridge:
                                        max_tilt=math.radians(cfg.max_tilt_deg),
                                        max_rate=math.radians(cfg.max_rate_dps),
                                        thrust_min=cfg.thrust_min, thrust_max=cfg.thrust_max)
+        self.loop = ControlLoop(controller, LoopBounds(
+            stale_timeout=cfg.stale_timeout, max_track_error=cfg.max_track_error,
+            max_tilt=math.radians(cfg.max_est_tilt_deg)),
+            grace=0.0 if cfg.timing == "event" else 0.5)
+        self.crosscheck = CrossCheck()
         self.result = FlightResult()
         self._stop = ""
+        self._stops = 0
         self.plan: FlightPlan | None = None
-        self._plan_t0 = 0.0
         self._ground_z = 0.0
+        self._landing = False  # watch for the touchdown (its speed)
+        self._td_hist: deque = deque()
+        self._target_seen = 0
 
     # -- helpers -----------------------------------------------------------------
     def request_stop(self, why: str = "stop requested") -> None:
-        """Ask the bridge to land and finish (signal handlers call this)."""
+        """Ask the bridge to hand the vehicle to its autopilot and finish (signal handlers call
+        this); a second request during the hand-over exits at once."""
         self._stop = why
+        self._stops += 1
 
     def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         self.result.messages.append(text)
@@ -114,215 +160,329 @@ class Bridge:
         except Exception:  # a dead link must not mask the message
             pass
 
-    def _drain(self) -> int:
-        n_pos = 0
+    def _pump(self, timeout: float) -> list:
+        """Wait up to ``timeout`` (at most MAX_WAIT_S) for input, take it all, keep our HEARTBEAT
+        going; returns the positions accepted [(t_mono, vehicle s)]."""
+        self.link.wait_readable(min(max(timeout, 0.0), MAX_WAIT_S))
+        positions = []
+        telem = self.telem
         for rx in self.link.poll():
-            if self.telem.update(rx) == "position":
-                n_pos += 1
-        return n_pos
+            kind = telem.update(rx)
+            if kind == "position":
+                positions.append((rx.t_mono, telem.pos_time))
+                if self._landing:
+                    self._watch_touchdown(rx.t_mono)
+        self.link.heartbeat(self.clock())
+        return positions
+
+    def _watch_touchdown(self, t: float) -> None:
+        """The touchdown speed: the largest descent speed in the 0.3 s before the vehicle first
+        stops (vz above -0.1 m/s) less than 1 m above the take-off ground while landing."""
+        if self.result.touchdown_speed is not None:
+            return
+        vz = float(self.telem.vel[2])
+        hist = self._td_hist
+        hist.append((t, -vz))
+        while hist and t - hist[0][0] > 0.3:
+            hist.popleft()
+        if vz > -0.1 and self.telem.pos[2] - self._ground_z < 1.0:
+            self.result.touchdown_speed = max(0.0, max(v for _, v in hist))
 
     def _idle(self) -> AttitudeSetpoint:
         x = np.zeros(12)
         x[5] = self.telem.euler[2]
         return attitude_setpoint(np.zeros(4), x, self.mapping)
 
-    def _time_ms(self) -> int:
-        return int(self.clock() * 1000.0)
+    def _send(self, sp: AttitudeSetpoint) -> None:
+        now = self.clock()
+        self.link.send_setpoint(sp, int(now * 1000.0))
+        self.crosscheck.sent(now, sp.q, sp.thrust)
+        self.result.steps += 1
+
+    def _on_ground(self) -> bool:
+        t = self.telem
+        if t.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
+            return True
+        return t.pos[2] - self._ground_z < 0.15 and abs(float(t.vel[2])) < 0.2
 
     # -- phases --------------------------------------------------------------------
     def connect(self) -> None:
         cfg, link = self.cfg, self.link
         streams = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: cfg.telemetry_hz,
                    mavlink.MAVLINK_MSG_ID_ATTITUDE: cfg.telemetry_hz,
-                   mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0}
+                   mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+                   mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0}
         try:
-            acquire(link, self.telem, streams, timeout=cfg.connect_timeout, clock=self.clock)
+            acquire(link, self.telem, streams, timeout=cfg.connect_timeout, clock=self.clock,
+                    stop=lambda: bool(self._stop))
         except TimeoutError as e:
             raise BridgeError(str(e)) from None
+        if self._stop:
+            raise _Stopped(self._stop)
         self._say(f"connected to system {link.target_system} component {link.target_component}; "
                   f"position ({', '.join(f'{v:.2f}' for v in self.telem.pos)}) m ENU")
+        self._make_plan()
+
+    def _make_plan(self) -> None:
+        """Build the plan from where the vehicle stands and refuse an unflyable one."""
+        cfg = self.cfg
+        self._ground_z = float(self.telem.pos[2])
+        plan = self.plan_factory(self.telem.pos.copy(), float(self.telem.euler[2]))
+        lim = ReferenceLimits(min_height=cfg.min_height, max_speed=cfg.max_speed,
+                              max_accel=cfg.max_accel, max_tilt=math.radians(cfg.max_tilt_deg))
+        try:
+            check_reference(plan, dt=max(cfg.dt, 0.02), ground_z=self._ground_z, g=self.ctl.params.g, limits=lim,
+                            airborne=(plan.leg_start("hold"), plan.leg_start("land")))
+        except ValueError as e:
+            raise BridgeError(f"flight plan refused before take-off: {e}") from None
+        self.plan = plan
 
     def run(self) -> FlightResult:
-        """Connect, take control, fly the plan, land, disarm. Never leaves the vehicle armed
-        in the air on purpose: every exit path goes through a landing."""
+        """Connect, take control, fly the plan, land, disarm; on any failsafe hand the vehicle
+        to its autopilot. Sets ``result.outcome`` on every path (:func:`mavbridge.outcome.judge`)."""
+        res = self.result
         t_start = self.clock()
         try:
             self.connect()
-            self._loop()
+            hs = self._handshake()
+            self._fly(hs)
         except HandshakeError as e:
-            self.result.outcome = "aborted"
+            res.outcome = "aborted"
             raise BridgeError(str(e)) from None
+        except BridgeError:
+            res.outcome = "aborted"
+            raise
+        except _Stopped as e:
+            self._say(f"{e} before take-off")
+            res.failsafe_kind = "stop"
+            res.outcome = "aborted"
         finally:
-            self.result.wall_s = self.clock() - t_start
-        return self.result
+            res.wall_s = self.clock() - t_start
+            res.ticks = dict(self.loop.counts)
+        if res.outcome == "not started":
+            res.outcome = judge(res)
+        return res
 
-    # -- the loop ------------------------------------------------------------------
-    def _loop(self) -> None:
-        cfg, link, ctl = self.cfg, self.link, self.ctl
-        dt = cfg.dt
-        dt_us = round(dt * 1e6)
-        step_vehicle_us = -1  # vehicle time of the current step (event timing), us
-        hs = make_handshake(cfg.profile, link, self.telem, rate_hz=cfg.rate_hz,
+    def _handshake(self):
+        cfg = self.cfg
+        hs = make_handshake(cfg.profile, self.link, self.telem, rate_hz=cfg.rate_hz,
                             timeout=cfg.handshake_timeout, clock=self.clock)
-        phase = "handshake"
-        k_fly = 0
-        last_pos_count = self.telem.pos_count
-        steps_since_pos = 0
-        failsafe: Failsafe | None = None
-        touchdown_t = None
-        last_sp = self._idle()
-        last_send = -math.inf
-        res = self.result
-        # timing
+        event = cfg.timing == "event"
         next_t = self.clock()
-        next_vehicle_us = None
-        # event timing: repeat the last setpoint when no telemetry came for this long (it starts
-        # a lockstep vehicle, recovers from a lost packet, and keeps PX4's offboard stream fed)
-        keepalive = max(2 * dt, 0.1)
+        sent_vt = -math.inf  # vehicle time of the last idle setpoint (event timing)
+        while True:
+            self._pump(next_t - self.clock())
+            if self._stop:
+                if self.telem.armed:
+                    hs.disarm()
+                raise _Stopped(self._stop)
+            now = self.clock()
+            if event:  # one setpoint per period of vehicle time (a lockstep vehicle stays in step)
+                vt = self.telem.vehicle_time
+                if vt < sent_vt + cfg.dt - 1e-6 and now < next_t:
+                    continue
+                sent_vt, next_t = vt, now + KEEPALIVE_S
+            else:
+                if now < next_t:
+                    continue
+                next_t += cfg.dt
+                if now - next_t > 5 * cfg.dt:
+                    next_t = now + cfg.dt
+            self._send(self._idle())
+            if hs.update() == "done":
+                self._say(f"{cfg.profile} handshake done; flying a {self.plan.duration:.1f} s plan")
+                return hs
+
+    # -- the flight ------------------------------------------------------------------
+    def _fly(self, hs) -> None:
+        cfg, loop, telem, res = self.cfg, self.loop, self.telem, self.result
+        dt = cfg.dt
+        event = cfg.timing == "event"
+        plan = self.plan
+        loop.reset()
+        # start the estimate from the latest sample. Event timing: the first slot is one period
+        # after the vehicle's time now, where the handshake's last setpoint takes a lockstep
+        # vehicle (so it is one period ahead after each setpoint, never more); rate: now
+        if event:
+            loop.offer(telem.measurement(), telem.pos_time)
+            loop.next_t = telem.vehicle_time + dt
+        else:
+            loop.offer(telem.measurement(), self.clock())
+        t0 = None
+        ended_at = None           # plan time when the plan ended (settling on the ground)
+        last_send = self.clock()
+        keepalive = KEEPALIVE_S
+        res.took_off = True
+        last_sp = self._idle()
+        self._fly_t0 = self.clock()
 
         while True:
-            # ---- wait for the next step -------------------------------------------------
-            if cfg.timing == "rate":
-                while True:  # sleep in select() (taking telemetry as it comes), spin the last ms
-                    now = self.clock()
-                    if now >= next_t:
-                        break
-                    if next_t - now > SPIN_S:
-                        link.wait_readable(next_t - now - SPIN_S)
-                    self._drain()
-                self._drain()
-                late = self.clock() - next_t
-                res.period_jitter_us.append(late * 1e6)
-                next_t += dt
-                if self.clock() - next_t > 5 * dt:
-                    res.overruns += 1
-                    next_t = self.clock() + dt
+            # ---- wait for the next tick, taking telemetry as it comes -------------------
+            if event:
+                wait = keepalive - (self.clock() - last_send)
             else:
-                link.wait_readable(2 * dt)
-                self._drain()
-                vt = self.telem.vehicle_us
-                if next_vehicle_us is None and vt >= 0:
-                    next_vehicle_us = vt
-                if next_vehicle_us is None or vt < next_vehicle_us:
-                    if self.clock() - last_send > keepalive:  # wake a lockstep vehicle
-                        link.send_setpoint(last_sp, self._time_ms())
-                        last_send = self.clock()
-                        if phase == "fly" and self.clock() - self.telem.pos_mono > cfg.stale_timeout \
-                                and failsafe is None:
-                            failsafe = self._enter_failsafe("no telemetry for "
-                                                            f"{cfg.stale_timeout} s")
-                            phase = "failsafe"
-                    continue
-                step_vehicle_us = next_vehicle_us
-                next_vehicle_us += dt_us
-            now = self.clock()
-            link.heartbeat(now)
+                nt = loop.next_t
+                wait = 0.0 if math.isnan(nt) else (nt + 0.5 * dt) - self.clock() - SPIN_S
+                if loop.pending:
+                    wait = min(wait, (nt - 0.5 * dt) - self.clock())
+            for t_mono, t_veh in self._pump(wait):
+                loop.offer(telem.measurement(), t_veh if event else t_mono)
+            mono = self.clock()
 
-            new_meas = self.telem.pos_count != last_pos_count
-            last_pos_count = self.telem.pos_count
-            steps_since_pos = 0 if new_meas else steps_since_pos + 1
+            # ---- reasons to hand over (checked on every wake-up) ------------------------
+            why, kind = self._failsafe_reason(mono)
+            if not why and telem.armed and not hs.in_control() and mono - self._fly_t0 > 1.0:
+                why, kind = (f"the autopilot left the offboard mode (custom_mode "
+                             f"{telem.custom_mode:#x}): its own failsafe or a pilot took over",
+                             "autopilot-took-over")
+            if why:
+                self._handover(why, kind)
+                return
+            if self._stop:
+                self._handover(self._stop, "stop")
+                return
 
-            # ---- the phases -----------------------------------------------------------
-            if phase == "handshake":
-                sp = self._idle()
-                if self._stop:
-                    res.outcome = "aborted"
-                    self._say(f"{self._stop} before take-off")
-                    if self.telem.armed:
-                        hs.disarm()
-                    return
-                if hs.update() == "done":
-                    phase = "fly"
-                    ctl.reset()
-                    self._ground_z = float(self.telem.pos[2])
-                    self.plan = self.plan_factory(self.telem.pos.copy(), float(self.telem.euler[2]))
-                    self._say(f"{cfg.profile} handshake done; flying a {self.plan.duration:.1f} s plan")
-            elif phase == "fly":
-                fault = self.telem.fault
-                stale = steps_since_pos * dt > cfg.stale_timeout or \
-                    (cfg.timing == "rate" and now - self.telem.pos_mono > cfg.stale_timeout)
-                if fault or stale:
-                    why = f"{fault} telemetry" if fault else \
-                        f"position telemetry stale for more than {cfg.stale_timeout} s"
-                    failsafe = self._enter_failsafe(why)
-                    phase = "failsafe"
-                    sp = failsafe.step(None, None, False)
-                else:
-                    if self._stop:
-                        self._land_now(k_fly * dt)
-                        self._say(f"{self._stop}: landing")
-                        self._stop = ""
-                    t = k_fly * dt - self._plan_t0
-                    plan = self.plan
-                    r = plan.full(t, ctl.params) if self.feedforward else plan.output(t)
-                    # a new sample, or the latest one to initialise the estimate at take-off
-                    y = self.telem.measurement() if new_meas or not ctl.initialised else None
-                    try:
-                        u = ctl.step(y, r)
-                        sp = attitude_setpoint(u, ctl.x_hat, self.mapping)
-                    except ValueError as e:
-                        failsafe = self._enter_failsafe(f"controller refused: {e}")
-                        phase = "failsafe"
-                        sp = failsafe.step(None, None, False)
-                    else:
-                        lat = (self.clock() - self.telem.pos_mono) * 1e6 if new_meas else float("nan")
-                        if new_meas:
-                            res.latency_us.append(lat)
-                        res.log.append(t=t, phase=plan.phase(t), new_meas=new_meas,
-                                       step_time=(step_vehicle_us * 1e-6 if cfg.timing == "event"
-                                                  else self.telem.vehicle_time),
-                                       meas=self.telem.measurement(), meas_time=self.telem.pos_time,
-                                       ref=(r if r.shape[0] == 4 else r[[0, 1, 2, 5]]), u=u,
-                                       sector=ctl.sector, switches=ctl.switches, sigma=ctl.sigma,
-                                       x_hat=ctl.x_hat, sp=sp, latency_us=lat)
-                        k_fly += 1
-                        if t >= plan.duration:
-                            phase = "touchdown"
-                            touchdown_t = self.clock()
-                            res.touchdown = "plan complete"
-                            sp = self._idle()
-            elif phase == "failsafe":
-                fresh = new_meas and not self.telem.fault
-                sp = failsafe.step(self.telem.pos if fresh else None, self.telem.vel if fresh else None,
-                                   self.telem.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
-                if failsafe.touchdown:
-                    res.touchdown = failsafe.touchdown
-                    phase = "touchdown"
-                    touchdown_t = self.clock()
-                    self._say(f"failsafe touchdown: {failsafe.touchdown}")
-            if phase == "touchdown":
-                sp = self._idle()
-                waited = self.clock() - touchdown_t
-                if waited > 0.5 and self.telem.armed and int(waited * 2) != int((waited - dt) * 2):
-                    hs.disarm()  # twice a second until the HEARTBEAT shows it
-                if not self.telem.armed and waited > 0.5:
-                    res.disarmed = True
-                    res.outcome = "failsafe-landed" if failsafe else "landed"
-                    self._say(f"{res.outcome}; disarmed")
-                    return
-                if waited > 5.0:
-                    res.outcome = "failsafe-landed" if failsafe else "landed"
-                    self._say("touchdown but the vehicle did not confirm disarming within 5 s",
-                              mavlink.MAV_SEVERITY_ERROR)
-                    return
-            link.send_setpoint(sp, self._time_ms())
+            if not telem.armed and mono - self._fly_t0 > 1.0:  # it disarmed on its own
+                res.disarmed = True
+                res.touchdown = "the vehicle disarmed itself" + (
+                    "" if self._on_ground() else " in the air")
+                self._say(res.touchdown)
+                return
+
+            now = telem.vehicle_time if event else mono
+            if not loop.due(now):
+                if event and mono - last_send > keepalive:  # wake a lockstep vehicle
+                    self._send(last_sp)
+                    last_send = mono
+                continue
+            slot = loop.slot(now)
+            if t0 is None:
+                t0 = slot
+            t = slot - t0
+            tp = min(t, plan.duration)
+            r = plan.full(tp, self.ctl.params) if self.feedforward else plan.output(tp)
+            tick = loop.tick(now, r)
+            if not tick.ok:
+                kind = "diverged" if tick.kind == "diverged" else tick.kind
+                self._handover(f"{tick.kind}: {tick.reason}", kind)
+                return
+            u = tick.u
+            sp = attitude_setpoint(u, self.ctl.x_hat, self.mapping)
+            self._send(sp)
             last_sp, last_send = sp, self.clock()
-            res.steps += 1
+            new = tick.y is not None
+            lat = (last_send - telem.pos_mono) * 1e6 if new else float("nan")
+            if new:
+                res.latency_us.append(lat)
+            if not event:
+                res.period_jitter_us.append((mono - slot) * 1e6)
+            phase = plan.phase(tp) if t <= plan.duration else "ground"
+            self._landing = phase in ("land", "ground")
+            res.log.append(t=t, phase=phase, new_meas=new,
+                           step_time=slot if event else telem.vehicle_time,
+                           meas=telem.measurement(), meas_time=telem.pos_time,
+                           ref=(r if r.shape[0] == 4 else r[[0, 1, 2, 5]]), u=u,
+                           sector=self.ctl.sector, switches=self.ctl.switches, sigma=self.ctl.sigma,
+                           x_hat=self.ctl.x_hat, sp=sp, latency_us=lat)
+            if t >= plan.duration:
+                if ended_at is None:
+                    ended_at = t
+                if self._on_ground():
+                    res.touchdown = "plan complete, on the ground"
+                    self._touchdown(hs)
+                    return
+                if t - ended_at > 3.0:
+                    self._handover("the plan ended but the vehicle is not on the ground",
+                                   "airborne-at-end")
+                    return
+        # not reached
 
-    def _enter_failsafe(self, why: str) -> Failsafe:
-        self.result.failsafe_reason = why
-        self._say(f"FAILSAFE: {why}: level attitude, descending at {self.cfg.descent_rate} m/s",
-                  mavlink.MAV_SEVERITY_CRITICAL)
-        return Failsafe(why, self.ctl.x_hat.copy(), self._ground_z, self.mapping, self.cfg.dt,
-                        self.cfg.descent_rate)
+    def _failsafe_reason(self, mono: float) -> tuple[str, str]:
+        cfg, telem = self.cfg, self.telem
+        if telem.fault:
+            return f"{telem.fault} telemetry", "implausible"
+        age = mono - telem.pos_mono
+        if age > cfg.stale_timeout:
+            return f"position telemetry stale for {age:.2f} s (stale_timeout {cfg.stale_timeout:g} s)", "stale"
+        airborne = telem.armed and telem.pos[2] - self._ground_z > cfg.min_height
+        if cfg.crosscheck and airborne:
+            why = self.crosscheck.foreign(self.link.stats.get("rx_foreign_setpoint", 0))
+            if not why and telem.target_count > self._target_seen:
+                self._target_seen = telem.target_count
+                q, thrust, t_arr = telem.target
+                if t_arr > self._fly_t0 + 1.0:  # not a report from before the take-off
+                    why = self.crosscheck.target(t_arr, q, thrust)
+            if why:
+                return why, "second-controller"
+        return "", ""
 
-    def _land_now(self, t: float) -> None:
-        """Replace the rest of the plan by a landing from the current estimate."""
-        x = self.ctl.x_hat
-        ground = self._ground_z
-        here = np.array([x[0], x[1], x[2]])
-        down = np.array([x[0], x[1], ground])
-        t_down = max(2.0, 1.875 * max(float(x[2]) - ground, 0.0) / self.cfg.descent_rate)
-        self.plan = FlightPlan([("land", TransferTrajectory(here, float(x[5]), down, float(x[5]),
-                                                            t_down, "land"))])
-        self._plan_t0 = t
+    def _touchdown(self, hs) -> None:
+        """On the ground: idle setpoints and disarm until the HEARTBEAT shows it; the autopilot's
+        LAND mode (which disarms on its own) if it refuses for 5 s."""
+        res = self.result
+        t0 = self.clock()
+        last = -math.inf
+        idle = self._idle()
+        while True:
+            self._pump(self.cfg.dt)
+            now = self.clock()
+            self._send(idle)
+            if not self.telem.armed and now - t0 > 0.5:
+                res.disarmed = True
+                self._say("landed; disarmed")
+                return
+            if now - t0 > 0.5 and now - last >= 0.5:
+                hs.disarm()
+                last = now
+            if self._stop and self._stops > 1:
+                self._say("stopped on the ground before the disarm was confirmed")
+                return
+            if now - t0 > 5.0:
+                res.disarm_refused = True
+                self._handover("the vehicle did not confirm disarming within 5 s on the ground",
+                               "disarm-refused")
+                return
+
+    def _handover(self, why: str, kind: str) -> None:
+        """Stop streaming and let the autopilot land (module docstring)."""
+        cfg, res, telem = self.cfg, self.result, self.telem
+        if not res.failsafe_kind:
+            res.failsafe_reason, res.failsafe_kind = why, kind
+        level = mavlink.MAV_SEVERITY_INFO if kind == "stop" else mavlink.MAV_SEVERITY_CRITICAL
+        self._say(f"{'FAILSAFE: ' if kind != 'stop' else ''}{why}: handing the vehicle to the "
+                  f"autopilot ({cfg.failsafe_action})", level)
+        self._landing = True
+        stops0 = self._stops
+        ho = Handover(self.link, telem, action=cfg.failsafe_action, hold_s=cfg.hold_s,
+                      now=self.clock())
+        if ho.stage == "unsupported":
+            self._say("the vehicle's autopilot type is unknown: no landing mode to command; "
+                      "relying on its own offboard-loss failsafe", mavlink.MAV_SEVERITY_CRITICAL)
+        t0 = self.clock()
+        deadline = t0 + cfg.land_timeout
+        said = ""
+        while True:
+            self._pump(MAX_WAIT_S)
+            now = self.clock()
+            res.handover_stage = ho.update(now)
+            if ho.log and ho.log[-1] != said:
+                said = ho.log[-1]
+                self._say(said)
+            if not telem.armed and now - t0 > 0.2:
+                res.disarmed = True
+                res.touchdown = res.touchdown or f"the autopilot landed and disarmed ({ho.stage})"
+                self._say("the autopilot landed the vehicle; disarmed")
+                return
+            if now - telem.hb_mono > cfg.link_timeout:
+                res.link_lost = True
+                self._say(f"no HEARTBEAT from the vehicle for {cfg.link_timeout:g} s: the link is lost; "
+                          "the autopilot's own offboard-loss failsafe must bring it down "
+                          "(docs/bridge.md)", mavlink.MAV_SEVERITY_EMERGENCY)
+                return
+            if self._stops > stops0:
+                self._say("stop requested again: exiting; the autopilot keeps control")
+                return
+            if now > deadline:
+                self._say(f"the vehicle is still armed {cfg.land_timeout:g} s after the hand-over",
+                          mavlink.MAV_SEVERITY_ERROR)
+                return

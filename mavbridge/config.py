@@ -49,7 +49,7 @@ class BridgeConfig:
     thrust_min, thrust_max : float
         Normalised thrust bounds of the setpoints.
     descent_rate : float
-        Vertical speed of the failsafe descent and the landing leg, m/s.
+        Average vertical speed of the landing leg, m/s.
     climb_rate : float
         Average vertical speed of the take-off leg, m/s.
     telemetry_hz : float
@@ -63,6 +63,25 @@ class BridgeConfig:
         Seconds to wait for the vehicle's heartbeat and first telemetry.
     handshake_timeout : float
         Seconds for the mode switch and arming.
+    failsafe_action : {"land", "hold_then_land"}
+        What the failsafe commands the autopilot to do (its own LAND mode at once, or its
+        position hold for ``hold_s`` seconds first; mavbridge.handover).
+    hold_s : float
+        Seconds of position hold of ``hold_then_land``.
+    land_timeout : float
+        Seconds the bridge watches the autopilot land after a hand-over before giving up.
+    link_timeout : float
+        Seconds without a HEARTBEAT after which the link counts as lost.
+    max_track_error : float
+        Estimated tracking error that counts as divergence, m.
+    max_est_tilt_deg : float
+        Estimated tilt that counts as divergence, deg.
+    min_height, max_speed, max_accel : float
+        What the reference may ask (checked before take-off): height above the take-off ground
+        while airborne (m), speed (m/s), acceleration (m/s^2); its tilt is limited by
+        ``max_tilt_deg``.
+    crosscheck : bool
+        Watch for a second controller (the vehicle's ATTITUDE_TARGET, other sources' setpoints).
     """
 
     connect: str = "udpout:127.0.0.1:14540"
@@ -86,6 +105,16 @@ class BridgeConfig:
     table: str = ""
     connect_timeout: float = 15.0
     handshake_timeout: float = 10.0
+    failsafe_action: str = "land"
+    hold_s: float = 5.0
+    land_timeout: float = 120.0
+    link_timeout: float = 3.0
+    max_track_error: float = 5.0
+    max_est_tilt_deg: float = 60.0
+    min_height: float = 0.5
+    max_speed: float = 15.0
+    max_accel: float = 8.0
+    crosscheck: bool = True
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -102,13 +131,19 @@ class BridgeConfig:
             raise ValueError("bridge.source_system must be 1..255")
         for name in ("rate_hz", "stale_timeout", "hover_thrust", "max_tilt_deg", "max_rate_dps",
                      "thrust_max", "descent_rate", "climb_rate", "telemetry_hz",
-                     "connect_timeout", "handshake_timeout"):
+                     "connect_timeout", "handshake_timeout", "hold_s", "land_timeout", "link_timeout",
+                     "max_track_error", "max_est_tilt_deg", "min_height", "max_speed", "max_accel"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"bridge.{name} must be a finite number > 0, got {v!r}")
             object.__setattr__(self, name, float(v))
         if not 0.0 <= self.thrust_min < self.thrust_max <= 1.0 or not 0 < self.hover_thrust < 1:
             raise ValueError("bridge: need 0 <= thrust_min < thrust_max <= 1 and 0 < hover_thrust < 1")
+        if self.failsafe_action not in ("land", "hold_then_land"):
+            raise ValueError(f"bridge.failsafe_action must be 'land' or 'hold_then_land', "
+                             f"got {self.failsafe_action!r}")
+        if not isinstance(self.crosscheck, bool):
+            raise ValueError(f"bridge.crosscheck must be true or false, got {self.crosscheck!r}")
         if self.max_tilt_deg >= 90:
             raise ValueError(f"bridge.max_tilt_deg must be below 90, got {self.max_tilt_deg}")
         for name in ("signing_key", "table"):

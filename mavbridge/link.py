@@ -28,6 +28,10 @@ _NOT_VEHICLES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                  mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA}
 
 
+#: setpoint messages: another source sending them to our vehicle is a second controller
+_SETPOINTS = {"SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"}
+
+
 @dataclass
 class Received:
     """One accepted message and its arrival time on the monotonic clock (s)."""
@@ -175,6 +179,8 @@ class Link:
             return True
         if sysid != self.target_system or compid != self.target_component:
             self.stats["rx_other_system"] += 1
+            if msg.get_type() in _SETPOINTS and getattr(msg, "target_system", None) == self.target_system:
+                self.stats["rx_foreign_setpoint"] += 1  # another controller commands our vehicle
             return False
         tgt = getattr(msg, "target_system", None)
         if tgt not in (None, 0, self.mav.srcSystem):

@@ -72,6 +72,11 @@ class Handshake:
     def disarm(self) -> None:
         self.link.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
 
+    def in_control(self) -> bool:
+        """Does the vehicle still fly our setpoints? (its HEARTBEAT shows the profile's mode; for
+        ``none``: it is armed). False when the autopilot's own failsafe or a pilot took over."""
+        return self.telem.armed
+
     def _mode_then_arm(self, mode_ok: bool, set_mode) -> str:
         if self.stage in ("start", "mode"):
             self.stage = "mode"
@@ -91,6 +96,9 @@ class Handshake:
 class PX4Handshake(Handshake):
     name = "px4"
 
+    def in_control(self) -> bool:
+        return self.telem.armed and (self.telem.custom_mode & 0x00FF0000) == px4_mode("OFFBOARD")
+
     def update(self) -> str:
         self.ticks += 1
         self._check_timeout()
@@ -107,6 +115,9 @@ class PX4Handshake(Handshake):
 
 class ArduPilotHandshake(Handshake):
     name = "ardupilot"
+
+    def in_control(self) -> bool:
+        return self.telem.armed and self.telem.custom_mode == ARDUCOPTER["GUIDED_NOGPS"]
 
     def __init__(self, *a, **kw) -> None:
         super().__init__(*a, **kw)

@@ -9,9 +9,10 @@ The timing rule
 All times are integer microseconds on the log's clock.
 
 1. **Grid.** The core steps at its fixed ``dt`` on the grid ``g_k = t_a + k dt``, k = 0, 1, ...
-   anchored at ``t_a``: the first position sample's time, or ``anchor_us`` if given (then
-   position samples at or before ``t_a - dt`` are ignored, as if the controller had been started
-   at ``t_a``). The reference is evaluated at ``g_k - t_a`` (a CSV reference's t = 0 is the
+   anchored at ``t_a``: the first position sample's time, or ``anchor_us`` if given (then the
+   newest position sample at or before ``t_a`` is the first step's, as when the bridge starts
+   its controller at ``t_a`` from the latest sample; older ones are superseded, and those more
+   than ``stale_timeout`` before ``t_a`` are dropped, counted "before the anchor"). The reference is evaluated at ``g_k - t_a`` (a CSV reference's t = 0 is the
    anchor); the default reference holds the first used sample's position and yaw.
 2. **What a step sees.** The step at ``g_k`` sees every sample with ``t <= g_k``. If position
    samples arrived in ``(g_{k-1}, g_k]``, it corrects with the newest of them (earlier ones in
@@ -284,7 +285,7 @@ class ReplayEngine:
         if self.anchor_us is None:
             self.anchor_us = t_us
             self._k = 0
-        elif t_us <= self.anchor_us - self.dt_us:
+        elif t_us < self.anchor_us - self.stale_us:
             self.dropped["position: before the anchor"] += 1
             return
         self._advance(t_us)

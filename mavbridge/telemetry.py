@@ -43,8 +43,12 @@ class Telemetry:
         Vehicle time of ``euler``, s.
     vehicle_time : float
         Latest vehicle time seen in any accepted sample, s.
-    armed, custom_mode, base_mode, landed_state
-        From HEARTBEAT and EXTENDED_SYS_STATE.
+    armed, custom_mode, base_mode, autopilot, landed_state
+        From HEARTBEAT (``autopilot``: its MAV_AUTOPILOT type) and EXTENDED_SYS_STATE.
+    hb_mono : float
+        Monotonic arrival time of the last HEARTBEAT, s (``-inf`` before the first).
+    target : tuple or None
+        The vehicle's last ATTITUDE_TARGET as (q [w, x, y, z] NED/FRD, thrust, arrival s).
     fault : str
         Why the last sample was refused as dangerous ("" = none); the bridge's failsafe reads it.
     """
@@ -66,6 +70,10 @@ class Telemetry:
         self.custom_mode = 0
         self.base_mode = 0
         self.heartbeats = 0
+        self.autopilot = mavlink.MAV_AUTOPILOT_INVALID
+        self.hb_mono = -math.inf
+        self.target: tuple | None = None
+        self.target_count = 0
         self.landed_state = mavlink.MAV_LANDED_STATE_UNDEFINED
         self.statustexts: list[str] = []
         self.params: dict[str, list[float]] = {}
@@ -93,9 +101,17 @@ class Telemetry:
             return self._odometry(msg, rx.t_mono)
         if typ == "HEARTBEAT":
             self.heartbeats += 1
+            self.autopilot = int(msg.autopilot)
+            self.hb_mono = rx.t_mono
             self.base_mode = int(msg.base_mode)
             self.custom_mode = int(msg.custom_mode)
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            return "state"
+        if typ == "ATTITUDE_TARGET":
+            q = tuple(float(v) for v in msg.q)
+            if _finite(*q, msg.thrust):
+                self.target = (q, float(msg.thrust), rx.t_mono)
+                self.target_count += 1
             return "state"
         if typ == "EXTENDED_SYS_STATE":
             self.landed_state = int(msg.landed_state)
@@ -178,10 +194,11 @@ class Telemetry:
         return "position"
 
 
-def acquire(link, telem: Telemetry, streams: dict, *, timeout: float, clock=time.monotonic) -> None:
+def acquire(link, telem: Telemetry, streams: dict, *, timeout: float, clock=time.monotonic,
+            stop=lambda: False) -> None:
     """Connect: send our HEARTBEAT, lock onto the vehicle, request ``streams``
     ({message id: Hz}, re-sent every second) with SET_MESSAGE_INTERVAL, and wait until the first
-    position and yaw have arrived.
+    position and yaw have arrived, or ``stop()`` is true (checked every 20 ms).
 
     Raises
     ------
@@ -190,7 +207,7 @@ def acquire(link, telem: Telemetry, streams: dict, *, timeout: float, clock=time
     """
     t0 = clock()
     requested = -math.inf
-    while not telem.has_position:
+    while not telem.has_position and not stop():
         now = clock()
         if now - t0 > timeout:
             what = "no HEARTBEAT from an autopilot" if not link.locked else \

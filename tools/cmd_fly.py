@@ -1,10 +1,15 @@
 """``gsq fly``: fly the gain-scheduled core on a MAVLink vehicle (default: the built-in
 simulated vehicle on UDP 127.0.0.1:14540).
 
-The flight: connect, take control (profile px4 / ardupilot / none), take off to the scenario's
-first point, fly it, land below its last point, disarm. Ctrl-C or SIGTERM lands before exit.
-Exit codes: 0 landed as planned, 3 landed after a failsafe, 2 a user error or the vehicle
-refused control, 1 anything else.
+The flight: connect, check the plan, take control (profile px4 / ardupilot / none), take off to
+the scenario's first point, fly it, land below its last point, disarm. On a failsafe, and on
+Ctrl-C or SIGTERM, the bridge hands the vehicle to the autopilot's own landing mode and watches
+it land; a second Ctrl-C exits at once. The metrics JSON is written on every path.
+
+Exit codes (mavbridge.outcome): 0 landed (disarm confirmed, touchdown under 1 m/s), 3 failsafe,
+the autopilot landed it, 4 aborted (stopped by the user), 5 diverged, 6 disarm refused (still
+armed), 7 link lost, 8 hard landing, 2 a user error (bad option or reference, the vehicle refused
+control before take-off), 1 an internal error.
 """
 from __future__ import annotations
 
@@ -62,6 +67,7 @@ def run(args) -> int:
 
     from mavbridge.bridge import Bridge, BridgeError
     from mavbridge.link import Link
+    from mavbridge.outcome import exit_code
     from tools.cli import UserError
     from tools.procs import on_stop_signals
     from tools.cmd_simulate import table_and_config, trajectory_from_args
@@ -91,17 +97,25 @@ def run(args) -> int:
     bridge = Bridge(cfg, link, ctl, plan, feedforward=args.feedforward,
                     echo=lambda s: print(s, flush=True))
 
+    error = None
     try:
         with on_stop_signals(lambda name: bridge.request_stop(f"{name} received")):
-            result = bridge.run()
+            bridge.run()
     except BridgeError as e:
-        raise UserError(str(e)) from None
+        error = UserError(str(e))
+    except Exception as e:  # an internal error: still tell what happened, then re-raise
+        bridge.result.outcome = "error"
+        bridge.result.messages.append(f"internal error: {e!r}")
+        error = e
     finally:
         link.close()
-    m = flight_metrics(bridge, result, mission, scheduler=scheduler, feedforward=args.feedforward)
-    print_summary(m, result)
-    write_outputs(bridge, result, m, json_path=args.json, plot_path=args.plot,
-                  csv_path=f"{args.log}.csv" if args.log else None)
-    if result.outcome == "landed":
-        return 0
-    return 3 if result.outcome == "failsafe-landed" else 1
+        result = bridge.result
+        m = flight_metrics(bridge, result, mission, scheduler=scheduler, feedforward=args.feedforward)
+        if error is not None:
+            m["error"] = str(error)
+        print_summary(m, result)
+        write_outputs(bridge, result, m, json_path=args.json, plot_path=args.plot,
+                      csv_path=f"{args.log}.csv" if args.log else None)
+    if error is not None:
+        raise error
+    return exit_code(result.outcome)

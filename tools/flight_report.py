@@ -18,6 +18,10 @@ def flight_metrics(bridge, result, mission, *, scheduler: str, feedforward: bool
          else (getattr(ctl.scheduler, "psi_tol", None)), "feedforward": feedforward,
          "outcome": result.outcome, "failsafe_reason": result.failsafe_reason or None,
          "touchdown": result.touchdown or None, "disarmed": result.disarmed,
+         "failsafe_kind": result.failsafe_kind or None, "touchdown_speed_mps": result.touchdown_speed,
+         "took_off": result.took_off, "disarm_refused": result.disarm_refused,
+         "link_lost": result.link_lost, "handover_stage": result.handover_stage or None,
+         "ticks": dict(result.ticks), "messages": list(result.messages),
          "profile": bridge.cfg.profile, "timing": bridge.cfg.timing, "rate_hz": bridge.cfg.rate_hz}
     if log.rows:
         phase = log.column("phase")
@@ -33,10 +37,10 @@ def flight_metrics(bridge, result, mission, *, scheduler: str, feedforward: bool
         t = log.column("t")
         d["duration_s"] = float(t[-1] - t[0]) if t.size else 0.0
         d["mission_duration_s"] = float(mission.duration)
-        d["diverged"] = result.outcome not in ("landed",) and bool(result.failsafe_reason)
+        d["diverged"] = result.outcome == "diverged"
     else:
         d.update(tracking_metrics(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4))))
-        d.update(switches=0, duration_s=0.0, diverged=True)
+        d.update(switches=0, duration_s=0.0, diverged=result.outcome == "diverged")
     d["observer_err_at_3s"] = None  # the true state is unknown on a real vehicle
     lat = np.array(result.latency_us, dtype=float)
     jit = np.abs(np.array(result.period_jitter_us, dtype=float))

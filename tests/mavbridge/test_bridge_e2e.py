@@ -110,20 +110,24 @@ def test_noise_loss_and_latency_stay_within_bounds(tmp_path, vehicle):
 
 
 def test_repeatable_in_lockstep(tmp_path, vehicle):
-    """Lockstep makes a closed-loop flight over UDP repeatable."""
+    """Lockstep makes a closed-loop flight over UDP repeatable: the same outcome and the same
+    tracking. Not row for row: the handshake's length on the ground depends on wall-clock
+    HEARTBEATs, and with it the phase of the vehicle's 50 Hz position stream against the first
+    control tick (which ticks get a new sample), a difference that decays in flight."""
     runs = []
     for _ in range(2):
         port = vehicle()
         rc, m, out = fly(tmp_path, port, "--scenario", "step", "--set", "duration=4")
         assert rc == 0, out
-        runs.append(np.loadtxt(tmp_path / f"flight-{port}.csv", delimiter=",", skiprows=1,
-                               usecols=range(3, 41)))
-    assert runs[0].shape == runs[1].shape
-    a, b = runs
-    # the same flight twice: the handshake's length on the ground differs by a few ticks (it
-    # waits for wall-clock HEARTBEATs), which leaves float32-telemetry-sized differences
-    assert np.max(np.abs(a[:, 10:14] - b[:, 10:14])) < 1e-4  # u1..u4
-    assert np.max(np.abs(a[:, 1:4] - b[:, 1:4])) < 1e-4      # measured position, m
+        runs.append((m, np.loadtxt(tmp_path / f"flight-{port}.csv", delimiter=",", skiprows=1,
+                                   usecols=range(3, 41))))
+    (ma, a), (mb, b) = runs
+    assert ma["outcome"] == mb["outcome"] == "landed"
+    assert abs(ma["rmse_pos_m"] - mb["rmse_pos_m"]) < 1e-2, (ma["rmse_pos_m"], mb["rmse_pos_m"])
+    assert abs(ma["max_pos_err_m"] - mb["max_pos_err_m"]) < 2e-2
+    assert a.shape == b.shape
+    # the last second (at rest on the ground): the same to float32-telemetry precision
+    assert np.max(np.abs(a[-100:, 1:4] - b[-100:, 1:4])) < 1e-3
 
 
 class _Proxy:
@@ -195,7 +199,7 @@ class _Proxy:
         self.back.close()
 
 
-def test_telemetry_lost_mid_flight_lands_and_disarms(tmp_path, vehicle):
+def test_telemetry_lost_mid_flight_hands_over_to_the_autopilot_which_lands(tmp_path, vehicle):
     vport = vehicle()
     proxy = _Proxy(vport)
     proxy.drop_above = 1.5  # position telemetry stops during the climb to 2 m
@@ -206,7 +210,10 @@ def test_telemetry_lost_mid_flight_lands_and_disarms(tmp_path, vehicle):
     assert proxy.dropped > 0
     assert rc == 3, out
     assert m["outcome"] == "failsafe-landed" and "stale" in m["failsafe_reason"]
+    assert m["failsafe_kind"] == "stale" and m["handover_stage"] == "landing"
     assert m["disarmed"]
+    assert m["touchdown_speed_mps"] is None  # no position telemetry: the touchdown is not observed
+    assert "handing the vehicle to the autopilot" in out
     assert m["duration_s"] < 10  # it did not fly the 30 s hover
     from pymavlink import mavutil
 
@@ -383,7 +390,7 @@ def test_flies_over_a_serial_link(tmp_path):
     assert m["outcome"] == "landed" and m["max_pos_err_m"] < 0.5
 
 
-def test_sigterm_mid_flight_lands_before_exit(tmp_path, vehicle):
+def test_sigterm_mid_flight_hands_over_to_the_autopilot_before_exit(tmp_path, vehicle):
     import signal
     import time
 
@@ -405,10 +412,11 @@ def test_sigterm_mid_flight_lands_before_exit(tmp_path, vehicle):
     finally:
         stop_process(proc)
     text = "".join(lines) + rest
-    assert proc.returncode == 0, text
-    assert "SIGTERM received: landing" in text
+    assert proc.returncode == 4, text  # aborted by the user, landed by the autopilot
+    assert "SIGTERM received: handing the vehicle to the autopilot" in text
     m = json.loads(out.read_text())
-    assert m["outcome"] == "landed" and m["disarmed"]
+    assert m["outcome"] == "aborted" and m["disarmed"] and m["failsafe_kind"] == "stop"
+    assert m["touchdown_speed_mps"] < 1.0
     assert m["duration_s"] < 300  # it did not fly the 600 s hover
 
 

@@ -364,16 +364,19 @@ def test_real_logs_replay_finite(shared_logs, table_pi, name):
 
 
 def test_explicit_anchor(table_pi):
-    """anchor_us: the controller starts at that instant, with the sample of the period before."""
-    eng = ReplayEngine(Controller(table_pi), [0, 0, 2, 0], anchor_us=100_000)
+    """anchor_us: the controller starts at that instant with the newest sample before it (as the
+    bridge starts from its latest sample); samples older than the stale timeout are dropped."""
+    eng = ReplayEngine(Controller(table_pi), [0, 0, 2, 0], anchor_us=700_000)
     eng.add_yaw(0, 0.0)
-    eng.add_position(50_000, [9.0, 0.0, 2.0])    # ignored: before the anchor's period
-    eng.add_position(95_000, [0.5, 0.0, 2.0])    # in (anchor - dt, anchor]: used at the anchor
-    eng.add_position(118_000, [0.6, 0.0, 2.0])
+    eng.add_position(150_000, [9.0, 0.0, 2.0])   # dropped: more than 0.5 s before the anchor
+    eng.add_position(650_000, [8.0, 0.0, 2.0])   # superseded by the next one
+    eng.add_position(695_000, [0.5, 0.0, 2.0])   # the newest before the anchor: used at it
+    eng.add_position(718_000, [0.6, 0.0, 2.0])
     s = Steps.concat([eng.take(), eng.finish()])
-    np.testing.assert_array_equal(s.t_us, [100_000, 110_000, 120_000])
-    np.testing.assert_array_equal(s.sample, [1, -1, 2])
+    np.testing.assert_array_equal(s.t_us, [700_000, 710_000, 720_000])
+    np.testing.assert_array_equal(s.sample, [2, -1, 3])
     assert eng.stats()["samples_dropped"] == {"position: before the anchor": 1}
+    assert eng.superseded == 1
 
 
 def test_sent_setpoints_are_compared(table_pi, tmp_path):

@@ -177,7 +177,9 @@ def test_start_option(tmp_path, table_file, capsys):
     assert rc == 0, capsys.readouterr().err
     r = _json(js)["replay"]
     assert r["anchor_s"] == 1.0 and r["steps_span_s"][0] >= 1.0
-    assert r["samples_dropped"] == {"position: before the anchor": 50}
+    # 50 samples before 1.0 s: those more than the stale timeout (0.5 s) before it are dropped,
+    # the newest is the first step's, the rest superseded
+    assert r["samples_dropped"] == {"position: before the anchor": 25}
     line = _one_line_error(capsys, main(["replay", str(info.path), "--table", str(table_file),
                                          "-o", str(tmp_path / "o.csv"), "--start", "99"]))
     assert "nothing to replay" in line and "before the anchor" in line
