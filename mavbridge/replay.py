@@ -44,6 +44,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from gs_core.loop import ControlLoop, LoopBounds
+
 from . import frames
 from .setpoint import TYPE_MASK_ALL, TYPE_MASK_NO_RATES, SetpointMapping
 
@@ -216,6 +218,9 @@ class ReplayEngine:
         if not (isinstance(stale_timeout, (int, float)) and math.isfinite(stale_timeout) and stale_timeout > 0):
             raise ValueError(f"stale timeout must be a finite number > 0 s, got {stale_timeout!r}")
         self.ctl = controller
+        # the one control loop (gs_core.loop) steps the controller; the grid and the stale
+        # timeout of this module (integer microseconds, rules above) decide when
+        self.loop = ControlLoop(controller, LoopBounds(stale_timeout=math.inf))
         self.dt_us = int(dt_us)
         self.stale_us = int(round(stale_timeout * 1e6))
         self.mapping = mapping if mapping is not None else SetpointMapping(g=controller.params.g)
@@ -345,7 +350,7 @@ class ReplayEngine:
             if self._live:  # the bridge's failsafe: telemetry stale
                 self._live = False
                 self._gap_from = self._t_last
-                self.ctl.reset()
+                self.loop.reset()
             # nothing to do until t_new: jump there (huge gaps cost nothing)
             self._k = max(self._k, -(-(t_new - a) // dt))
             return
@@ -386,13 +391,18 @@ class ReplayEngine:
             r, row = self._ref_const, self._const_row
         else:
             r, row = self._hold, self._hold_row
-        try:
-            u = ctl.step(y, r)
-        except ValueError as e:
-            self.refused[str(e).split(";")[0]] += 1
-            ctl.reset()
+        loop = self.loop
+        if y is not None:
+            loop.offer(y, sample[1] * 1e-6)
+        loop.next_t = g * 1e-6  # this module's grid (integer us) decides the slot and staleness
+        tick = loop.tick(g * 1e-6, r)
+        if tick.kind == "refused":
+            self.refused[tick.reason.split(";")[0]] += 1
             self._live = False
             return
+        if not tick.ok:  # "waiting": nothing to correct yet
+            return
+        u = tick.u
         if y is not None:
             self.used += 1
         self._live = True

@@ -39,6 +39,7 @@ import numpy as np
 from gs_core.model import C_OUT, IPHI, IPSI, ITHETA, NU, NX, NY
 
 from gs_core.angles import wrap_pi as wrap_angle
+from gs_core.loop import ControlLoop, LoopBounds
 
 from .plant import Plant
 
@@ -237,7 +238,10 @@ def simulate(controller, trajectory, *, duration: float | None = None, plant: Pl
             raise ValueError(f"x_hat0_error must be 12 finite numbers, got {err.tolist()}")
         x_hat0 = x0 + err
     plant.reset(x0)
-    controller.reset(None if x_hat0 is None else np.asarray(x_hat0, dtype=float))
+    # the one control loop (gs_core.loop): here every period has its sample, so each tick is a
+    # step; a refusal ends the run (the loop's other bounds stay off: the truth is checked below)
+    loop = ControlLoop(controller, LoopBounds(stale_timeout=math.inf))
+    loop.reset(None if x_hat0 is None else np.asarray(x_hat0, dtype=float))
     feedback = controller.feedback
     output_fb = feedback == "output"
 
@@ -267,11 +271,12 @@ def simulate(controller, trajectory, *, duration: float | None = None, plant: Pl
                 break
             y = plant.measure(feedback)
             r = np.asarray(full(t, params), dtype=float) if full is not None else r4
-            try:
-                u = controller.step(y, r)
-            except ValueError as e:
-                reason = f"controller refused the step: {e}"
+            loop.offer(y, t)
+            tick = loop.tick(t, r)
+            if not tick.ok:
+                reason = f"controller refused the step: {tick.reason}"
                 break
+            u = tick.u
             if x_prior is None:  # the controller initialised its estimate from y
                 x_prior = (C_OUT.T @ y) if output_fb else np.array(y)
             xh = x_prior.copy()

@@ -15,7 +15,8 @@ Run the vehicle in motor-input mode first::
         --set duration=20 --set turns=1 --set yaw_turns=2 --report
 
 Exit codes: 0 the plan was flown, 3 telemetry went stale (motors stopped), 1 the flight
-diverged (telemetry more than --max-error from the reference: motors stopped), 2 a user error. See docs/hil.md.
+diverged (the estimate more than --max-error from the reference, or the core refused its step:
+motors stopped), 2 a user error. The decisions are gs_core.loop's, as in gsq fly. See docs/hil.md.
 """
 from __future__ import annotations
 
@@ -194,62 +195,69 @@ class Firmware:
                            climb_rate=a.climb_rate, descent_rate=a.descent_rate)
         m0 = plan.leg_start("mission")
         m1 = m0 + self.mission.duration
+        k = 0
         self.echo(f"gsq hil: connected; flying a {plan.duration:.1f} s plan "
                   f"(mission {m0:.1f}..{m1:.1f} s) at {a.rate_hz:g} Hz, motor commands on {a.can}")
-        ctl.reset()
-        last_count = self.telem.pos_count
-        k = 0
-        next_t = time.monotonic()
+        from gs_core.loop import ControlLoop, LoopBounds
+
+        # the one control loop (gs_core.loop): step on a sample's arrival, predict when it is late,
+        # stop the motors on stale telemetry, a refused step or an estimate beyond --max-error
+        loop = ControlLoop(ctl, LoopBounds(stale_timeout=a.stale_timeout, max_track_error=a.max_error))
+        loop.offer(self.telem.measurement(), time.monotonic())
+        t0 = None
         self.outcome = "flown"
         while True:
-            # ---- wait for the next step: select() on the socket, spin the last ms -------
+            # ---- wait for the next tick: select() on the socket, spin the last ms ---------
             while True:
                 now = time.monotonic()
                 self._send_due(now)
-                if now >= next_t:
+                if loop.due(now) or self.stop:
                     break
-                wait = next_t - now - SPIN_S
+                nt = loop.next_t
+                wait = (nt - 0.5 * dt if loop.pending else nt + 0.5 * dt) - now - SPIN_S
                 if self.late:
                     wait = min(wait, self.late[0][0] - now)
+                if now - self.telem.pos_mono > a.stale_timeout:
+                    break
                 if wait > 0:
-                    self._wait(wait)
-                self._drain()
-            self._drain()
+                    self._wait(min(wait, 0.05))
+                for rx in self.link.poll():
+                    if self.telem.update(rx) == "position":
+                        loop.offer(self.telem.measurement(), rx.t_mono)
             now = time.monotonic()
-            self.jitter_us.append((now - next_t) * 1e6)
-            self.step_times.append(now)
-            next_t += dt
-            if now - next_t > 5 * dt:   # overrun: restart the schedule
-                next_t = now + dt
             self.link.heartbeat(now)
-            t = k * dt
             if self.stop:
                 self.outcome = f"stopped ({self.stop})"
                 break
-            if t > plan.duration:
-                break
-            new = self.telem.pos_count != last_count
-            last_count = self.telem.pos_count
             if now - self.telem.pos_mono > a.stale_timeout:
                 self.outcome = f"telemetry stale for more than {a.stale_timeout:g} s"
                 break
+            slot = loop.slot(now)
+            t0 = slot if t0 is None else t0
+            t = slot - t0
+            if t > plan.duration:
+                break
+            self.jitter_us.append((now - slot) * 1e6)
+            self.step_times.append(now)
             r = plan.output(t)
-            if new:
-                err = float(np.linalg.norm(self.telem.measurement()[:3] - r[:3]))
-                if err > a.max_error:
-                    self.outcome = (f"diverged (telemetry {err:.1f} m from the reference at "
-                                    f"t = {t:.2f} s)")
-                    break
-            y = self.telem.measurement() if new or not ctl.initialised else None
-            u = ctl.step(y, r)
-            mix = self.mixer.mix(u)
+            tick = loop.tick(now, r)
+            if tick.kind == "stale":
+                self.outcome = f"telemetry stale for more than {a.stale_timeout:g} s"
+                break
+            if tick.kind == "diverged":
+                self.outcome = f"diverged ({tick.reason} at t = {t:.2f} s)"
+                break
+            if tick.kind == "refused":
+                self.outcome = f"diverged (the core refused its step at t = {t:.2f} s: {tick.reason})"
+                break
+            mix = self.mixer.mix(tick.u)
             if mix.saturated:
                 self.saturated += 1
             c = self.mixer.throttle(mix.forces)
+            new = tick.y is not None
             self._motor(c, self.telem.pos_mono if new else math.nan)
             if new and m0 <= t <= m1:
-                yv = self.telem.measurement()
-                self.errors.append(float(np.linalg.norm(yv[:3] - r[:3])))
+                self.errors.append(float(np.linalg.norm(tick.y[:3] - r[:3])))
             k += 1
         self._stop_motors()
         wall = time.monotonic() - t_wall0
