@@ -104,14 +104,7 @@ class GainTable:
 
     @property
     def content_hash(self) -> str:
-        h = hashlib.sha256()
-        for name in _ARRAYS:
-            a = getattr(self, name)
-            h.update(name.encode())
-            h.update(str(a.shape).encode())
-            h.update(a.astype("<f8", copy=False).tobytes())
-        h.update(json.dumps(self.meta, sort_keys=True, separators=(",", ":")).encode())
-        return h.hexdigest()
+        return content_hash({n: getattr(self, n) for n in _ARRAYS}, self.meta)
 
     # -- validation --------------------------------------------------------------
     def _validate(self) -> None:
@@ -137,10 +130,37 @@ class GainTable:
         for key in ("params", "design", "observer", "limits", "delta_crit"):
             if key not in self.meta:
                 raise ValueError(f"gain table: metadata lacks {key!r}")
+        self._validate_meta()
         if self.meta["design"].get("control") != self.control:
             raise ValueError(
                 f"gain table: metadata says control={self.meta['design'].get('control')!r} "
                 f"but K has {nx} columns ({self.control})")
+
+    def _validate_meta(self) -> None:
+        """Every metadata value a command reads, checked once here (dt finite > 0, params,
+        limits, observer and schedule settings through the config dataclasses' own checks,
+        delta_crit finite >= 0, psi_fixed finite), so that every command that loads a table
+        gives the same one-line error instead of failing later (e.g. dividing by dt = 0)."""
+        try:
+            for key in ("params", "design", "observer", "limits"):
+                if not isinstance(self.meta[key], dict):
+                    raise ValueError(f"{key!r} must be an object")
+            self.config  # noqa: B018  (builds and validates Params, DesignConfig, Limits, ...)
+            dc = self.meta["delta_crit"]
+            if not isinstance(dc, dict) or not {"state", "output"} <= set(dc):
+                raise ValueError("'delta_crit' must hold 'state' and 'output'")
+            for k in ("state", "output"):
+                v = dc[k]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) \
+                        or not math.isfinite(v) or v < 0:
+                    raise ValueError(f"delta_crit.{k} must be a finite number >= 0, got {v!r}")
+            psi_fixed = self.meta.get("psi_fixed", 0.0)
+            if isinstance(psi_fixed, bool) or not isinstance(psi_fixed, (int, float)) \
+                    or not math.isfinite(psi_fixed):
+                raise ValueError(f"psi_fixed must be a finite number, got {psi_fixed!r}")
+        except (TypeError, ValueError, KeyError, AttributeError) as e:
+            msg = f"missing {e}" if isinstance(e, KeyError) else str(e)
+            raise ValueError(f"gain table: bad metadata: {msg}") from None
 
     # -- file I/O ----------------------------------------------------------------
     def save(self, path: str | Path) -> str:
@@ -197,3 +217,17 @@ class GainTable:
         """Index k - 1 of the sector (6.1) containing psi (taken mod 2 pi)."""
         k = int((psi % (2.0 * math.pi)) // self.sector_width)
         return min(k, self.n_sectors - 1)
+
+
+def content_hash(arrays: dict, meta: dict) -> str:
+    """SHA-256 over the arrays ``_ARRAYS`` (name, shape, little-endian float64 bytes) and the
+    canonical JSON of ``meta``: what :meth:`GainTable.save` stores and :meth:`GainTable.load`
+    checks."""
+    h = hashlib.sha256()
+    for name in _ARRAYS:
+        a = np.asarray(arrays[name], dtype=np.float64)
+        h.update(name.encode())
+        h.update(str(a.shape).encode())
+        h.update(a.astype("<f8", copy=False).tobytes())
+    h.update(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
+    return h.hexdigest()

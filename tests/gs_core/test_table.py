@@ -105,3 +105,53 @@ def test_sector_of_follows_6_1(table_pi):
     assert table_pi.sector_of(w) == 1
     assert table_pi.sector_of(-1e-9) == 11
     assert table_pi.sector_of(12 * np.pi + 0.1) == 0
+
+
+def _rewrite_meta(table, dst, edit):
+    """Save ``table`` with its metadata changed by ``edit(meta)`` and a matching content hash
+    (a consistent file whose metadata is bad, not a corrupted one)."""
+    from gs_core.table import content_hash
+
+    meta = json.loads(json.dumps(table.meta))
+    edit(meta)
+    arrays = {n: getattr(table, n) for n in ("psi_star", "K", "L", "K_fixed", "L_fixed")}
+    with open(dst, "wb") as fh:
+        np.savez(fh, **arrays, meta=np.array(json.dumps(meta)),
+                 hash=np.array(content_hash(arrays, meta)), format_version=np.array(1))
+
+
+def _set(path, value):
+    def edit(meta):
+        d = meta
+        for k in path[:-1]:
+            d = d[k]
+        if value is KeyError:
+            del d[path[-1]]
+        else:
+            d[path[-1]] = value
+    return edit
+
+
+@pytest.mark.parametrize("path, value, match", [
+    (("design", "dt"), 0, "dt must be > 0"),
+    (("design", "dt"), -0.01, "dt must be > 0"),
+    (("design", "dt"), "fast", "dt"),
+    (("design", "dt"), None, "dt"),
+    (("design", "psi_tol"), 0, "psi_tol"),
+    (("params", "m"), -1.0, "m"),
+    (("limits", "u1_max"), 0.0, "u1_max"),
+    (("limits", "u_ang_max"), [1.0], "u_ang_max"),
+    (("delta_crit", "state"), -1.0, "delta_crit.state"),
+    (("delta_crit", "output"), KeyError, "delta_crit"),
+    (("psi_fixed",), "north", "psi_fixed"),
+    (("design",), [1, 2], "design"),
+])
+def test_bad_metadata_is_one_clear_error_on_load(table_pi, tmp_path, path, value, match):
+    src = tmp_path / "good.npz"
+    table_pi.save(src)
+    assert GainTable.load(src).dt == table_pi.dt  # the helper itself writes loadable files
+    dst = tmp_path / "bad.npz"
+    _rewrite_meta(table_pi, dst, _set(path, value))
+    with pytest.raises(ValueError, match="bad metadata") as e:
+        GainTable.load(dst)
+    assert match in str(e.value) and "\n" not in str(e.value)

@@ -252,3 +252,27 @@ def test_plot_flight_draws_a_flight_log(tmp_path):
     out = plot_flight(Log(1500), tmp_path / "flight.png", title="test flight")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert plot_flight(Log(0), tmp_path / "empty.png").exists()
+
+
+@pytest.mark.parametrize("command", [
+    ["simulate", "--scenario", "hover", "--duration", "1"],
+    ["export", "--out", "OUT"],
+])
+def test_table_with_dt_zero_is_a_one_line_error_for_every_command(tmp_path, table_p, capsys, command):
+    import json as _json_mod
+
+    from gs_core.table import content_hash
+
+    meta = _json_mod.loads(_json_mod.dumps(table_p.meta))
+    meta["design"]["dt"] = 0
+    arrays = {n: getattr(table_p, n) for n in ("psi_star", "K", "L", "K_fixed", "L_fixed")}
+    path = tmp_path / "dt0.npz"
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays, meta=np.array(_json_mod.dumps(meta)),
+                 hash=np.array(content_hash(arrays, meta)), format_version=np.array(1))
+    argv = [str(tmp_path / a) if a == "OUT" else a for a in command]
+    rc = main([argv[0], "--table", str(path), *argv[1:]])
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(f"gsq {argv[0]}: error: ") and "dt must be > 0" in lines[0]
