@@ -3,8 +3,21 @@
 :class:`Telemetry` keeps the vehicle's latest position and attitude in the model frame
 (world ENU, ZYX Euler angles) with the vehicle's own timestamps (``time_boot_ms`` /
 ``time_usec``), and its state from HEARTBEAT and EXTENDED_SYS_STATE. Inputs that must not reach
-the core are dropped and counted: non-finite fields (which also raise a fault the bridge turns
-into a failsafe), samples older than or as old as the last one (out of order, duplicated).
+the core are dropped and counted in :attr:`Telemetry.stats` as ``<message>_<reason>``:
+
+- ``non_finite``, ``position_out_of_range``, ``velocity_out_of_range`` (absolute bounds of
+  :class:`~mavbridge.plausibility.Plausibility`), ``implausible_jump`` and
+  ``implausible_acceleration`` (a position or velocity change relative to the previous accepted
+  sample that no quadcopter makes): dangerous, they also set :attr:`Telemetry.fault`, which
+  the bridge turns into a failsafe;
+- ``duplicate``, ``out_of_order`` (not newer than the last accepted sample of that stream) and
+  ``future_timestamp`` (more than ``future_s`` ahead of it): refused without moving the clock.
+
+Nothing locks the vehicle out: ``resync_samples`` consecutive refused samples that are
+consistent among themselves resynchronise the stream's clock (``time_reset``: a vehicle
+reboot, whose timestamps restart near zero, or a bogus first sample) or re-anchor the position
+after a jump (``reanchor``; the fault stays raised). Timestamps are integer microseconds, the
+messages' own resolution, compared exactly; position and attitude keep separate clocks.
 """
 from __future__ import annotations
 
@@ -16,8 +29,12 @@ import numpy as np
 
 from . import frames
 from .link import Received, mavlink
+from .plausibility import Plausibility, StreamClock
 
-__all__ = ["Telemetry", "acquire"]
+__all__ = ["Telemetry", "Plausibility", "acquire"]
+
+_AIRBORNE = {mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF,
+             mavlink.MAV_LANDED_STATE_LANDING}
 
 
 def _finite(*vals) -> bool:
@@ -46,15 +63,31 @@ class Telemetry:
     armed, custom_mode, base_mode, landed_state
         From HEARTBEAT and EXTENDED_SYS_STATE.
     fault : str
-        Why the last sample was refused as dangerous ("" = none); the bridge's failsafe reads it.
+        Why telemetry became untrustworthy ("" = none): the last sample refused as dangerous,
+        or a clock reset in flight. Set, never cleared; the bridge's failsafe reads it.
+    clock_fault : str
+        ``"time-reset <MESSAGE> in flight"`` when a stream's clock was resynchronised (the
+        vehicle rebooted or its clock jumped) while armed or in the air, else ``""``. Also
+        copied to ``fault``. Never cleared: a vehicle whose autopilot restarted in flight is not
+        one to keep flying.
+    time_resets : int
+        Number of clock resynchronisations (either stream), in flight or not.
+    stats : Counter
+        ``<message>_<reason>`` counts of every refused sample, ``time_reset`` and ``reanchor``.
+    plausibility : Plausibility
+        The bounds in use.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, plausibility: Plausibility | None = None) -> None:
+        self.plausibility = Plausibility() if plausibility is None else plausibility
+        self._pos_clock = StreamClock(self.plausibility)
+        self._att_clock = StreamClock(self.plausibility)
+        self._jumps: list = []
+        self.time_resets = 0
+        self.clock_fault = ""
         self.pos = np.zeros(3)
         self.vel = np.zeros(3)
         self.pos_time = -math.inf
-        self._pos_us = -1  # integer microseconds: the messages' own resolution, compared exactly
-        self._att_us = -1
         self.pos_mono = -math.inf
         self.pos_count = 0
         self.euler = (0.0, 0.0, 0.0)
@@ -88,7 +121,8 @@ class Telemetry:
             return self._position(msg.time_boot_ms * 1000, (msg.x, msg.y, msg.z),
                                   (msg.vx, msg.vy, msg.vz), rx.t_mono, typ)
         if typ == "ATTITUDE":
-            return self._attitude(msg.time_boot_ms * 1000, msg.roll, msg.pitch, msg.yaw, typ)
+            return self._attitude(msg.time_boot_ms * 1000, msg.roll, msg.pitch, msg.yaw, typ,
+                                  rx.t_mono)
         if typ == "ODOMETRY":
             return self._odometry(msg, rx.t_mono)
         if typ == "HEARTBEAT":
@@ -116,39 +150,85 @@ class Telemetry:
         if dangerous:
             self.fault = f"{reason.replace('_', '-')} {typ}"
 
+    @property
+    def in_flight(self) -> bool:
+        """Armed, or EXTENDED_SYS_STATE says in the air (taking off, flying, landing)."""
+        return self.armed or self.landed_state in _AIRBORNE
+
+    def _clock(self, clock: StreamClock, t_us: int, t_mono: float, typ: str) -> str | None:
+        """Timestamp check of one sample: ``"ok"``, ``"reset"`` (resynchronised: this sample
+        starts the new clock) or ``None`` (refused and counted)."""
+        verdict = clock.check(t_us, t_mono)
+        if verdict == "ok":
+            return "ok"
+        self._reject(verdict, typ)
+        if verdict == "duplicate" or not clock.candidate(t_us):
+            return None
+        self.stats[f"{typ.lower()}_time_reset"] += 1
+        self.time_resets += 1
+        if self.in_flight:
+            self.clock_fault = self.fault = f"time-reset {typ} in flight"
+        return "reset"
+
+    def _advance_vehicle_time(self, t_us: int, reset: bool) -> None:
+        self.vehicle_us = t_us if reset else max(self.vehicle_us, t_us)
+        self.vehicle_time = self.vehicle_us * 1e-6
+
     def _position(self, t_us: int, ned, vned, t_mono: float, typ: str) -> str | None:
         if not _finite(*ned, *vned):
             self._reject("non_finite", typ, dangerous=True)
             return None
-        if t_us <= self._pos_us:
-            self._reject("duplicate" if t_us == self._pos_us else "out_of_order", typ)
+        pos = frames.ned_to_enu(np.array(ned, dtype=float))
+        vel = frames.ned_to_enu(np.array(vned, dtype=float))
+        reason = self.plausibility.bounds_reason(pos, vel)
+        if reason:
+            self._reject(reason, typ, dangerous=True)
             return None
-        self._pos_us = t_us
-        t = t_us * 1e-6
-        self.pos = frames.ned_to_enu(np.array(ned, dtype=float))
-        self.vel = frames.ned_to_enu(np.array(vned, dtype=float))
-        self.pos_time = t
+        clk = self._clock(self._pos_clock, t_us, t_mono, typ)
+        if clk is None:
+            return None
+        if clk == "ok" and self.pos_count > 0:
+            dt = (t_us - self._pos_clock.us) * 1e-6
+            reason = self.plausibility.motion_reason(dt, self.pos, self.vel, pos, vel)
+            if reason:
+                self._reject(reason, typ, dangerous=True)
+                if not self._jump_candidate(t_us, pos, vel):
+                    return None
+                self.stats[f"{typ.lower()}_reanchor"] += 1
+        self._jumps.clear()
+        self._pos_clock.accept(t_us, t_mono)
+        self.pos = pos
+        self.vel = vel
+        self.pos_time = t_us * 1e-6
         self.pos_mono = t_mono
         self.pos_count += 1
-        self.vehicle_us = max(self.vehicle_us, t_us)
-        self.vehicle_time = self.vehicle_us * 1e-6
+        self._advance_vehicle_time(t_us, clk == "reset")
         return "position"
 
-    def _attitude(self, t_us: int, roll: float, pitch: float, yaw: float, typ: str) -> str | None:
+    def _jump_candidate(self, t_us: int, pos: np.ndarray, vel: np.ndarray) -> bool:
+        """Collect a position refused as implausible; True once ``resync_samples`` consecutive
+        ones are plausible relative to each other (re-anchor on the last one)."""
+        if self._jumps:
+            t0, p0, v0 = self._jumps[-1]
+            if t_us <= t0 or self.plausibility.motion_reason((t_us - t0) * 1e-6, p0, v0, pos, vel):
+                self._jumps.clear()
+        self._jumps.append((t_us, pos, vel))
+        return len(self._jumps) >= self.plausibility.resync_samples
+
+    def _attitude(self, t_us: int, roll: float, pitch: float, yaw: float, typ: str,
+                  t_mono: float = -math.inf) -> str | None:
         if not _finite(roll, pitch, yaw):
             self._reject("non_finite", typ, dangerous=True)
             return None
-        if t_us <= self._att_us:
-            self._reject("duplicate" if t_us == self._att_us else "out_of_order", typ)
+        clk = self._clock(self._att_clock, t_us, t_mono, typ)
+        if clk is None:
             return None
-        self._att_us = t_us
-        t = t_us * 1e-6
+        self._att_clock.accept(t_us, t_mono)
         th, ph, ps = frames.model_euler_from_mavlink(roll, pitch, yaw)
         self.euler = (float(th), float(ph), float(ps))
-        self.att_time = t
+        self.att_time = t_us * 1e-6
         self.att_count += 1
-        self.vehicle_us = max(self.vehicle_us, t_us)
-        self.vehicle_time = self.vehicle_us * 1e-6
+        self._advance_vehicle_time(t_us, clk == "reset")
         return "attitude"
 
     def _odometry(self, msg, t_mono: float) -> str | None:
@@ -174,7 +254,7 @@ class Telemetry:
         if kind is None:
             return None
         r, p, y = frames.mavlink_euler_from_model(th, ph, ps)
-        self._attitude(t, float(r), float(p), float(y), "ODOMETRY")
+        self._attitude(t, float(r), float(p), float(y), "ODOMETRY", t_mono)
         return "position"
 
 
