@@ -51,7 +51,9 @@ class Link:
         32-byte MAVLink 2 signing key: our messages are signed and unsigned or badly signed
         incoming messages are rejected (counted as ``bad_signature``).
     tlog : str, optional
-        Write every packet sent and received to this ``.tlog``.
+        Write every packet sent and every complete, parsed packet received to this ``.tlog``
+        (junk, packets with a bad CRC or signature and message ids outside the common dialect,
+        whose CRC cannot be checked, are counted, not logged).
     """
 
     def __init__(self, connect: str, *, source_system: int = 1, source_component: int = 191,
@@ -140,15 +142,20 @@ class Link:
             if msg is None:
                 break
             t = time.monotonic()
-            if self.tlog is not None:
-                buf = msg.get_msgbuf()
-                if buf:
-                    self.tlog.write(bytes(buf))
             typ = msg.get_type()
-            if typ == "BAD_DATA":
+            if typ == "BAD_DATA":  # junk, bad CRC or signature: never into the tlog, whose
+                # reader would lose its framing on it and drop the good records after it
                 reason = str(getattr(msg, "reason", ""))
                 self.stats["rx_bad_signature" if "signature" in reason.lower() else "rx_bad_data"] += 1
                 continue
+            if typ.startswith("UNKNOWN_"):  # an id outside the dialect: pymavlink cannot
+                # check its CRC (no CRC_EXTRA), so it is as likely junk as a packet
+                self.stats["rx_unknown_id"] += 1
+                continue
+            if self.tlog is not None:  # a complete packet whose CRC checked (any system id)
+                buf = msg.get_msgbuf()
+                if buf:
+                    self.tlog.write(bytes(buf))
             if not self._accept(msg):
                 continue
             self.stats["rx_ok"] += 1
