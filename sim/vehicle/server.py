@@ -57,7 +57,7 @@ from .config import STREAM_NAMES, VehicleConfig
 from .core import Vehicle
 from .faults import Faults
 from .link import Link
-from .streams import STATE_GROUP, StreamScheduler
+from .streams import MIN_INTERVAL_US, STATE_GROUP, StreamScheduler
 
 __all__ = ["VehicleServer", "run"]
 
@@ -75,6 +75,15 @@ def _p(v) -> float:
         return float(v)
     except (TypeError, ValueError):
         return float("nan")
+
+
+def _int_param(v: float, lo: int, hi: int) -> int | None:
+    """A command parameter that carries an integer (message id, mode number) in the float
+    field: the integer if it is finite, integral and in [lo, hi], else None (the command is
+    then DENIED: NaN, inf, 1e30 or 0.5 are not message ids)."""
+    if not math.isfinite(v) or v != int(v) or not lo <= v <= hi:
+        return None
+    return int(v)
 
 
 class VehicleServer:
@@ -129,8 +138,11 @@ class VehicleServer:
         except BaseException:
             self.close()
             raise
+        min_us = MIN_INTERVAL_US["px4" if self.personality.autopilot == M.MAV_AUTOPILOT_PX4
+                                 else "ardupilot"]
         self.sched = {id(l): StreamScheduler(self.personality.default_rates, cfg.plant_rate,
-                                             cfg.rates) for l in self.links}
+                                             cfg.rates, min_interval_us=min_us)
+                      for l in self.links}
         self._next_hb = {id(l): 0.0 for l in self.links}
         self.period_steps = cfg.period_steps
         self.stop_requested = False
@@ -364,9 +376,9 @@ class VehicleServer:
         v.refresh()
         return True
 
-    def _ack(self, link, msg, command: int, result: int, now: float) -> None:
+    def _ack(self, link, msg, command: int, result: int, now: float, result_param2: int = 0) -> None:
         link.send(self.telemetry.command_ack(command, result, msg.get_srcSystem(),
-                                             msg.get_srcComponent()), now)
+                                             msg.get_srcComponent(), result_param2), now)
 
     def _on_command_long(self, msg, link, now) -> bool:
         ps = [_p(getattr(msg, f"param{i}")) for i in range(1, 8)]
@@ -381,6 +393,7 @@ class VehicleServer:
 
     def _command(self, msg, link, now, cmd: int, p: list[float]) -> None:
         follow: list = []
+        self._result_param2 = 0
         try:
             res = self._command_result(link, now, cmd, p, follow)
         except Exception as e:  # still acknowledged: the sender must not wait forever
@@ -390,7 +403,7 @@ class VehicleServer:
                 print(f"gsq vehicle: internal error in command {cmd}: {e!r}", file=sys.stderr,
                       flush=True)
             res, follow = M.MAV_RESULT_FAILED, []
-        self._ack(link, msg, cmd, res, now)
+        self._ack(link, msg, cmd, res, now, self._result_param2)
         for m in follow:
             link.send(m, now)
         self.vehicle.refresh()
@@ -408,7 +421,11 @@ class VehicleServer:
             else:
                 res = M.MAV_RESULT_DENIED
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            mode = self.personality.mode_from_do_set_mode(p[0], p[1], p[2])
+            # base mode a uint8, custom (sub) modes uint32 values carried in floats; NaN is
+            # MAVLink's "unused" (0); inf, 1e30, -1 or 0.5 are no mode: DENIED
+            ints = [0 if v != v else _int_param(v, 0, hi)
+                    for v, hi in zip(p[:3], (255, 2 ** 32 - 1, 2 ** 32 - 1))]
+            mode = None if None in ints else self.personality.mode_from_do_set_mode(*ints)
             res = M.MAV_RESULT_DENIED if mode is None else c.set_mode(mode, af._x, v.t, v.link_t())
         elif cmd == M.MAV_CMD_NAV_LAND:
             res = c.set_mode(self.personality.mode(self.personality.land_mode), af._x, v.t,
@@ -417,27 +434,37 @@ class VehicleServer:
             rtl = "AUTO.RTL" if c.px4 else "RTL"
             res = c.set_mode(self.personality.mode(rtl), af._x, v.t, v.link_t())
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = _STREAM_IDS.get(int(p[0]) if math.isfinite(p[0]) else -1)
+            mid = _int_param(p[0], 0, 2 ** 24 - 1)
+            name = None if mid is None else _STREAM_IDS.get(mid)
             s = self.sched[id(link)]
+            applied = s.applied_us(p[1])
             ok = name is not None and s.set_interval_us(name, p[1], v.steps)
             if ok and name == "HEARTBEAT":
                 self._next_hb[id(link)] = now
             res = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED
+            if ok and applied not in (-1, 0) and applied != p[1]:  # clamped: say so
+                self._result_param2 = int(applied)
+                self.stats.ignore("message_interval_clamped")
+                follow.append(self.telemetry.statustext(
+                    M.MAV_SEVERITY_INFO, f"{name} interval {p[1]:.6g} us clamped to {applied:.0f} us"))
         elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0]) if math.isfinite(p[0]) else -1
-            name = _STREAM_IDS.get(mid)
-            iv = 0 if name is None else self.sched[id(link)].interval_us(name)
-            res = M.MAV_RESULT_ACCEPTED
-            follow.append(self.telemetry.message_interval(max(mid, 0), iv))
+            mid = _int_param(p[0], 0, 2 ** 16 - 1)  # MESSAGE_INTERVAL.message_id is a uint16
+            if mid is None:
+                res = M.MAV_RESULT_DENIED
+            else:
+                name = _STREAM_IDS.get(mid)
+                iv = 0 if name is None else self.sched[id(link)].interval_us(name)
+                res = M.MAV_RESULT_ACCEPTED
+                follow.append(self.telemetry.message_interval(mid, iv))
         elif cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                      M.MAV_CMD_GET_HOME_POSITION):
             mid = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                    M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(
-                cmd, int(p[0]) if math.isfinite(p[0]) else -1)
-            m = self._requested(mid)
+                cmd, _int_param(p[0], 0, 2 ** 24 - 1))
+            m = None if mid is None else self._requested(mid)
             if m is None:
                 res = M.MAV_RESULT_DENIED
-                self.stats.ignore(f"request_message_{mid}")
+                self.stats.ignore(f"request_message_{mid if mid is not None else 'invalid'}")
             else:
                 res = M.MAV_RESULT_ACCEPTED
                 follow.append(m)

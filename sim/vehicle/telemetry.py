@@ -224,8 +224,10 @@ class Telemetry:
         return _ENC.statustext_encode(severity, text.encode("ascii", "replace")[:50], ident, chunk)
 
     @staticmethod
-    def command_ack(command: int, result: int, target_system: int = 0, target_component: int = 0):
-        return _ENC.command_ack_encode(command, result, 0, 0, target_system, target_component)
+    def command_ack(command: int, result: int, target_system: int = 0, target_component: int = 0,
+                    result_param2: int = 0):
+        return _ENC.command_ack_encode(command, result, 0, int(result_param2), target_system,
+                                       target_component)
 
     @staticmethod
     def param_value(name: str, value: float, ptype: int, count: int, index: int):

@@ -261,6 +261,23 @@ def test_stream_scheduler_intervals():
     assert a.due(0) == [] and a.enabled("HEARTBEAT")
 
 
+def test_stream_scheduler_clamps_intervals_like_the_autopilots():
+    from sim.vehicle.streams import MAX_INTERVAL_US, MIN_INTERVAL_US
+
+    s = StreamScheduler(PX4.default_rates, 1000.0, min_interval_us=MIN_INTERVAL_US["px4"])
+    assert s.applied_us(1) == 1500 and s.applied_us(1e30) == MAX_INTERVAL_US == 60e6
+    assert s.applied_us(20000) == 20000 and s.applied_us(-1) == -1 and s.applied_us(0) == 0
+    for bad in (math.nan, math.inf, -math.inf, -2, -0.5):
+        assert s.applied_us(bad) is None and not s.set_interval_us("ATTITUDE", bad, 0)
+    assert s.set_interval_us("ATTITUDE", 1, 0) and s.interval_us("ATTITUDE") == 2000  # 2 steps
+    assert s.set_interval_us("ATTITUDE", 1e30, 0) and s.interval_us("ATTITUDE") == 60_000_000
+    counts = 0
+    s.set_interval_us("ATTITUDE", 1, 0)
+    for step in range(1000):
+        counts += "ATTITUDE" in s.due(step)
+    assert counts == 500  # at most 1 / 1500 us, in whole plant steps: 500 Hz, never 1 kHz
+
+
 # -- telemetry ------------------------------------------------------------------
 def test_telemetry_messages_are_consistent():
     v = vehicle(noise=(0.0, 0.0))
