@@ -50,7 +50,8 @@ from .params import Params
 __all__ = [
     "FlatSample", "Trajectory", "SetpointTrajectory", "CircleTrajectory", "LissajousTrajectory",
     "CsvTrajectory", "SCENARIOS", "make_scenario", "scenario_defaults", "full_reference",
-    "TransferTrajectory", "YawShifted", "FlightPlan", "flight_plan",
+    "TransferTrajectory", "YawShifted", "FlightPlan", "flight_plan", "MAX_CSV_BYTES",
+    "MAX_CSV_ROWS",
 ]
 
 #: Smallest specific thrust |a_req| (m/s^2) the feedforward accepts; below it the reference
@@ -463,6 +464,14 @@ class LissajousTrajectory(Trajectory):
                           snap=(x[4], y[4], 0.0), psi=psi, psi_dot=psi_d, psi_ddot=psi_dd)
 
 
+#: Largest CSV reference file, bytes (checked before reading): 128 MiB, about 1.3 million rows
+#: of five 17-digit numbers.
+MAX_CSV_BYTES = 128 * 2**20
+#: Most data rows of a CSV reference: 1,000,000, i.e. 2.8 hours at 100 Hz (longer than any
+#: battery), and about 150 MB for the interpolation table (n x 18 float64).
+MAX_CSV_ROWS = 1_000_000
+
+
 class CsvTrajectory(Trajectory):
     """A user reference from a CSV file with columns t, x, y, z, psi.
 
@@ -479,8 +488,9 @@ class CsvTrajectory(Trajectory):
     ------
     ValueError
         Unreadable or missing file, wrong column count, a non-number or non-finite value, t
-        not strictly increasing (message with the line number), fewer than 2 rows, or a last
-        t <= 0.
+        not strictly increasing (message with the line number), fewer than 2 rows, a last
+        t <= 0, or a file beyond the limits :data:`MAX_CSV_BYTES` (128 MiB) or
+        :data:`MAX_CSV_ROWS` (1,000,000 data rows).
 
     Notes
     -----
@@ -496,11 +506,10 @@ class CsvTrajectory(Trajectory):
 
     def __init__(self, path) -> None:
         self.path = Path(path)
-        t, rows = self._read(self.path)
-        super().__init__("csv", t[-1],
-                         {"path": str(self.path), "rows": len(t), "t_first": t[0], "t_last": t[-1]})
-        tk = np.array(t)
-        data = np.array(rows)  # (n, 4): x, y, z, psi
+        tk, data = self._read(self.path)  # (n,), (n, 4): x, y, z, psi
+        super().__init__("csv", float(tk[-1]),
+                         {"path": str(self.path), "rows": len(tk), "t_first": float(tk[0]),
+                          "t_last": float(tk[-1])})
         data[:, 3] = np.unwrap(data[:, 3])
         derivs = [data]
         for _ in range(4):  # v, a, jerk, snap (psi_dot, psi_ddot from the first two)
@@ -511,42 +520,81 @@ class CsvTrajectory(Trajectory):
         self._table = np.column_stack([P, V, A, J, S, psi, psi_d, psi_dd])  # (n, 18)
 
     @classmethod
-    def _read(cls, path: Path) -> tuple[list[float], list[list[float]]]:
+    def _read(cls, path: Path) -> tuple[np.ndarray, np.ndarray]:
+        """(t (n,), rows (n, 4)) of a CSV reference, checked (see the class docstring).
+
+        Bounded and vectorised: the size is checked before reading (:data:`MAX_CSV_BYTES`),
+        the row count before parsing (:data:`MAX_CSV_ROWS`); numpy parses the numbers and
+        checks finiteness and monotonic t on whole columns. Only a file numpy cannot parse
+        (a non-number, a changing column count) is read again line by line, to name the
+        first bad line exactly.
+        """
         try:
-            with path.open(newline="", encoding="utf-8-sig") as fh:
-                lines = list(csv.reader(fh))
-        except (OSError, UnicodeDecodeError, csv.Error) as e:
+            size = path.stat().st_size
+            if size > MAX_CSV_BYTES:
+                raise ValueError(f"{path}: {size / 2**20:.1f} MiB is larger than the "
+                                 f"{MAX_CSV_BYTES // 2**20} MiB a CSV reference may have "
+                                 f"(MAX_CSV_BYTES; thin the samples, e.g. to 100 Hz)")
+            text = path.read_bytes().decode("utf-8-sig")
+        except (OSError, UnicodeDecodeError) as e:
             raise ValueError(f"cannot read CSV reference {str(path)!r}: {e}") from None
-        t: list[float] = []
-        rows: list[list[float]] = []
-        first = True
-        for lineno, fields in enumerate(lines, start=1):
-            if not fields or all(not f.strip() for f in fields):
-                continue
-            where = f"{path}:{lineno}"
+        lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+        kept = [i for i, ln in enumerate(lines) if ln.replace(",", "").strip()]  # not blank
+        if kept:
+            head = next(csv.reader([lines[kept[0]]]))
+            if len(head) != cls._NCOL:
+                raise ValueError(f"{path}:{kept[0] + 1}: expected {cls._NCOL} columns "
+                                 f"(t, x, y, z, psi), got {len(head)}")
+            try:
+                [float(f) for f in head]
+            except ValueError:
+                kept = kept[1:]  # a header line
+        if len(kept) > MAX_CSV_ROWS:
+            raise ValueError(f"{path}: {len(kept)} data rows, more than the {MAX_CSV_ROWS} a CSV "
+                             f"reference may have (MAX_CSV_ROWS; thin the samples, e.g. to 100 Hz)")
+        if len(kept) < 2:
+            raise ValueError(f"{path}: a CSV reference needs at least 2 data rows, got {len(kept)}")
+        try:
+            arr = np.loadtxt([lines[i] for i in kept], delimiter=",", dtype=np.float64, ndmin=2,
+                             quotechar='"')
+        except ValueError:
+            arr = cls._read_lines(path, lines, kept)  # raises naming the first bad line
+        if arr.shape[1] != cls._NCOL:
+            raise ValueError(f"{path}:{kept[0] + 1}: expected {cls._NCOL} columns "
+                             f"(t, x, y, z, psi), got {arr.shape[1]}")
+        t = arr[:, 0]
+        nonfinite = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+        backwards = np.flatnonzero(~(np.diff(t) > 0.0)) + 1
+        first_nf = int(nonfinite[0]) if nonfinite.size else len(t)
+        first_bw = int(backwards[0]) if backwards.size else len(t)
+        if first_nf < len(t) and first_nf <= first_bw:
+            ln = kept[first_nf]
+            raise ValueError(f"{path}:{ln + 1}: non-finite value in "
+                             f"{next(csv.reader([lines[ln]]))!r}")
+        if first_bw < len(t):
+            raise ValueError(f"{path}:{kept[first_bw] + 1}: t = {float(t[first_bw])!r} is not "
+                             f"greater than the previous t = {float(t[first_bw - 1])!r} "
+                             f"(t must be strictly increasing)")
+        if not t[-1] > 0.0:
+            raise ValueError(f"{path}: the last t must be > 0 (it is the duration), got "
+                             f"{float(t[-1])!r}")
+        return np.ascontiguousarray(t), np.ascontiguousarray(arr[:, 1:])
+
+    @classmethod
+    def _read_lines(cls, path: Path, lines: list, kept: list) -> np.ndarray:
+        """The slow path for what numpy cannot parse: each kept line with Python's csv and
+        float; raises for the first line with the wrong column count or a non-number."""
+        out = np.empty((len(kept), cls._NCOL))
+        for k, i in enumerate(kept):
+            fields = next(csv.reader([lines[i]]))
             if len(fields) != cls._NCOL:
-                raise ValueError(f"{where}: expected {cls._NCOL} columns (t, x, y, z, psi), "
+                raise ValueError(f"{path}:{i + 1}: expected {cls._NCOL} columns (t, x, y, z, psi), "
                                  f"got {len(fields)}")
             try:
-                vals = [float(f) for f in fields]
+                out[k] = [float(f) for f in fields]
             except ValueError:
-                if first:  # a header line
-                    first = False
-                    continue
-                raise ValueError(f"{where}: not a number in {fields!r}") from None
-            first = False
-            if not all(math.isfinite(x) for x in vals):
-                raise ValueError(f"{where}: non-finite value in {fields!r}")
-            if t and not vals[0] > t[-1]:
-                raise ValueError(f"{where}: t = {vals[0]!r} is not greater than the previous "
-                                 f"t = {t[-1]!r} (t must be strictly increasing)")
-            t.append(vals[0])
-            rows.append(vals[1:])
-        if len(t) < 2:
-            raise ValueError(f"{path}: a CSV reference needs at least 2 data rows, got {len(t)}")
-        if not t[-1] > 0.0:
-            raise ValueError(f"{path}: the last t must be > 0 (it is the duration), got {t[-1]!r}")
-        return t, rows
+                raise ValueError(f"{path}:{i + 1}: not a number in {fields!r}") from None
+        return out
 
     def _flat(self, t: float) -> FlatSample:
         tk = self._tk

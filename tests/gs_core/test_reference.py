@@ -364,3 +364,43 @@ def test_csv_yaw_is_unwrapped(tmp_path):
     tr = CsvTrajectory(f)
     assert tr.output(10.0)[3] == pytest.approx(8.0)
     assert tr.flat(5.0).psi_dot == pytest.approx(0.8)
+
+
+def test_csv_limits_are_clear_errors_before_parsing(tmp_path, monkeypatch):
+    import gs_core.reference as ref_mod
+
+    rows = [f"{0.01 * k:.2f},0,0,1,0" for k in range(1, 31)]
+    path = _write(tmp_path / "ref.csv", ["t,x,y,z,psi"] + rows)
+    assert CsvTrajectory(path).params_dict()["rows"] == 30
+    monkeypatch.setattr(ref_mod, "MAX_CSV_ROWS", 29)
+    with pytest.raises(ValueError, match="30 data rows, more than the 29 .*MAX_CSV_ROWS"):
+        CsvTrajectory(path)
+    monkeypatch.setattr(ref_mod, "MAX_CSV_ROWS", 30)
+    CsvTrajectory(path)  # the header does not count
+    monkeypatch.setattr(ref_mod, "MAX_CSV_BYTES", path.stat().st_size - 1)
+    with pytest.raises(ValueError, match="larger than the .*MAX_CSV_BYTES"):
+        CsvTrajectory(path)
+    assert ref_mod.MAX_CSV_BYTES < path.stat().st_size  # the limit, not the parser, refused
+
+
+def test_csv_fast_path_reads_what_pythons_csv_and_float_read(tmp_path):
+    plain = _write(tmp_path / "plain.csv", ["0,0,0,1,0", "1,1000,0,1,0.5", "2,2,-3,1,1e0"])
+    odd = _write(tmp_path / "odd.csv", ['"0", 0 ,0,1,0', "1,1_000,0,1,0.5", ",,,,", " ",
+                                        "2,+2,-3,1,1E0"])  # quotes, spaces, underscore, blanks
+    a, b = CsvTrajectory(plain), CsvTrajectory(odd)
+    np.testing.assert_array_equal(a._table, b._table)
+    np.testing.assert_array_equal(a._tk, [0.0, 1.0, 2.0])
+
+
+def test_csv_errors_name_the_first_bad_line_in_file_order(tmp_path):
+    lines = ["t,x,y,z,psi"] + [f"{k},0,0,1,0" for k in range(1, 200)]
+    lines[50] = "48.5,0,0,1,0"   # line 51: t goes backwards
+    lines[120] = "120,inf,0,1,0"  # line 121: later, non-finite
+    with pytest.raises(ValueError, match=r":51: t = 48.5 is not greater than the previous t = 49.0"):
+        CsvTrajectory(_write(tmp_path / "a.csv", lines))
+    lines[30] = "30,0,nan,1,0"    # now the non-finite one comes first
+    with pytest.raises(ValueError, match=r":31: non-finite value in \['30', '0', 'nan', '1', '0'\]"):
+        CsvTrajectory(_write(tmp_path / "b.csv", lines))
+    lines[10] = "10,0,0,1"        # and a short line before both
+    with pytest.raises(ValueError, match=r":11: expected 5 columns"):
+        CsvTrajectory(_write(tmp_path / "c.csv", lines))

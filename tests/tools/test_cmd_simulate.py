@@ -276,3 +276,13 @@ def test_table_with_dt_zero_is_a_one_line_error_for_every_command(tmp_path, tabl
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
     assert lines[0].startswith(f"gsq {argv[0]}: error: ") and "dt must be > 0" in lines[0]
+
+
+def test_reference_beyond_the_row_limit_is_a_one_line_error(tmp_path, capsys, monkeypatch):
+    import gs_core.reference as ref_mod
+
+    path = tmp_path / "long.csv"
+    path.write_text("".join(f"{0.01 * k:.2f},0,0,1,0\n" for k in range(1, 101)))
+    monkeypatch.setattr(ref_mod, "MAX_CSV_ROWS", 50)
+    rc = main(["simulate", "--reference", str(path)])
+    assert "100 data rows, more than the 50" in _one_line_error(capsys, rc)
