@@ -129,19 +129,52 @@ class Link:
         except (OSError, ValueError):
             time.sleep(min(timeout, 0.001))
 
-    def poll(self, limit: int = 1000) -> list[Received]:
-        """Every message waiting now (at most ``limit``), filtered to the vehicle."""
-        out = []
+    def _messages(self, limit: int):
+        """Yield (message, arrival time) for what is waiting now.
+
+        On UDP every datagram is parsed on its own: a MAVLink packet never spans datagrams,
+        so the bytes of an incomplete packet left by one datagram (junk, a truncated packet)
+        are dropped (``rx_truncated``) instead of swallowing the packets of the next datagram,
+        and a datagram without a complete packet does not end the poll while real ones are
+        still queued (at most ``limit`` datagrams). Other transports: pymavlink's
+        ``recv_msg`` (at most ``limit`` messages).
+        """
+        conn = self.conn
+        datagrams = isinstance(conn, mavutil.mavudp)
         for _ in range(limit):
             try:
-                msg = self.conn.recv_msg()
+                if not datagrams:
+                    msg = conn.recv_msg()
+                    if msg is None:
+                        return
+                    yield msg, time.monotonic()
+                    continue
+                data = conn.recv()
             except (ConnectionError, OSError) as e:  # e.g. ICMP port unreachable on udpout
                 self.stats["rx_socket_error"] += 1
                 self.last_socket_error = str(e)
-                break
-            if msg is None:
-                break
+                return
+            if not data:
+                return
             t = time.monotonic()
+            if conn.first_byte:
+                conn.auto_mavlink_version(data)
+            mav = conn.mav
+            msgs = mav.parse_buffer(data) or []
+            if mav.buf_len():
+                self.stats["rx_truncated"] += 1
+            # pymavlink's parser state, reset so that the next datagram starts afresh
+            mav.buf, mav.buf_index, mav.have_prefix_error = bytearray(), 0, False
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            for msg in msgs:
+                conn.post_message(msg)
+                yield msg, t
+
+    def poll(self, limit: int = 1000) -> list[Received]:
+        """Every message waiting now (at most ``limit`` datagrams or messages), filtered to
+        the vehicle."""
+        out = []
+        for msg, t in self._messages(limit):
             typ = msg.get_type()
             if typ == "BAD_DATA":  # junk, bad CRC or signature: never into the tlog, whose
                 # reader would lose its framing on it and drop the good records after it

@@ -57,7 +57,7 @@ def test_junk_flood_leaves_every_sent_setpoint_readable_in_the_tlog(tmp_path):
             link.wait_readable(0.05)
             link.poll()
         assert link.locked
-        sent = 0
+        sent, got = 0, []
         deadline = time.monotonic() + 60.0
         for k in range(n_setpoints):
             if time.monotonic() > deadline:
@@ -69,16 +69,23 @@ def test_junk_flood_leaves_every_sent_setpoint_readable_in_the_tlog(tmp_path):
             veh_sock.sendto(pos, ("127.0.0.1", port))
             veh_sock.sendto(att, ("127.0.0.1", port))
             link.wait_readable(0.01)
-            link.poll()
+            got += [rx.msg.get_type() for rx in link.poll()]
             link.send_setpoint(sp, 1000 + 20 * k)
             sent += 1
         for _ in range(20):  # drain what is still queued (bounded)
             link.wait_readable(0.01)
-            if not link.poll():
+            more = link.poll()
+            got += [rx.msg.get_type() for rx in more]
+            if not more:
                 break
         assert sent == n_setpoints
         assert link.stats["rx_bad_data"] > n_setpoints  # the flood did arrive and was parsed
         assert link.stats["tx_setpoint"] == sent
+        # and the flood did not starve the telemetry: each datagram is parsed on its own, so
+        # junk never swallows the real packet after it (before: 44 of 400 positions arrived)
+        assert got.count("LOCAL_POSITION_NED") == n_setpoints
+        assert got.count("ATTITUDE") == n_setpoints
+        assert link.stats["rx_truncated"] > 0
     finally:
         link.close()
         veh_sock.close()
