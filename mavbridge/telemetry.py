@@ -63,8 +63,8 @@ class Telemetry:
     armed, custom_mode, base_mode, landed_state
         From HEARTBEAT and EXTENDED_SYS_STATE.
     fault : str
-        Why telemetry became untrustworthy ("" = none): the last sample refused as dangerous,
-        or a clock reset in flight. Set, never cleared; the bridge's failsafe reads it.
+        Why the last sample was refused as dangerous ("" = none); the bridge's failsafe reads it.
+        Also set by a clock reset in flight (``clock_fault``); never cleared.
     clock_fault : str
         ``"time-reset <MESSAGE> in flight"`` when a stream's clock was resynchronised (the
         vehicle rebooted or its clock jumped) while armed or in the air, else ``""``. Also
