@@ -19,13 +19,23 @@ from pymavlink import mavutil
 from .setpoint import AttitudeSetpoint
 from .tlog import TlogWriter
 
-__all__ = ["Link", "Received", "mavlink"]
+__all__ = ["Link", "Received", "mavlink", "reset_parser"]
 
 mavlink = mavutil.mavlink
 
 #: HEARTBEAT types that are not vehicles
 _NOT_VEHICLES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                  mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA}
+
+
+def reset_parser(mav) -> int:
+    """Discard the bytes a pymavlink parser holds (an incomplete packet), so that the next
+    input starts afresh; returns how many there were. For datagram links, where a packet
+    never spans two datagrams (the bridge's :class:`Link` and the simulated vehicle)."""
+    n = mav.buf_len()
+    mav.buf, mav.buf_index, mav.have_prefix_error = bytearray(), 0, False
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    return n
 
 
 @dataclass
@@ -161,11 +171,8 @@ class Link:
                 conn.auto_mavlink_version(data)
             mav = conn.mav
             msgs = mav.parse_buffer(data) or []
-            if mav.buf_len():
+            if reset_parser(mav):
                 self.stats["rx_truncated"] += 1
-            # pymavlink's parser state, reset so that the next datagram starts afresh
-            mav.buf, mav.buf_index, mav.have_prefix_error = bytearray(), 0, False
-            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
             for msg in msgs:
                 conn.post_message(msg)
                 yield msg, t

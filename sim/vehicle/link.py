@@ -37,6 +37,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavbridge import signing as msigning
+from mavbridge.link import reset_parser
 
 from .faults import Faults
 from .stats import Stats
@@ -57,13 +58,7 @@ def _new_parser(sysid: int, compid: int):
     return p
 
 
-def _reset(p) -> int:
-    """Discard a parser's buffered bytes; returns how many there were."""
-    n = p.buf_len()
-    p.buf = bytearray()
-    p.buf_index = 0
-    p.expected_length = mavlink.HEADER_LEN_V1 + 2
-    return n
+_reset = reset_parser  # discard a parser's buffered bytes; returns how many there were
 
 
 def _check_udp_port_free(name: str, url: str) -> None:
@@ -246,6 +241,10 @@ class Link:
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 reasons.add(classify_bad_data(m))
+                continue
+            if m.get_type().startswith("UNKNOWN_"):  # an id outside the dialect: its CRC cannot
+                # be checked, so junk as likely as not; never logged, never makes a peer
+                reasons.add("unknown_id")
                 continue
             valid = True
             out.append(m)

@@ -178,3 +178,46 @@ def test_flood_of_bad_input_while_hovering(vehicle, tmp_path):
     for reason in ("garbage", "truncated", "bad_crc", "wrong_target", "nan", "out_of_range",
                    "non_unit_quaternion", "foreign_sysid", "own_sysid"):
         assert stat(out, reason) > 0, (reason, out)
+
+
+def test_unknown_message_ids_are_junk_not_logged_and_make_no_peer(vehicle, tmp_path):
+    """pymavlink cannot check the CRC of an id outside the dialect, so a junk flood yields
+    such 'messages' by the dozen: the vehicle counts them (unknown_id), keeps them out of its
+    tlog and does not start streaming to their sender."""
+    from pymavlink import mavutil
+
+    log = tmp_path / "vehicle.tlog"
+    v = vehicle("--log", log)
+    c = v.client()
+    assert c.recv("HEARTBEAT", 3.0) is not None
+    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    junk.connect(("127.0.0.1", v.port))
+    junk.setblocking(False)
+    n = 200
+    for k in range(n):  # MAVLink 2 framing, id 0x7FFFF0 (in no dialect), garbage CRC
+        junk.send(bytes([0xFD, 4, 0, 0, k % 256, 77, 1]) + struct.pack("<I", 0x7FFFF0 - k)[:3]
+                  + bytes([k % 256, 1, 2, 3, 0xAB, 0xCD]))
+    parser = M.MAVLink(None)
+    parser.robust_parsing = True
+    got = []
+    end = time.monotonic() + 1.5  # the vehicle sends HEARTBEATs at 1 Hz to every peer
+    while time.monotonic() < end:
+        c.heartbeat()
+        try:
+            got += parser.parse_buffer(junk.recv(65535)) or []
+        except BlockingIOError:
+            time.sleep(0.02)
+    junk.close()
+    assert c.recv("HEARTBEAT", 2.0) is not None  # the real client still gets its stream
+    assert v.stop() == 0
+    assert got == []  # nothing was sent to the junk sender
+    assert stat(v.stdout, "unknown_id") == n
+    conn = mavutil.mavlink_connection(str(log), dialect="common")
+    types = set()
+    for _ in range(100_000):  # bounded
+        m = conn.recv_match()
+        if m is None:
+            break
+        types.add(m.get_type())
+    conn.close()
+    assert "HEARTBEAT" in types and not any(t.startswith("UNKNOWN") for t in types), types
