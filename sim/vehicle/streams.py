@@ -2,9 +2,10 @@
 
 Every stream has an interval (``None``: off). SET_MESSAGE_INTERVAL semantics (MAVLink
 MAV_CMD_SET_MESSAGE_INTERVAL): interval_us > 0 sets it, 0 restores the personality's default,
--1 turns the stream off. GET_MESSAGE_INTERVAL reports -1 for off, else the interval in us. A positive interval is
-clamped to [``min_interval_us``, :data:`MAX_INTERVAL_US`] the way the real autopilots do
-(:data:`MIN_INTERVAL_US`; docs/vehicle.md): a request for 1 us does not make a 1 kHz stream.
+-1 turns the stream off. GET_MESSAGE_INTERVAL reports -1 for off, else the interval in us.
+A positive interval is clamped to [``min_interval_us``, :data:`MAX_INTERVAL_US`] the way the
+real autopilots do (:data:`MIN_INTERVAL_US`; docs/vehicle.md): a request for 1 us does not
+make a 1 kHz stream.
 
 Simulated-time streams are due when ``step >= next_due``; the next one is then due one interval
 later (or one interval after now when the stream fell behind, so a stall never causes a

@@ -27,7 +27,8 @@ def _junk(rng: random.Random, vehicle_packet: bytes) -> bytes:
         return bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
     if kind == 1:
         marker = rng.choice((b"\xfd", b"\xfe"))
-        return marker + bytes([rng.randrange(256)]) + bytes(rng.randrange(256) for _ in range(rng.randrange(0, 40)))
+        tail = bytes(rng.randrange(256) for _ in range(rng.randrange(0, 40)))
+        return marker + bytes([rng.randrange(256)]) + tail
     pkt = bytearray(vehicle_packet)
     if kind == 2:
         pkt[rng.randrange(1, len(pkt))] ^= 0xFF
