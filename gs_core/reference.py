@@ -1,4 +1,5 @@
-"""Reference trajectories r(t) of the thesis' scenarios (chapter 5) and the flatness feedforward.
+"""Reference trajectories r(t) of the thesis' scenarios (chapter 5); their feedforward comes from
+the flatness map of :mod:`gs_core.flatness`.
 
 Frame and units (DESIGN.md): world ENU (x east, y north, z up), SI units, radians. The yaw psi
 is unwrapped (continuous; the helix turns 0 -> 12 pi).
@@ -40,11 +41,11 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .flatness import _ZERO3, FlatSample, full_reference  # FlatSample, full_reference re-exported
 from .params import Params
 
 __all__ = [
@@ -53,163 +54,6 @@ __all__ = [
     "TransferTrajectory", "YawShifted", "FlightPlan", "flight_plan", "MAX_CSV_BYTES",
     "MAX_CSV_ROWS",
 ]
-
-#: Smallest specific thrust |a_req| (m/s^2) the feedforward accepts; below it the reference
-#: commands free fall and the attitude is undefined.
-MIN_THRUST = 1e-6
-
-_ZERO3 = np.zeros(3)
-_ZERO3.setflags(write=False)
-
-
-def _vec3(v, name: str) -> np.ndarray:
-    a = np.array(v, dtype=float)  # a copy, made read-only below
-    if a.shape != (3,):
-        raise ValueError(f"FlatSample.{name} must have shape (3,), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"FlatSample.{name} holds non-finite values: {a.tolist()}")
-    a.setflags(write=False)
-    return a
-
-
-@dataclass(frozen=True, eq=False)
-class FlatSample:
-    """The flat outputs (x, y, z, psi) of the quadrotor and their derivatives at one time.
-
-    Attributes
-    ----------
-    p, v, a : ndarray, shape (3,)
-        Position (m), velocity (m/s) and acceleration (m/s^2), world ENU.
-    psi, psi_dot, psi_ddot : float
-        Yaw (rad, unwrapped, counter-clockwise from east) and its first two derivatives
-        (rad/s, rad/s^2).
-    jerk, snap : ndarray, shape (3,), optional
-        Third and fourth derivatives of the position (m/s^3, m/s^4), world ENU, needed for the
-        attitude rates and angular accelerations of the feedforward. Default zero (a sample
-        built without them is treated as having constant acceleration).
-
-    Raises
-    ------
-    ValueError
-        A vector not of shape (3,), or a non-finite value.
-    """
-
-    p: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    psi: float
-    psi_dot: float
-    psi_ddot: float
-    jerk: np.ndarray = (0.0, 0.0, 0.0)  # converted to a read-only ndarray in __post_init__
-    snap: np.ndarray = (0.0, 0.0, 0.0)
-
-    def __post_init__(self) -> None:
-        for name in ("p", "v", "a", "jerk", "snap"):
-            object.__setattr__(self, name, _vec3(getattr(self, name), name))
-        for name in ("psi", "psi_dot", "psi_ddot"):
-            x = float(getattr(self, name))
-            if not math.isfinite(x):
-                raise ValueError(f"FlatSample.{name} must be finite, got {x!r}")
-            object.__setattr__(self, name, x)
-
-
-def _yaw_frame(c: float, s: float, w) -> tuple[float, float, float]:
-    """Rz(-psi) w: a world ENU vector expressed in the yaw frame (c, s = cos psi, sin psi)."""
-    return c * w[0] + s * w[1], -s * w[0] + c * w[1], w[2]
-
-
-def _perp(w) -> tuple[float, float, float]:
-    """J w with J = d Rz(-psi)/d psi Rz(psi) = [[0, 1, 0], [-1, 0, 0], [0, 0, 0]]."""
-    return w[1], -w[0], 0.0
-
-
-def full_reference(s: FlatSample, p: Params) -> np.ndarray:
-    """Flatness map: the state and input (x_ref, u_ref) that realise the flat sample s exactly.
-
-    The quadrotor (4.4) is differentially flat in (x, y, z, psi). With D = diag(d1, d2, d3)
-    the translational drag of ``p.drag``, the required specific thrust vector (world ENU) is
-
-        f = a + D v + (0, 0, g),        u1 = |f|,
-
-    and in the yaw frame b = Rz(-psi) f = u1 (sin(theta) cos(phi), -sin(phi),
-    cos(theta) cos(phi)) (the rows of (4.4) for xdd, ydd, zdd), so
-
-        theta = atan2(b_x, b_z),        phi = asin(-b_y / u1) = atan2(-b_y, hypot(b_x, b_z)).
-
-    The attitude rates and angular accelerations are analytic, from the derivatives
-    f' = jerk + D a, f'' = snap + D jerk and
-
-        b' = Rz(-psi) f' + psi' J b,
-        b'' = Rz(-psi) f'' + psi' J Rz(-psi) f' + psi'' J b + psi' J b',
-
-    differentiating the two atan2 expressions twice (J of :func:`_perp`). The angular rows of
-    (4.4) then give u2 = theta'' + d4 theta', u3 = phi'' + d5 phi', u4 = psi'' + d6 psi'.
-    At a hover sample (v = a = jerk = snap = 0, psi' = psi'' = 0) the result is
-    (C^T r, u_ss) of (4.7) exactly.
-
-    Parameters
-    ----------
-    s : FlatSample
-        Flat outputs and derivatives (world ENU, SI, rad).
-    p : Params
-        Physical parameters (g and the drag coefficients are used).
-
-    Returns
-    -------
-    ndarray, shape (16,)
-        (x_ref (12,), u_ref (4,)): x_ref = (x, y, z, theta, phi, psi, xd, yd, zd, thetad, phid,
-        psid) with psi unwrapped as in s, theta in (-pi, pi], phi in [-pi/2, pi/2];
-        u_ref = (u1 m/s^2, u2, u3, u4 rad/s^2).
-
-    Raises
-    ------
-    ValueError
-        If |f| < MIN_THRUST (free fall commanded: no attitude realises it), or if the thrust
-        lies along the body y axis (b_x = b_z = 0, pitch undefined).
-    """
-    d1, d2, d3, d4, d5, d6 = p.drag
-    v, a, j, sn = s.v.tolist(), s.a.tolist(), s.jerk.tolist(), s.snap.tolist()
-    f0 = (a[0] + d1 * v[0], a[1] + d2 * v[1], a[2] + d3 * v[2] + p.g)
-    f1 = (j[0] + d1 * a[0], j[1] + d2 * a[1], j[2] + d3 * a[2])
-    f2 = (sn[0] + d1 * j[0], sn[1] + d2 * j[1], sn[2] + d3 * j[2])
-    u1 = math.sqrt(f0[0] ** 2 + f0[1] ** 2 + f0[2] ** 2)
-    if not u1 >= MIN_THRUST:
-        raise ValueError(f"the reference commands free fall (|a + D v + g e3| = {u1:.3g} m/s^2 "
-                         f"< {MIN_THRUST:g}): no attitude realises it")
-    c, si = math.cos(s.psi), math.sin(s.psi)
-    wd, wdd = s.psi_dot, s.psi_ddot
-    b0 = _yaw_frame(c, si, f0)
-    g1 = _yaw_frame(c, si, f1)
-    g2 = _yaw_frame(c, si, f2)
-    b1 = [g + wd * q for g, q in zip(g1, _perp(b0))]
-    b2 = [g + wd * q1 + wdd * q0 + wd * qq
-          for g, q1, q0, qq in zip(g2, _perp(g1), _perp(b0), _perp(b1))]
-    (bx, by, bz), (bx1, by1, bz1), (bx2, by2, bz2) = b0, b1, b2
-
-    # pitch theta = atan2(bx, bz)
-    q = bx * bx + bz * bz
-    if q <= (1e-12 * u1) ** 2:
-        raise ValueError("the reference thrust lies along the body y axis: pitch is undefined")
-    theta = math.atan2(bx, bz)
-    m = bx * bx1 + bz * bz1  # q' / 2
-    theta_d = (bz * bx1 - bx * bz1) / q
-    theta_dd = (bz * bx2 - bx * bz2) / q - 2.0 * theta_d * m / q
-    # roll phi = atan2(w, rho), w = -by, rho = hypot(bx, bz); rho^2 + w^2 = u1^2
-    rho = math.sqrt(q)
-    w, w1, w2 = -by, -by1, -by2
-    rho1 = m / rho
-    rho2 = (bx1 * bx1 + bx * bx2 + bz1 * bz1 + bz * bz2 - rho1 * rho1) / rho
-    uu = u1 * u1
-    phi = math.atan2(w, rho)
-    phi_d = (rho * w1 - w * rho1) / uu
-    phi_dd = (rho * w2 - w * rho2) / uu - 2.0 * phi_d * (rho * rho1 + w * w1) / uu
-
-    px, py, pz = s.p.tolist()
-    return np.array([
-        px, py, pz, theta, phi, s.psi, v[0], v[1], v[2], theta_d, phi_d, wd,
-        u1, theta_dd + d4 * theta_d, phi_dd + d5 * phi_d, wdd + d6 * wd,
-    ])
-
 
 class Trajectory:
     """Base class of the reference trajectories.
