@@ -9,12 +9,9 @@ import math
 
 import numpy as np
 
-__all__ = ["tracking_metrics", "json_safe", "wrap_angles"]
+from .angles import wrap_pi_array
 
-
-def wrap_angles(a: np.ndarray) -> np.ndarray:
-    """Angles (rad, any shape) wrapped to [-pi, pi): the shortest-way error of an array."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+__all__ = ["tracking_metrics", "json_safe"]
 
 
 def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndarray) -> dict:
@@ -49,7 +46,7 @@ def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndar
                     u_jump_max=none4)
     e = pos - r[:, :3]
     e_norm = np.linalg.norm(e, axis=1)
-    e_psi = wrap_angles(psi - r[:, 3])
+    e_psi = wrap_pi_array(psi - r[:, 3])
 
     def rms(a):
         return float(np.sqrt(np.mean(np.square(a))))

@@ -72,6 +72,7 @@ import math
 import numpy as np
 
 from gs_core.angles import wrap_pi as _wrap_scalar
+from gs_core.angles import wrap_pi_array as _wrap_array
 
 __all__ = [
     "P_ENU_NED", "D_FLU_FRD",
@@ -182,9 +183,7 @@ def wrap_pi(a):
     """
     if _plain((a,)):
         return _wrap_scalar(a)
-    a = _finite("a", a)
-    r = np.pi - np.remainder(np.pi - a, 2.0 * np.pi)
-    return _scalar(np.where(r <= -np.pi, r + 2.0 * np.pi, r))
+    return _scalar(_wrap_array(_finite("a", a)))
 
 
 def unwrap(prev_unwrapped, new_wrapped):

@@ -36,7 +36,8 @@ import json
 
 import numpy as np
 
-from gs_core.metrics import json_safe, tracking_metrics, wrap_angles
+from gs_core.angles import wrap_pi_array
+from gs_core.metrics import json_safe, tracking_metrics
 from gs_core.model import IPHI, IPSI, ITHETA
 
 __all__ = ["metrics", "json_safe", "dumps", "observer_error_at", "OBSERVER_T"]
@@ -116,5 +117,5 @@ def observer_error_at(result, t: float) -> float | None:
         return None
     k = int(np.argmin(np.abs(res.t - t)))
     e = res.x_hat[k] - res.x[k]
-    v = np.array([e[0], e[1], e[2], wrap_angles(e[IPSI])])
+    v = np.array([e[0], e[1], e[2], wrap_pi_array(e[IPSI])])
     return float(np.linalg.norm(v))
