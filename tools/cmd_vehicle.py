@@ -15,7 +15,7 @@ a PX4 (default) or ArduCopter multicopter; the bridge (gsq fly) flies it."""
 _EPILOG = """\
 configuration file (--config FILE, table [vehicle]; the flags below override it):
   connect, gcs, autopilot, sysid, gcs_sysids, lockstep, lockstep_period, plant_rate,
-  hover_thrust, home, noise, wind, latency, loss_in, loss_out, seed, log, signing_key,
+  hover_thrust, inner_loop, home, noise, wind, latency, loss_in, loss_out, seed, log, signing_key,
   duration, ready_file, stats_interval                       (same meaning as the flags)
   att_wn = 25.0, att_zeta = 0.8    roll/pitch attitude loop natural frequency rad/s, damping
   yaw_wn = 12.0, yaw_zeta = 0.9    yaw loop
@@ -92,6 +92,11 @@ def register(subparsers) -> None:
     g.add_argument("--duration", type=float, metavar="S",
                    help="exit after this many wall-clock seconds (default: run until stopped)")
     g = p.add_argument_group("vehicle")
+    g.add_argument("--inner-loop", choices=("ideal", "ardupilot", "px4", "auto"),
+                   help="attitude loop: ideal (default: PD, wn 25 rad/s), or as the real stacks "
+                        "do it: ardupilot (input shaping ATC_INPUT_TC 0.15 s, angle boost, "
+                        "spool-up, hover 0.39), px4 (P + rate PID, SIH drag 1 N s/m, hover "
+                        "0.49); auto: the --autopilot's (docs/vehicle.md)")
     g.add_argument("--hover-thrust", type=float, metavar="T",
                    help="normalised thrust that hovers (default PX4 0.5, ArduPilot 0.39)")
     g.add_argument("--home", metavar="LAT,LON,ALT",
@@ -132,6 +137,7 @@ def config_from_args(args):
                       ("lockstep", "lockstep"), ("lockstep_period", "lockstep_period"),
                       ("plant_rate", "plant_rate"), ("duration", "duration"),
                       ("hover_thrust", "hover_thrust"), ("latency", "latency"),
+                      ("inner_loop", "inner_loop"),
                       ("loss_in", "loss_in"), ("loss_out", "loss_out"), ("seed", "seed"),
                       ("log", "log"), ("ready_file", "ready_file"),
                       ("motor_input", "motor_input"), ("motor_timeout", "motor_timeout"),

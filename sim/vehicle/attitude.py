@@ -41,6 +41,14 @@ class AttitudeCommand:
         Euler-rate feed-forward (rad/s).
     u1 : float
         Thrust / mass, m/s^2 (before the motor limits).
+    thrust : float or None
+        The setpoint's normalised thrust (0..1) when it is flown as raw thrust (PX4 OFFBOARD,
+        ArduCopter GUID_OPTIONS 8), else None. The ideal loop ignores it and flies ``u1``; the
+        realistic inner loops (:mod:`sim.vehicle.inner_loop`) map it with their own true hover
+        thrust and angle boost.
+    stamp : int
+        Count of the setpoints accepted so far (0: none); a realistic inner loop sees a new
+        message when it changes (ArduCopter extrapolates the target between messages).
     """
 
     theta: float = 0.0
@@ -50,6 +58,8 @@ class AttitudeCommand:
     phi_dot: float = 0.0
     psi_dot: float = 0.0
     u1: float = 0.0
+    thrust: float | None = None
+    stamp: int = 0
 
 
 LEVEL = AttitudeCommand()
@@ -78,6 +88,9 @@ class AttitudeLoop:
         self.kp_yaw = float(yaw_wn) ** 2
         self.kd_yaw = 2.0 * float(yaw_zeta) * float(yaw_wn)
         self.drag = tuple(float(d) for d in drag)
+
+    def motors_off(self) -> None:
+        """The motors stopped (disarmed): nothing to reset in this stateless loop."""
 
     def __call__(self, cmd: AttitudeCommand, theta: float, phi: float, psi: float,
                  theta_dot: float, phi_dot: float, psi_dot: float) -> tuple[float, float, float, float]:

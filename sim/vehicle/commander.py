@@ -23,6 +23,8 @@ ArduPilot personality
     - LAND disarms ``land_disarm_delay`` after touchdown.
 Both
     - Disarming in the air needs the force magic (p2 = 21196); arming is refused in land modes.
+      With a realistic inner loop the land detector must have seen the vehicle on the ground
+      for ``land_detect`` s (1 s) first (sim.vehicle.inner_loop).
     - Hold modes brake and hold the altitude of mode entry; land modes brake and descend; on the
       ground both idle.
 """
@@ -48,7 +50,7 @@ class Commander:
     """The vehicle's mode and arming state machine (module docstring)."""
 
     def __init__(self, personality: Personality, tunables: Tunables, *, g: float = 9.8,
-                 guidance: Guidance | None = None) -> None:
+                 guidance: Guidance | None = None, land_detect: float = 0.0) -> None:
         self.p = personality
         self.tun = tunables
         self.g = float(g)
@@ -72,6 +74,9 @@ class Commander:
         self.events: list[tuple[int, str]] = []
         self.changed = False
         self.command: AttitudeCommand | None = None
+        #: time on the ground before the land detector says "landed" (disarm allowed), s
+        self.land_detect = float(land_detect)
+        self.sp_count = 0                     # setpoints accepted (AttitudeCommand.stamp)
 
     # -- helpers ---------------------------------------------------------------
     def _event(self, severity: int, text: str) -> None:
@@ -109,6 +114,7 @@ class Commander:
     def on_setpoint(self, target: AttitudeTarget, sim_t: float, link_t: float) -> None:
         """A checked setpoint arrived (in any mode: it refreshes the stream)."""
         self.target = target
+        self.sp_count += 1
         self.last_sp_link = link_t
         if target.angles is not None:
             self.ref = list(target.angles)
@@ -141,7 +147,10 @@ class Commander:
     def disarm(self, on_ground: bool, force: bool, reason: str = "external command") -> int:
         if not self.armed:
             return M.MAV_RESULT_ACCEPTED
-        if not on_ground and not force:
+        landed = on_ground and (self.land_detect <= 0 or (
+            self.ground_since is not None and self._last_update_t is not None
+            and self._last_update_t - self.ground_since >= self.land_detect))
+        if not landed and not force:
             self._event(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
             return self.p.reject_result
         self._disarm(reason)
@@ -225,14 +234,15 @@ class Commander:
                 thrust = self.thrust_prev if self.thrust_prev is not None else tun.hover
                 r = tgt.euler_rates
                 return AttitudeCommand(self.ref[0], self.ref[1], self.ref[2], r[0], r[1], r[2],
-                                       g * thrust / tun.hover)
+                                       g * thrust / tun.hover, thrust, self.sp_count)
             if self.guided_timeout or tgt is None:
                 return guid.climb(x, 0.0, self.psi_hold)
             self._integrate_ref(tgt, dt)
             r = tgt.euler_rates
             th, ph, ps = self.ref
             if tun.guid_options & 8:
-                return AttitudeCommand(th, ph, ps, r[0], r[1], r[2], g * tgt.thrust / tun.hover)
+                return AttitudeCommand(th, ph, ps, r[0], r[1], r[2], g * tgt.thrust / tun.hover,
+                                       tgt.thrust, self.sp_count)
             t = tgt.thrust
             vz = (t - 0.5) * 2.0 * (tun.speed_up if t >= 0.5 else tun.speed_down)
             return guid.climb(x, vz, ps, theta=th, phi=ph, rates=r)

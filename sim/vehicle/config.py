@@ -15,6 +15,10 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     hover_thrust = 0.5          # normalised thrust that hovers; default: personality's
                                 # (PX4 MPC_THR_HOVER 0.5, ArduPilot MOT_THST_HOVER 0.39)
     home = [47.397742, 8.545594, 488.0]   # lat deg, lon deg, alt m (AMSL) of the local origin
+    inner_loop = "ideal"        # attitude loop: "ideal" (PD below), "ardupilot" or "px4"
+                                # (sim.vehicle.inner_loop: input shaping, rate loops, angle
+                                # boost, spool-up, drag, delays as the real stacks), "auto":
+                                # the one of the autopilot personality
     att_wn = 25.0               # roll/pitch attitude loop natural frequency, rad/s
     att_zeta = 0.8              # roll/pitch damping
     yaw_wn = 12.0               # yaw loop natural frequency, rad/s
@@ -80,10 +84,12 @@ from typing import Any
 from gs_core.config import Limits
 from gs_core.params import Params
 
-__all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "STREAM_NAMES", "load_config",
+__all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "STREAM_NAMES", "load_config",
            "vehicle_limits"]
 
 PERSONALITIES = ("px4", "ardupilot")
+#: values of ``inner_loop`` (sim.vehicle.inner_loop.INNER_LOOPS plus "auto")
+INNER_LOOP_CHOICES = ("ideal", "ardupilot", "px4", "auto")
 #: PX4 SITL's default home (Zurich), harmless and familiar to every PX4 user
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 #: messages the vehicle can stream (names as in pymavlink)
@@ -142,6 +148,7 @@ class VehicleConfig:
     plant_rate: float = 1000.0
     hover_thrust: float | None = None
     home: tuple[float, float, float] = DEFAULT_HOME
+    inner_loop: str = "ideal"
     att_wn: float = 25.0
     att_zeta: float = 0.8
     yaw_wn: float = 12.0
@@ -187,6 +194,16 @@ class VehicleConfig:
             raise ValueError("vehicle.connect must not be empty")
         if self.autopilot not in PERSONALITIES:
             raise ValueError(f"vehicle.autopilot must be one of {PERSONALITIES}, got {self.autopilot!r}")
+        if self.inner_loop not in INNER_LOOP_CHOICES:
+            raise ValueError(f"vehicle.inner_loop must be one of {INNER_LOOP_CHOICES}, "
+                             f"got {self.inner_loop!r}")
+        if self.inner not in ("ideal", self.autopilot):
+            raise ValueError(f"vehicle.inner_loop {self.inner_loop!r} needs the autopilot "
+                             f"personality {self.inner_loop!r} (got {self.autopilot!r}); "
+                             f"use ideal or auto")
+        if self.motor_input and self.inner != "ideal":
+            raise ValueError("vehicle.motor_input flies motor commands with no attitude loop; "
+                             "drop inner_loop")
         set_("sysid", _int("sysid", self.sysid, 1, 255))
         if not isinstance(self.gcs_sysids, (list, tuple)):
             raise ValueError(f"vehicle.gcs_sysids must be a list of system ids, got {self.gcs_sysids!r}")
@@ -244,6 +261,11 @@ class VehicleConfig:
             raise ValueError("vehicle.limits must be a gs_core.config.Limits")
         if not isinstance(self.params, Params):
             raise ValueError("vehicle.params must be a gs_core.params.Params")
+
+    @property
+    def inner(self) -> str:
+        """The inner loop in force: ``inner_loop`` with "auto" resolved to the autopilot's."""
+        return self.autopilot if self.inner_loop == "auto" else self.inner_loop
 
     @property
     def hover(self) -> float:

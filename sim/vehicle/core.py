@@ -11,7 +11,10 @@ from __future__ import annotations
 
 from gs_core.params import Params
 
+import dataclasses
+
 from .attitude import AttitudeLoop
+from .inner_loop import SIH_KDV, InnerLoop, make_inner_loop
 from .commander import Commander
 from .config import VehicleConfig
 from .dynamics import Airframe
@@ -43,6 +46,12 @@ class Vehicle:
         self.cfg = cfg
         self.personality = get_personality(cfg.autopilot)
         self.params: Params = cfg.params
+        #: the inner loop's name (cfg.inner: ideal, ardupilot, px4)
+        self.inner = cfg.inner
+        if self.inner == "px4":   # SIH's linear drag, not in the params the bridge designs with
+            p = self.params
+            self.params = dataclasses.replace(p, k1=p.k1 + SIH_KDV, k2=p.k2 + SIH_KDV,
+                                              k3=p.k3 + SIH_KDV)
         self.tunables = Tunables.from_config(cfg)
         self.stats = Stats()
         tun = self.tunables
@@ -57,23 +66,29 @@ class Vehicle:
             self.airframe.limits = self.airframe._lo = self.airframe._hi = None
             self.motor = MotorInput(hil_mixer(self.params, cfg.motor_f_max or None,
                                               cfg.motor_thrust_model), cfg.motor_timeout)
+        loop = self.airframe.loop
         self.commander = Commander(self.personality, tun, g=self.params.g,
-                                   guidance=Guidance(self.params.g))
+                                   guidance=Guidance(self.params.g),
+                                   land_detect=loop.land_detect if isinstance(loop, InnerLoop)
+                                   else 0.0)
         self.param_store = ParamStore(self.personality, tun, on_change=self._param_changed)
         self.telemetry = Telemetry(self)
         self.guidance_div = max(1, int(round(cfg.plant_rate / GUIDANCE_RATE)))
         self.link_clock = link_clock
         self._snap: Snapshot | None = None
 
-    def _loop(self) -> AttitudeLoop:
+    def _loop(self) -> AttitudeLoop | InnerLoop:
         t = self.tunables
-        return AttitudeLoop(t.att_wn, t.att_zeta, t.yaw_wn, t.yaw_zeta, drag=self.params.drag[3:])
+        return make_inner_loop(self.inner, 1.0 / self.cfg.plant_rate, self.params.g,
+                               self.params.drag[3:],
+                               ideal_gains=(t.att_wn, t.att_zeta, t.yaw_wn, t.yaw_zeta))
 
     def _param_changed(self, name: str) -> None:
         if self.motor is not None and (name.startswith("SIM_ATT") or name.startswith("SIM_YAW")):
             return  # no attitude loop in motor-input mode
         if name.startswith("SIM_ATT") or name.startswith("SIM_YAW"):
-            self.airframe.loop = self._loop()
+            if self.inner == "ideal":   # the realistic loops have their stacks' gains
+                self.airframe.loop = self._loop()
         elif name == "SIM_MOT_TAU":
             self.airframe.set_motor_tau(self.tunables.motor_tau)
 

@@ -136,6 +136,9 @@ class Airframe:
         x = self._x
         if cmd is None:
             c1 = c2 = c3 = c4 = 0.0
+            off = getattr(self.loop, "motors_off", None)
+            if off is not None:
+                off()
         else:
             c1, c2, c3, c4 = self.loop(cmd, x[3], x[4], x[5], x[9], x[10], x[11])
             if self._lo is not None:  # unrolled: this runs at 1 kHz
