@@ -82,7 +82,7 @@ import numpy as np
 
 from . import frames
 
-__all__ = ["read_log", "LogData", "PositionSamples", "YawSamples", "Targets", "Measurement",
+__all__ = ["AttitudeSamples", "read_log", "LogData", "PositionSamples", "YawSamples", "Targets", "Measurement",
            "detect_format", "geodetic_to_local_enu", "FLAG_GLOBAL", "FLAG_XY_INVALID",
            "FLAG_Z_INVALID", "POSITION_SOURCES", "TIME_BASES"]
 
@@ -150,6 +150,21 @@ class Targets:
         return int(self.t_us.shape[0])
 
 
+@dataclass
+class AttitudeSamples:
+    """The vehicle's measured attitude: MAVLink roll, pitch, yaw (rad, NED/FRD) at ``t_us``
+    (strictly increasing), for identification (``gsq identify``); ``source`` names the field."""
+
+    t_us: np.ndarray
+    roll: np.ndarray
+    pitch: np.ndarray
+    yaw: np.ndarray
+    source: str
+
+    def __len__(self) -> int:
+        return int(self.t_us.shape[0])
+
+
 class Measurement(NamedTuple):
     """One position sample with the newest yaw at or before it (see ``LogData.measurements``)."""
 
@@ -185,6 +200,11 @@ class LogData:
     yaw : YawSamples
     targets : Targets or None
         The vehicle's own attitude targets, when the log has them.
+    attitude : AttitudeSamples or None
+        The measured roll, pitch and yaw (tlog ATTITUDE, .bin ATT Roll/Pitch/Yaw, .ulg
+        vehicle_attitude q), when the log has them.
+    hover_thrust : (t_us, value) arrays or None
+        The autopilot's own hover-thrust estimate (.bin CTUN.ThH), when the log has it.
     messages : dict
         Records read per message type (the types the reader decodes).
     rejected : dict
@@ -211,6 +231,8 @@ class LogData:
     rejected: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     origin: dict | None = None
+    attitude: AttitudeSamples | None = None
+    hover_thrust: tuple | None = None
 
     def n_rejected(self, stream: str | None = None) -> int:
         streams = [stream] if stream else list(self.rejected)
@@ -318,6 +340,18 @@ def _psi_from_mavlink(rpy: np.ndarray) -> np.ndarray:
 def _mavlink_euler_from_quat(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     th, ph, ps = frames.model_euler_from_quat_ned_frd(q)
     return tuple(np.asarray(a, dtype=float).reshape(-1) for a in frames.mavlink_euler_from_model(th, ph, ps))
+
+
+def _attitude(t_us, rpy, source: str) -> AttitudeSamples | None:
+    """Finite, strictly increasing samples of (roll, pitch, yaw) rad (not counted as rejected:
+    the attitude is an extra stream for identification only)."""
+    rpy = [tuple(r) for r in rpy]
+    keep = _validate("attitude", list(t_us), rpy, _Rejects())
+    if not keep:
+        return None
+    a = np.array([rpy[i] for i in keep], dtype=float).reshape(-1, 3)
+    return AttitudeSamples(np.array([t_us[i] for i in keep], dtype=np.int64), a[:, 0], a[:, 1],
+                           a[:, 2], source)
 
 
 def _ned_to_enu(ned: np.ndarray) -> np.ndarray:
@@ -845,6 +879,9 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
                                for r in trow])
             targets = Targets(times(trow), *_mavlink_euler_from_quat(q[unit]), thrust, tlabel)
 
+    att_rows = [r for r in rows["ATTITUDE"] if r[2] == vehicle]
+    attitude = _attitude([r[1] if vt else r[0] for r in att_rows], [r[3] for r in att_rows],
+                         "ATTITUDE roll, pitch, yaw (rad, NED)")
     used_rows = [r for n in rows if n != "SET_ATTITUDE_TARGET" for r in rows[n] if r[2] == vehicle]
     tt = [r[1] if vt else r[0] for r in used_rows]
     t0, t_end = min(tt), max(tt)
@@ -858,7 +895,8 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
     return LogData(path=path, format="tlog", position_source=pos_label, yaw_source=yaw_src,
                    time_base=base, sysid=vehicle, t0_us=int(t0), t_end_us=int(t_end),
                    epoch_offset_us=epoch_offset, position=position, yaw=yaw, targets=targets,
-                   messages=dict(messages), rejected=rej.as_dict(), notes=notes, origin=origin)
+                   messages=dict(messages), rejected=rej.as_dict(), notes=notes, origin=origin,
+                   attitude=attitude)
 
 
 # --------------------------------------------------------------------------- dataflash
@@ -868,6 +906,7 @@ def _read_dataflash(path: Path, position_source: str) -> LogData:
     rej = _Rejects()
     messages: Counter = Counter()
     rows: dict[str, list] = {"pos": [], "att": [], "ctun": []}
+    thh: list = []   # CTUN.ThH (hover thrust estimate), identification only
     reader = None
     err = None
     src = None
@@ -897,6 +936,8 @@ def _read_dataflash(path: Path, position_source: str) -> LogData:
                                                 (float(m.DesRoll), float(m.DesPitch), float(m.DesYaw))))
                         elif name == "CTUN":
                             rows["ctun"].append((int(m.TimeUS), (float(m.ThO),)))
+                            if getattr(m, "ThH", None) is not None:
+                                thh.append((int(m.TimeUS), (float(m.ThH),)))
                         elif name == "POS":
                             rel = getattr(m, "RelHomeAlt", None)
                             rows["pos"].append((int(m.TimeUS), (float(m.Lat), float(m.Lng),
@@ -976,12 +1017,18 @@ def _read_dataflash(path: Path, position_source: str) -> LogData:
         d = des[fin]
         targets = Targets(tt[fin], d[:, 0], d[:, 1], np.asarray(frames.wrap_pi(d[:, 2]), dtype=float),
                           thrust[fin], "ATT.DesRoll/DesPitch/DesYaw (deg), CTUN.ThO as thrust")
+    attitude = _attitude([r[0] for r in att], [tuple(math.radians(v) for v in r[1]) for r in att],
+                         "ATT Roll, Pitch, Yaw (deg, NED)")
+    kh = _validate("hover", [r[0] for r in thh], [r[1] for r in thh], _Rejects())
+    hover = ((np.array([thh[i][0] for i in kh], dtype=np.int64),
+              np.array([thh[i][1][0] for i in kh], dtype=float)) if kh else None)
     t_all = [r[0] for n in rows for r in rows[n]]
     return LogData(path=path, format="dataflash", position_source=label,
                    yaw_source="ATT.Yaw (deg, NED)", time_base="TimeUS, us since boot", sysid=None,
                    t0_us=int(min(t_all)), t_end_us=int(max(t_all)), epoch_offset_us=None,
                    position=position, yaw=yaw, targets=targets, messages=dict(messages),
-                   rejected=rej.as_dict(), notes=notes, origin=origin)
+                   rejected=rej.as_dict(), notes=notes, origin=origin, attitude=attitude,
+                   hover_thrust=hover)
 
 
 # --------------------------------------------------------------------------- ulog
@@ -1030,6 +1077,10 @@ def _read_ulog(path: Path) -> LogData:
     unit = _unit_rows(qa)
     rej.add("yaw", "non-unit quaternion", int(np.count_nonzero(~unit)))
     yaw = YawSamples(ta[unit], _psi_from_quat(qa[unit]))
+    attitude = None
+    if np.any(unit):
+        r_, p_, y_ = _mavlink_euler_from_quat(qa[unit])
+        attitude = AttitudeSamples(ta[unit], r_, p_, y_, "vehicle_attitude.q (FRD -> NED)")
 
     tp = np.asarray(lp["timestamp"], dtype=np.int64)
     n_read = len(tp)
@@ -1082,4 +1133,4 @@ def _read_ulog(path: Path) -> LogData:
                    yaw_source="vehicle_attitude.q (FRD -> NED)", time_base="timestamp, us since boot",
                    sysid=None, t0_us=min(starts), t_end_us=max(ends), epoch_offset_us=None,
                    position=position, yaw=yaw, targets=targets, messages=messages,
-                   rejected=rej.as_dict(), notes=notes, origin=None)
+                   rejected=rej.as_dict(), notes=notes, origin=None, attitude=attitude)

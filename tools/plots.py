@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_result", "plot_flight", "sector_colours"]
+__all__ = ["plot_result", "plot_flight", "plot_identification", "sector_colours"]
 
 _STATE_LABELS = ("x (m)", "y (m)", "z (m)", r"$\theta$ (rad)", r"$\phi$ (rad)", r"$\psi$ (rad)",
                  r"$\dot x$ (m/s)", r"$\dot y$ (m/s)", r"$\dot z$ (m/s)", r"$\dot\theta$ (rad/s)",
@@ -314,5 +314,57 @@ def plot_flight(log, path, *, title: str | None = None, dpi: int = 90) -> Path:
         ax.set_axis_off()
     else:
         _draw_main(fig, gs, res, state_name="telemetry", phases=phases)
+    fig.savefig(path)
+    return path
+
+
+def plot_identification(result, path, *, title: str | None = None, dpi: int = 90) -> Path:
+    """Measured vs modelled attitude response per axis of ``gsq identify`` as one PNG.
+
+    Parameters
+    ----------
+    result : gs_core.identify.IdentifyResult
+        ``series`` holds, per axis (pitch, roll, yaw), the measured angle, the fitted model's
+        response and the setpoint (rad).
+    path : str or Path
+    title : str, optional
+    dpi : int
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    from matplotlib.figure import Figure
+
+    path = Path(path)
+    s = result.series
+    t = np.asarray(s["t"], dtype=float)
+    t0 = float(t[0]) if t.shape[0] else 0.0
+    axes = ("roll", "pitch", "yaw")
+    height = 2.6 * len(axes) + 1.0
+    fig = Figure(figsize=(14, height), dpi=dpi)
+    gs = fig.add_gridspec(len(axes), 1, left=0.07, right=0.98, bottom=0.55 / height,
+                          top=1.0 - 0.9 / height, hspace=0.45)
+    fig.suptitle(title or f"gsq identify: {result.profile.name}", fontsize=12,
+                 y=1.0 - 0.12 / height, va="top")
+    for k, name in enumerate(axes):
+        ax = fig.add_subplot(gs[k, 0])
+        d = s[name]
+        f = result.axes[name]
+        ax.step(np.asarray(d["t_sp"]) - t0, np.degrees(d["setpoint"]), where="post",
+                color="0.6", lw=1.0, label="setpoint")
+        ax.plot(t - t0, np.degrees(d["measured"]), color=_STATE_COLOUR, lw=1.2, label="measured")
+        ax.plot(t - t0, np.degrees(d["model"]), "--", color=_REF_COLOUR, lw=1.2,
+                label="model")
+        ax.set_xlim(0.0, float(t[-1] - t0) if t.shape[0] else 1.0)
+        ax.set_ylabel(f"{name} (deg)")
+        ax.set_title(f"{name}: wn {f.wn:.2f} rad/s, zeta {f.zeta:.2f}, delay {1000 * f.delay:.0f} ms"
+                     f" (63 % step time {1000 * f.lag63:.0f} ms); rms {np.degrees(f.rms):.2f} deg, "
+                     f"r2 {f.r2:.3f}", fontsize=9)
+        ax.grid(True, alpha=0.3)
+        if k == 0:
+            ax.legend(loc="upper right", fontsize=8)
+    fig.axes[-1].set_xlabel("t (s) since the start of the fit window")
     fig.savefig(path)
     return path
