@@ -11,7 +11,7 @@ rate, with the airframe's 20 ms motor lag after them.
 
 ``ardupilot`` (ArduCopter 4.x ``AC_AttitudeControl::input_quaternion`` with
 ``ATC_RATE_FF_ENAB`` 1)
-    1. the setpoint reaches the controller ``delay`` (20 ms) late;
+    1. the setpoint reaches the controller ``delay`` (30 ms) late;
     2. the *desired* attitude is the last message's; between messages it is extrapolated with
        the message's rates (``attitude_desired_quat.rotate(ang_vel * dt)``): the body rates of a
        setpoint do nothing else;
@@ -21,8 +21,11 @@ rate, with the airframe's 20 ms motor lag after them.
        extrapolate the target": they are not added to the shaper's rate, so a ramp is
        followed ``ATC_INPUT_TC`` late) (``ATC_INPUT_TC`` 0.15 s, accel 110000 cdeg/s^2 roll
        and pitch, 27000 yaw);
-    4. angle P (``ATC_ANG_*_P`` 4.5) plus the target rate as feed-forward gives the rate
-       command; a PI rate loop (``rate_kp`` 1/s, ``rate_ki`` 1/s^2, the rate filter as a
+    4. angle P (``ATC_ANG_*_P`` 4.5) plus ``rate_ff`` (0.3) times the target rate as
+       feed-forward gives the rate command (ArduCopter feeds the whole target rate forward;
+       0.3 lumps what lags behind it in SITL, filters and motors, and was tuned so that the
+       response matches the one ``gsq identify`` measured on ArduCopter SITL: wn 6.3 rad/s,
+       zeta 0.92, delay 45 ms); a PI rate loop (``rate_kp`` 1/s, ``rate_ki`` 1/s^2, the rate filter as a
        first-order lag ``rate_tau``) gives the angular acceleration;
     5. thrust (raw, GUID_OPTIONS 8): ``u1 = g thrust / 0.39`` (MOT_THST_HOVER of the SITL
        quad) divided by ``cos(tilt of the shaped target)`` (angle boost, clipped at 0.1) and
@@ -31,8 +34,10 @@ rate, with the airframe's 20 ms motor lag after them.
        (2 s) from the first command, so a take-off at thrust 0.5 leaves the ground about 1.6 s
        after the first setpoint.
 ``px4`` (PX4 ``mc_att_control`` / ``mc_rate_control`` with the SIH airframe)
-    1. the setpoint reaches the controller ``delay`` (10 ms) late;
-    2. rate setpoint = ``MC_*_P`` (6.5 roll/pitch, 2.8 yaw) times the angle error, plus the
+    1. the setpoint reaches the controller ``delay`` (40 ms) late;
+    2. rate setpoint = ``att_p`` (5.0 roll/pitch, 2.8 yaw; PX4's MC_ROLL_P is 6.5, the lower
+       value lumps SIH's actuator lag, tuned to the response ``gsq identify`` measured on PX4
+       SIH: wn 9.9 rad/s, zeta 0.94, delay 53 ms) times the angle error, plus the
        setpoint's rates as feed-forward (PX4 writes them into its rate setpoint), limited to
        ``MC_*RATE_MAX`` (220 deg/s roll/pitch, 200 yaw);
     3. a PI rate loop (as above) gives the angular acceleration;
@@ -44,8 +49,9 @@ Both refuse to disarm in the air until the land detector has seen the vehicle on
 for ``land_detect`` s (:attr:`InnerLoop.land_detect`, used by the commander: COMMAND_ACK
 FAILED / TEMPORARILY_REJECTED and the STATUSTEXT "Disarming denied: not landed").
 
-The gains were tuned (``rate_kp``, ``rate_tau``) so that a 10 deg roll or pitch step reaches
-63 % of the step as late as the README measured; docs/vehicle.md gives the measured timings
+The lumped parameters were tuned so that a 10 deg roll or pitch step reaches half the step as
+late as the README measured (ArduCopter 0.28-0.32 s, PX4 155-205 ms; :func:`step_lag`);
+docs/vehicle.md gives the measured timings
 and the commands. Interface: the airframe's loop protocol, ``loop(cmd, theta, phi, psi,
 theta_dot, phi_dot, psi_dot) -> (u1, u2, u3, u4)`` once per plant step of ``h`` s, and
 ``motors_off()`` while disarmed. Stateful (shaper, integrators, delay line); no I/O.
@@ -182,9 +188,9 @@ class ArduCopterLoop(InnerLoop):
     def __init__(self, h: float, g: float = 9.8, drag=(0.0, 0.0, 0.0), *,
                  input_tc: float = 0.15, ang_p=(4.5, 4.5, 4.5),
                  accel_max=(math.radians(1100.0), math.radians(1100.0), math.radians(270.0)),
-                 rate_kp=(8.0, 8.0, 6.0), rate_ki=(2.0, 2.0, 2.0), rate_tau=0.03,
-                 hover: float = 0.39, delay: float = 0.02, spool_time: float = 2.0,
-                 land_detect: float = 1.0) -> None:
+                 rate_kp=(25.0, 25.0, 10.0), rate_ki=(10.0, 10.0, 5.0), rate_tau=0.01,
+                 hover: float = 0.39, delay: float = 0.03, spool_time: float = 2.0,
+                 land_detect: float = 1.0, rate_ff: float = 0.3) -> None:
         if not input_tc > 0:
             raise ValueError(f"ardupilot inner loop: ATC_INPUT_TC must be > 0, got {input_tc!r}")
         if spool_time < 0:
@@ -193,6 +199,7 @@ class ArduCopterLoop(InnerLoop):
         self.ang_p = tuple(float(v) for v in ang_p)
         self.accel_max = tuple(float(v) for v in accel_max)
         self.spool_time = float(spool_time)
+        self.rate_ff = float(rate_ff)
         rate = tuple(_RateLoop(kp, ki, rate_tau, 0.5) for kp, ki in zip(rate_kp, rate_ki))
         super().__init__(h, g, drag, hover=hover, delay=delay, rate=rate,
                          land_detect=land_detect)
@@ -249,7 +256,7 @@ class ArduCopterLoop(InnerLoop):
             e_ang = tgt[i] - ang[i]
             if i == 2:
                 e_ang = wrap_pi(e_ang)
-            u[i] = self._rate_loop(i, tr[i] + self.ang_p[i] * e_ang, w[i])
+            u[i] = self._rate_loop(i, self.rate_ff * tr[i] + self.ang_p[i] * e_ang, w[i])
         u1 = self._raw_u1(c)
         if c.thrust is not None:           # angle boost (raw thrust only, as GUIDED_NOGPS)
             cos_t = math.cos(tgt[0]) * math.cos(tgt[1])
@@ -267,10 +274,10 @@ class PX4Loop(InnerLoop):
     name = "px4"
 
     def __init__(self, h: float, g: float = 9.8, drag=(0.0, 0.0, 0.0), *,
-                 att_p=(6.5, 6.5, 2.8),
+                 att_p=(5.0, 5.0, 2.8),
                  rate_max=(math.radians(220.0), math.radians(220.0), math.radians(200.0)),
-                 rate_kp=(20.0, 20.0, 12.0), rate_ki=(20.0, 20.0, 10.0), rate_tau=0.02,
-                 hover: float = 0.49, delay: float = 0.01, land_detect: float = 1.0) -> None:
+                 rate_kp=(30.0, 30.0, 12.0), rate_ki=(20.0, 20.0, 10.0), rate_tau=0.01,
+                 hover: float = 0.49, delay: float = 0.04, land_detect: float = 1.0) -> None:
         self.att_p = tuple(float(v) for v in att_p)
         self.rate_max = tuple(float(v) for v in rate_max)
         rate = tuple(_RateLoop(kp, ki, rate_tau, 0.5) for kp, ki in zip(rate_kp, rate_ki))
@@ -306,12 +313,12 @@ def make_inner_loop(name: str, h: float, g: float, drag, *, ideal_gains=None):
     raise ValueError(f"unknown inner loop {name!r}; use one of {', '.join(INNER_LOOPS)}")
 
 
-def step_lag(t, y, step: float, t0: float = 0.0, frac: float = 1.0 - math.exp(-1.0)) -> float:
+def step_lag(t, y, step: float, t0: float = 0.0, frac: float = 0.5) -> float:
     """Time after ``t0`` at which ``y`` first reaches ``frac`` of ``step`` (linear
     interpolation between samples), s; NaN if it never does.
 
-    The "lag" of docs/vehicle.md: with ``frac`` = 1 - 1/e (63.2 %) it is delay + time
-    constant of a first-order-plus-delay response.
+    The "lag" of docs/vehicle.md is the half-step time (``frac`` 0.5): the README's
+    0.28-0.32 s for ArduCopter SITL is its half-step time as ``gsq identify`` measured it.
     """
     level = frac * step
     prev_t = prev_y = None

@@ -1,7 +1,7 @@
 """Unit: the realistic inner loops (sim.vehicle.inner_loop) on the airframe, no I/O.
 
 Step timings against ../shared/autopilots/README.md: ArduCopter reaches a commanded attitude
-step 0.28-0.32 s late, PX4 155-205 ms late ("late" = the time to 63 % of the step, see
+step 0.28-0.32 s late, PX4 155-205 ms late ("late" = the time to half the step, see
 docs/vehicle.md).
 """
 from __future__ import annotations
@@ -55,21 +55,21 @@ def test_step_lag_matches_the_real_stacks(name, axis):
     t, y = step_response(name, axis)
     lag = step_lag(t, y, STEP)
     lo, hi = WINDOW[name]
-    assert lo <= lag <= hi, f"{name} axis {axis}: 63 % after {lag:.3f} s, README {lo}-{hi} s"
+    assert lo <= lag <= hi, f"{name} axis {axis}: 50 % after {lag:.3f} s, README {lo}-{hi} s"
     assert abs(y[-1] - STEP) < math.radians(0.5)            # it does get there
-    assert max(y) - STEP < 0.3 * STEP                         # and does not ring wildly
+    assert max(y) - STEP < 0.05 * STEP                        # well damped, as the stacks
 
 
 def test_ideal_loop_is_much_faster():
     t, y = step_response("ideal", 4)
-    assert step_lag(t, y, STEP) < 0.1
+    assert step_lag(t, y, STEP) < 0.08
 
 
 def test_yaw_reaches_its_target():
     for name in ("ardupilot", "px4"):
         t, y = step_response(name, 5)
         assert abs(y[-1] - STEP) < math.radians(1.0), name
-        assert step_lag(t, y, STEP) > 0.15, name           # not the ideal loop's 0.1 s
+        assert step_lag(t, y, STEP) > 0.15, name           # not the ideal loop's 0.07 s
 
 
 def test_ardupilot_body_rates_only_extrapolate_between_messages():
@@ -82,7 +82,7 @@ def test_ardupilot_body_rates_only_extrapolate_between_messages():
     # one message, no new one: the desired roll is extrapolated at the message's rate
     for _ in range(500):
         af.step(AttitudeCommand(u1=P.g, thrust=hover, phi_dot=rate, stamp=999))
-    ramp = 0.5 - loop.delay                                 # the message arrives 20 ms late
+    ramp = 0.5 - loop.delay                                 # the message arrives 30 ms late
     assert loop.desired[1] == pytest.approx(rate * ramp, abs=2e-3)
     # the shaper follows the ramp ATC_INPUT_TC late (the rates are no feed-forward)
     assert loop.target[1] == pytest.approx(rate * (ramp - 0.15), abs=0.02)
@@ -101,7 +101,7 @@ def test_ardupilot_angle_boost_and_spool_up():
     assert loop.target[1] == pytest.approx(tilt, abs=1e-3)
     assert u[0] == pytest.approx(P.g / math.cos(tilt), rel=1e-3)
     # the autopilot's own guidance (no raw thrust): no boost
-    for _ in range(30):                                      # past the 20 ms delay line
+    for _ in range(40):                                      # past the 30 ms delay line
         u = loop(AttitudeCommand(phi=tilt, u1=P.g, stamp=2), 0, tilt, 0, 0, 0, 0)
     assert u[0] == pytest.approx(P.g, rel=1e-6)
     loop.motors_off()                                        # re-arming spools up again

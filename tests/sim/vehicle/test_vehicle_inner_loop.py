@@ -1,8 +1,10 @@
 """Integration: the realistic inner loops through the running ``gsq vehicle`` over real UDP.
 
 Lockstep, so every timing is on the vehicle's clock (ATTITUDE.time_boot_ms), never the wall
-clock. A 10 deg roll step in SET_ATTITUDE_TARGET must reach 63 % of the step as late as the
-real stacks do (../shared/autopilots/README.md: ArduCopter 0.28-0.32 s, PX4 155-205 ms).
+clock. A 10 deg roll step in SET_ATTITUDE_TARGET must reach half the step as late as the
+real stacks do (../shared/autopilots/README.md: ArduCopter 0.28-0.32 s, PX4 155-205 ms;
+the time to half the step, the measure under which gsq identify reproduces the README's
+ArduCopter number on ArduCopter SITL, docs/vehicle.md).
 """
 from __future__ import annotations
 
@@ -49,7 +51,7 @@ def take_off(c, thrust: float, hover: float, height: float = 3.0, max_ticks: int
 
 
 def roll_step(c, quat, hover: float, n: int = 150):
-    """A 10 deg roll step at hover thrust; returns the 63 % lag on the vehicle clock."""
+    """A 10 deg roll step at hover thrust; returns the half-step time on the vehicle clock."""
     t0 = c.tick(hover)[-1].time_boot_ms          # the instant the step setpoint arrives
     q = quat(STEP, 0.0, 0.0)
     t, roll = [], []
@@ -73,7 +75,7 @@ def test_ardupilot_inner_loop_over_udp(vehicle, quat):
     lift, _ = take_off(c, 0.5, 0.39)
     assert 1.5 <= lift <= 2.0, f"lift-off {lift:.2f} s after the first command (spool-up)"
     lag = roll_step(c, quat, 0.39)
-    assert 0.28 <= lag <= 0.32, f"ArduCopter personality: 63 % after {lag:.3f} s"
+    assert 0.28 <= lag <= 0.32, f"ArduCopter personality: 50 % after {lag:.3f} s"
     # disarm refused in the air: COMMAND_ACK FAILED and a STATUSTEXT, as ArduCopter
     c.drain()
     ack = c.arm(False)
@@ -109,7 +111,7 @@ def test_px4_inner_loop_over_udp(vehicle, quat):
     lift, _ = take_off(c, 0.6, 0.49)
     assert lift < 0.2                              # no spool-up on PX4
     lag = roll_step(c, quat, 0.49)
-    assert 0.155 <= lag <= 0.205, f"PX4 personality: 63 % after {lag:.3f} s"
+    assert 0.155 <= lag <= 0.205, f"PX4 personality: 50 % after {lag:.3f} s"
     ack = c.arm(False)
     assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert c.recv("STATUSTEXT", 2.0, cond=lambda m: "Disarming denied: not landed" in m.text)
@@ -122,4 +124,4 @@ def test_ideal_inner_loop_stays_fast_over_udp(vehicle, quat):
     assert c.arm().result == M.MAV_RESULT_ACCEPTED
     assert c.set_px4_mode(6).result == M.MAV_RESULT_ACCEPTED
     take_off(c, 0.6, 0.5)
-    assert roll_step(c, quat, 0.5) < 0.1
+    assert roll_step(c, quat, 0.5) < 0.08
