@@ -414,7 +414,9 @@ def identify(data: IdentifyData, *, name: str, source: str, g: float = 9.8,
     if data.t_pos is not None and data.pos is not None:
         tk, v, a = kinematics(data.t_pos, data.pos)
         z = np.interp(tk, _times("t_pos", data.t_pos), np.asarray(data.pos, float)[:, 2])
-        air = (tk >= w0) & (tk <= w1) & (z > np.min(z) + 0.5)
+        # in the air: 0.5 m above the lowest point (all of it when the log never shows the
+        # ground, i.e. starts and ends airborne)
+        air = (tk >= w0) & (tk <= w1) & ((z > np.min(z) + 0.5) | (np.ptp(z) < 0.5))
         if np.count_nonzero(air) < 10:
             notes.append("the vehicle was not 0.5 m above its lowest point long enough: "
                          "no hover thrust or drag fit")

@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-__all__ = ["AxisResponse", "VehicleProfile", "IDEAL"]
+__all__ = ["AxisResponse", "VehicleProfile", "IDEAL", "resolve_profile", "shipped_profiles"]
 
 _AXES = ("roll", "pitch", "yaw")
 
@@ -191,3 +191,38 @@ IDEAL = VehicleProfile(name="ideal", hover_thrust=0.5,
                        roll=AxisResponse(25.0, 0.8), pitch=AxisResponse(25.0, 0.8),
                        yaw=AxisResponse(12.0, 0.9),
                        source="sim.vehicle.attitude.AttitudeLoop defaults (by construction)")
+
+
+def shipped_profiles() -> list[str]:
+    """Names of the profiles shipped in ``gs_core/profiles/*.toml`` (docs/identify.md), plus
+    ``"ideal"`` (:data:`IDEAL`)."""
+    from importlib import resources
+
+    d = resources.files(__package__) / "profiles"
+    names = [p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml")] if d.is_dir() else []
+    return sorted(names + ["ideal"])
+
+
+def resolve_profile(spec: str | Path) -> VehicleProfile:
+    """A profile by shipped name (``--vehicle-profile arducopter-sitl``) or by TOML path.
+
+    A ``spec`` that names an existing file, or ends in ``.toml``, is read as a file;
+    otherwise it is looked up among :func:`shipped_profiles` (``"ideal"`` is :data:`IDEAL`).
+    Unknown names are a ``ValueError`` listing the shipped ones.
+    """
+    from importlib import resources
+
+    if isinstance(spec, Path) or str(spec).endswith(".toml") or Path(str(spec)).is_file():
+        p = Path(spec)
+        if not p.is_file():
+            raise ValueError(f"vehicle profile file not found: {p}")
+        return VehicleProfile.from_toml(p)
+    name = str(spec)
+    if name == "ideal":
+        return IDEAL
+    res = resources.files(__package__) / "profiles" / f"{name}.toml"
+    if "/" in name or "\\" in name or not res.is_file():
+        raise ValueError(f"unknown vehicle profile {name!r}: not a file, and not one of the "
+                         f"shipped profiles {shipped_profiles()}")
+    with resources.as_file(res) as path:
+        return VehicleProfile.from_toml(path)

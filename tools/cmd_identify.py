@@ -52,6 +52,8 @@ def register(subparsers) -> None:
     p.add_argument("--plot", metavar="PNG", help="measured vs modelled response per axis")
     p.add_argument("--json", metavar="FILE", help="write the fit and summary as JSON")
     p.add_argument("--name", help="profile name (default: from the log or the autopilot)")
+    p.add_argument("--note", help="appended to the profile's source (e.g. how the vehicle was "
+                                  "started)")
     p.add_argument("--angle-boost", choices=("auto", "yes", "no"), default="auto",
                    help="does the autopilot divide the thrust by cos(tilt)? auto: ArduPilot yes, "
                         "PX4 no, a tlog: whichever fits the vertical balance better")
@@ -93,7 +95,8 @@ def _source(args) -> str:
         parts += ["--window", args.window]
     if args.angle_boost != "auto":
         parts += ["--angle-boost", args.angle_boost]
-    return shlex.join(parts)
+    text = shlex.join(parts)
+    return f"{text}; {args.note}" if args.note else text
 
 
 def _window(text: str | None):

@@ -97,6 +97,9 @@ def register(subparsers) -> None:
                         "do it: ardupilot (input shaping ATC_INPUT_TC 0.15 s, angle boost, "
                         "spool-up, hover 0.39), px4 (P + rate PID, SIH drag 1 N s/m, hover "
                         "0.49); auto: the --autopilot's (docs/vehicle.md)")
+    g.add_argument("--guid-options", type=int, metavar="N",
+                   help="ArduPilot GUID_OPTIONS (8: thrust is raw thrust, as the bridge needs; "
+                        "default 0)")
     g.add_argument("--hover-thrust", type=float, metavar="T",
                    help="normalised thrust that hovers (default PX4 0.5, ArduPilot 0.39)")
     g.add_argument("--home", metavar="LAT,LON,ALT",
@@ -137,7 +140,7 @@ def config_from_args(args):
                       ("lockstep", "lockstep"), ("lockstep_period", "lockstep_period"),
                       ("plant_rate", "plant_rate"), ("duration", "duration"),
                       ("hover_thrust", "hover_thrust"), ("latency", "latency"),
-                      ("inner_loop", "inner_loop"),
+                      ("inner_loop", "inner_loop"), ("guid_options", "guid_options"),
                       ("loss_in", "loss_in"), ("loss_out", "loss_out"), ("seed", "seed"),
                       ("log", "log"), ("ready_file", "ready_file"),
                       ("motor_input", "motor_input"), ("motor_timeout", "motor_timeout"),

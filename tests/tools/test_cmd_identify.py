@@ -1,0 +1,119 @@
+"""``gsq identify``: refusals, the log path, and the manoeuvre against a running gsq vehicle."""
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gs_core.identify import step_time
+from gs_core.vehicle_profile import VehicleProfile
+from tools.cli import main
+from tools.synthlog import write_synthetic_tlog
+
+REPO = Path(__file__).resolve().parents[2]
+SHARED_LOGS = REPO.parent / "shared" / "logs"
+
+
+def test_needs_a_log_or_a_vehicle(capsys):
+    assert main(["identify"]) == 2
+    assert "give a LOG or --connect" in capsys.readouterr().err
+
+
+def test_refuses_a_tlog_without_setpoints(tmp_path, capsys):
+    log = tmp_path / "no-targets.tlog"
+    write_synthetic_tlog(log, duration=5.0, targets=False)
+    assert main(["identify", str(log), "-o", str(tmp_path / "p.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot identify" in err and "SET_ATTITUDE_TARGET" in err and "ATTITUDE_TARGET" in err
+    assert "found: ATTITUDE" in err
+    assert not (tmp_path / "p.toml").exists()
+
+
+def test_refuses_a_tlog_without_attitude(tmp_path, capsys):
+    log = tmp_path / "no-attitude.tlog"
+    write_synthetic_tlog(log, duration=5.0, targets=True, attitude=False,
+                         position="odometry")
+    assert main(["identify", str(log)]) == 2
+    err = capsys.readouterr().err
+    assert "cannot identify" in err and "the measured attitude (ATTITUDE)" in err
+
+
+def test_refuses_setpoints_that_do_not_move(tmp_path, capsys):
+    log = tmp_path / "circle.tlog"
+    write_synthetic_tlog(log, duration=20.0, targets=True)   # constant bank on a circle
+    assert main(["identify", str(log)]) == 2
+    err = capsys.readouterr().err
+    assert "pitch: the setpoint hardly moves" in err and "nothing to identify" in err
+
+
+def test_bad_window_is_a_user_error(tmp_path, capsys):
+    log = tmp_path / "circle.tlog"
+    write_synthetic_tlog(log, duration=5.0, targets=True)
+    assert main(["identify", str(log), "--window", "5,2"]) == 2
+    assert "--window needs T1 > T0" in capsys.readouterr().err
+
+
+@pytest.mark.integration
+def test_refuses_the_shared_guided_log(capsys):
+    log = SHARED_LOGS / "arducopter-sitl-guided-circle.tlog"
+    if not log.exists():
+        pytest.skip(f"shared logs not found at {SHARED_LOGS} (../shared/logs)")
+    assert main(["identify", str(log)]) == 2
+    err = capsys.readouterr().err
+    assert "no attitude setpoints" in err
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.integration
+def test_identify_the_ardupilot_personality_over_udp(tmp_path):
+    """The manoeuvre against ``gsq vehicle --inner-loop ardupilot`` (real time) recovers its
+    lag: the fitted model's half-step time within 40 ms of the personality's 0.30 s
+    (tests/sim/vehicle/test_inner_loop.py), and the vehicle ends disarmed after LAND."""
+    port = _free_udp_port()
+    veh = subprocess.Popen(
+        [sys.executable, "-m", "tools", "vehicle", "--autopilot", "ardupilot", "--inner-loop",
+         "ardupilot", "--guid-options", "8", "--connect", f"udpin:127.0.0.1:{port}",
+         "--duration", "240"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        time.sleep(1.5)
+        out = tmp_path / "p.toml"
+        r = subprocess.run(
+            [sys.executable, "-m", "tools", "identify", "--connect", f"udpout:127.0.0.1:{port}",
+             "-o", str(out), "--plot", str(tmp_path / "p.png"), "--json", str(tmp_path / "p.json"),
+             "--settle", "2", "--tlog", str(tmp_path / "m.tlog")],
+            cwd=REPO, capture_output=True, text=True, timeout=200)
+        assert r.returncode == 0, r.stderr[-2000:]
+        prof = VehicleProfile.from_toml(out)
+        for ax in (prof.roll, prof.pitch):
+            half = step_time(ax.wn, ax.zeta, ax.delay, 0.5)
+            assert half == pytest.approx(0.30, abs=0.04), (ax, half)
+        assert prof.hover_thrust == pytest.approx(0.39, abs=0.02)
+        assert prof.angle_boost is True
+        assert prof.source.startswith("gsq identify --connect")
+        summary = json.loads((tmp_path / "p.json").read_text())["manoeuvre"]
+        assert summary["aborted"] is None and summary["landing"].startswith("disarmed")
+        assert (tmp_path / "p.png").stat().st_size > 10_000
+        # the recorded tlog identifies the same vehicle through the log path
+        out2 = tmp_path / "log.toml"
+        assert main(["identify", str(tmp_path / "m.tlog"), "-o", str(out2)]) == 0
+        prof2 = VehicleProfile.from_toml(out2)
+        assert prof2.roll.wn == pytest.approx(prof.roll.wn, rel=0.1)
+        assert prof2.roll.delay == pytest.approx(prof.roll.delay, abs=0.02)
+    finally:
+        veh.terminate()
+        try:
+            veh.wait(10)
+        except subprocess.TimeoutExpired:
+            veh.kill()
+            veh.wait(5)
+        veh.stderr.close()
