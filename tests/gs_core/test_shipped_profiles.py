@@ -1,0 +1,46 @@
+"""The profiles shipped in gs_core/profiles (docs/identify.md) and the name-or-path resolver."""
+from __future__ import annotations
+
+import pytest
+
+from gs_core.identify import step_time
+from gs_core.vehicle_profile import IDEAL, VehicleProfile, resolve_profile, shipped_profiles
+
+SHIPPED = ("arducopter-sitl", "px4-sih", "gsq-vehicle-ideal", "gsq-vehicle-ardupilot",
+           "gsq-vehicle-px4")
+
+
+def test_every_shipped_profile_loads_and_says_where_it_came_from():
+    names = shipped_profiles()
+    assert set(SHIPPED) <= set(names) and "ideal" in names
+    for n in SHIPPED:
+        p = resolve_profile(n)
+        assert isinstance(p, VehicleProfile) and p.name == n
+        assert p.source.startswith("gsq identify --connect"), p.source
+        assert "/work/" not in p.source and "/tmp/" not in p.source
+        for ax in ("roll", "pitch", "yaw"):
+            assert p.fit[ax]["r2"] > 0.95, (n, ax, p.fit[ax])
+
+
+def test_the_real_stacks_profiles_carry_their_facts():
+    ac, px4 = resolve_profile("arducopter-sitl"), resolve_profile("px4-sih")
+    assert ac.angle_boost and not px4.angle_boost
+    # the README's ArduCopter lag (0.28-0.32 s) is the half-step time of the fitted model
+    for ax in (ac.roll, ac.pitch):
+        assert 0.28 <= step_time(ax.wn, ax.zeta, ax.delay, 0.5) <= 0.33
+    assert px4.hover_thrust == pytest.approx(0.49, abs=0.01)     # README: true SIH hover 0.49
+    assert px4.drag > 0.3                                        # SIH_KDV: linear drag
+
+
+def test_resolve_by_path_and_refuse_unknown_names(tmp_path):
+    assert resolve_profile("ideal") is IDEAL
+    src = resolve_profile("px4-sih")
+    import tomli_w
+
+    f = tmp_path / "mine.toml"
+    f.write_text(tomli_w.dumps({"profile": src.to_dict()}))
+    assert resolve_profile(str(f)) == src
+    with pytest.raises(ValueError, match="unknown vehicle profile 'nope'.*arducopter-sitl"):
+        resolve_profile("nope")
+    with pytest.raises(ValueError, match="not found"):
+        resolve_profile(str(tmp_path / "missing.toml"))
