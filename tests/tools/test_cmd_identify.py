@@ -68,6 +68,25 @@ def test_refuses_the_shared_guided_log(capsys):
     assert "no attitude setpoints" in err
 
 
+@pytest.mark.integration
+@pytest.mark.parametrize("name", ["arducopter-stabilize.bin", "px4-quad-sample.ulg"])
+def test_reads_bin_and_ulg_and_refuses_their_still_setpoints(name, capsys):
+    """The shared .bin (15 s on the ground) and .ulg have attitude targets that do not move:
+    read through mavbridge.logs (attitude, targets, CTUN.ThH), then refused per axis."""
+    from tools.cmd_identify import data_from_log
+
+    log = SHARED_LOGS / name
+    if not log.exists():
+        pytest.skip(f"shared logs not found at {SHARED_LOGS} (../shared/logs)")
+    data, d = data_from_log(log)
+    assert data.att.shape[0] == len(d.attitude) > 100 and data.sp.shape[1] == 3
+    if name.endswith(".bin"):
+        assert data.hover_estimate == pytest.approx(0.39, abs=0.01)   # CTUN.ThH
+    assert main(["identify", str(log)]) == 2
+    err = capsys.readouterr().err
+    assert "setpoint hardly moves" in err and "nothing to identify" in err
+
+
 def _free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -117,3 +136,30 @@ def test_identify_the_ardupilot_personality_over_udp(tmp_path):
             veh.kill()
             veh.wait(5)
         veh.stderr.close()
+
+
+@pytest.mark.integration
+def test_manoeuvre_aborts_on_a_limit_and_lands(tmp_path):
+    """--max-time shorter than the manoeuvre: it aborts, commands AUTO.LAND and waits for the
+    disarm (PX4 personality), and says so; nothing is fitted from so little."""
+    port = _free_udp_port()
+    veh = subprocess.Popen(
+        [sys.executable, "-m", "tools", "vehicle", "--inner-loop", "px4", "--connect",
+         f"udpin:127.0.0.1:{port}", "--duration", "120"], cwd=REPO,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.5)
+        r = subprocess.run(
+            [sys.executable, "-m", "tools", "identify", "--connect", f"udpout:127.0.0.1:{port}",
+             "--max-time", "8", "--json", str(tmp_path / "p.json"), "-o", str(tmp_path / "p.toml")],
+            cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert "ABORT: 8 s of vehicle time" in r.stderr, r.stderr[-2000:]
+        assert "disarmed" in r.stderr and "after LAND" in r.stderr
+        assert r.returncode in (0, 2) and "Traceback" not in r.stderr
+    finally:
+        veh.terminate()
+        try:
+            veh.wait(10)
+        except subprocess.TimeoutExpired:
+            veh.kill()
+            veh.wait(5)
