@@ -205,6 +205,9 @@ class LogData:
         vehicle_attitude q), when the log has them.
     hover_thrust : (t_us, value) arrays or None
         The autopilot's own hover-thrust estimate (.bin CTUN.ThH), when the log has it.
+    autopilot : int or None
+        MAV_AUTOPILOT of the vehicle's HEARTBEAT (tlog), 3 for a .bin (ArduPilot), 12 for a
+        .ulg (PX4).
     messages : dict
         Records read per message type (the types the reader decodes).
     rejected : dict
@@ -233,6 +236,7 @@ class LogData:
     origin: dict | None = None
     attitude: AttitudeSamples | None = None
     hover_thrust: tuple | None = None
+    autopilot: int | None = None
 
     def n_rejected(self, stream: str | None = None) -> int:
         streams = [stream] if stream else list(self.rejected)
@@ -684,6 +688,7 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
     rows = {"LOCAL_POSITION_NED": [], "GLOBAL_POSITION_INT": [], "ODOMETRY": [], "ATTITUDE": [],
             "ATTITUDE_TARGET": [], "SET_ATTITUDE_TARGET": []}
     vehicle = sysid
+    autopilots: dict = {}
     first_pos_sys = None
     order = 0
     for t, src, mid, msg in _scan_tlog(data, rej, progress):
@@ -697,6 +702,8 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
             tv = msg.time_boot_ms * 1000
             rows[name].append((t, tv, src, (msg.x, msg.y, msg.z), tv, None, order))
         elif mid == _MSG_HEARTBEAT:
+            if msg.type not in _NOT_VEHICLES and msg.autopilot != _MAV_AUTOPILOT_INVALID:
+                autopilots.setdefault(src, int(msg.autopilot))
             if vehicle is None and msg.type not in _NOT_VEHICLES and msg.autopilot != _MAV_AUTOPILOT_INVALID:
                 vehicle = src
             continue
@@ -896,7 +903,7 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
                    time_base=base, sysid=vehicle, t0_us=int(t0), t_end_us=int(t_end),
                    epoch_offset_us=epoch_offset, position=position, yaw=yaw, targets=targets,
                    messages=dict(messages), rejected=rej.as_dict(), notes=notes, origin=origin,
-                   attitude=attitude)
+                   attitude=attitude, autopilot=autopilots.get(vehicle))
 
 
 # --------------------------------------------------------------------------- dataflash
@@ -1028,7 +1035,7 @@ def _read_dataflash(path: Path, position_source: str) -> LogData:
                    t0_us=int(min(t_all)), t_end_us=int(max(t_all)), epoch_offset_us=None,
                    position=position, yaw=yaw, targets=targets, messages=dict(messages),
                    rejected=rej.as_dict(), notes=notes, origin=origin, attitude=attitude,
-                   hover_thrust=hover)
+                   hover_thrust=hover, autopilot=3)
 
 
 # --------------------------------------------------------------------------- ulog
@@ -1133,4 +1140,5 @@ def _read_ulog(path: Path) -> LogData:
                    yaw_source="vehicle_attitude.q (FRD -> NED)", time_base="timestamp, us since boot",
                    sysid=None, t0_us=min(starts), t_end_us=max(ends), epoch_offset_us=None,
                    position=position, yaw=yaw, targets=targets, messages=messages,
-                   rejected=rej.as_dict(), notes=notes, origin=None, attitude=attitude)
+                   rejected=rej.as_dict(), notes=notes, origin=None, attitude=attitude,
+                   autopilot=12)

@@ -56,7 +56,8 @@ def register(subparsers) -> None:
                                   "started)")
     p.add_argument("--angle-boost", choices=("auto", "yes", "no"), default="auto",
                    help="does the autopilot divide the thrust by cos(tilt)? auto: ArduPilot yes, "
-                        "PX4 no, a tlog: whichever fits the vertical balance better")
+                        "PX4 no (a log's HEARTBEAT or format), else whichever fits the vertical "
+                        "balance better")
     p.add_argument("--delay-max", type=float, default=1.0, metavar="S",
                    help="largest attitude delay considered (default 1 s)")
     g = p.add_argument_group("log")
@@ -163,8 +164,8 @@ def run(args) -> int:
     boost = {"yes": True, "no": False, "auto": None}[args.angle_boost]
     if args.log:
         data, log = data_from_log(args.log, _window(args.window))
-        if boost is None and log.format != "tlog":
-            boost = log.format == "dataflash"
+        if boost is None and log.autopilot in (3, 12):   # ArduPilot boosts, PX4 does not
+            boost = log.autopilot == 3
         name = args.name or Path(args.log).stem
         summary["log"] = log.summary()["path"]
     else:

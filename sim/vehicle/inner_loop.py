@@ -26,7 +26,8 @@ rate, with the airframe's 20 ms motor lag after them.
        0.3 lumps what lags behind it in SITL, filters and motors, and was tuned so that the
        response matches the one ``gsq identify`` measured on ArduCopter SITL: wn 6.3 rad/s,
        zeta 0.92, delay 45 ms); a PI rate loop (``rate_kp`` 1/s, ``rate_ki`` 1/s^2, the rate filter as a
-       first-order lag ``rate_tau``) gives the angular acceleration;
+       first-order lag ``rate_tau``) gives the angular acceleration (yaw: a weak rate loop,
+       5 /s, tuned to ArduCopter SITL's underdamped yaw, wn 5.0 rad/s, zeta 0.49);
     5. thrust (raw, GUID_OPTIONS 8): ``u1 = g thrust / 0.39`` (MOT_THST_HOVER of the SITL
        quad) divided by ``cos(tilt of the shaped target)`` (angle boost, clipped at 0.1) and
        multiplied by ArduCopter's inverted factor ``clip(10 cos(tilt), 0, 1)``;
@@ -40,7 +41,8 @@ rate, with the airframe's 20 ms motor lag after them.
        SIH: wn 9.9 rad/s, zeta 0.94, delay 53 ms) times the angle error, plus the
        setpoint's rates as feed-forward (PX4 writes them into its rate setpoint), limited to
        ``MC_*RATE_MAX`` (220 deg/s roll/pitch, 200 yaw);
-    3. a PI rate loop (as above) gives the angular acceleration;
+    3. a PI rate loop (as above) gives the angular acceleration (yaw: 3 /s, tuned to PX4
+       SIH's slow, underdamped yaw, wn 3.1 rad/s, zeta 0.40);
     4. thrust (raw): ``u1 = g thrust / 0.49``, SIH's true hover (MPC_THR_HOVER stays 0.5);
        SIH's linear drag ``SIH_KDV`` 1 N s/m is added to the airframe's translational drag
        (:data:`SIH_KDV`, applied by :class:`sim.vehicle.core.Vehicle`).
@@ -188,7 +190,7 @@ class ArduCopterLoop(InnerLoop):
     def __init__(self, h: float, g: float = 9.8, drag=(0.0, 0.0, 0.0), *,
                  input_tc: float = 0.15, ang_p=(4.5, 4.5, 4.5),
                  accel_max=(math.radians(1100.0), math.radians(1100.0), math.radians(270.0)),
-                 rate_kp=(25.0, 25.0, 10.0), rate_ki=(10.0, 10.0, 5.0), rate_tau=0.01,
+                 rate_kp=(25.0, 25.0, 5.0), rate_ki=(10.0, 10.0, 5.0), rate_tau=0.01,
                  hover: float = 0.39, delay: float = 0.03, spool_time: float = 2.0,
                  land_detect: float = 1.0, rate_ff: float = 0.3) -> None:
         if not input_tc > 0:
@@ -276,7 +278,7 @@ class PX4Loop(InnerLoop):
     def __init__(self, h: float, g: float = 9.8, drag=(0.0, 0.0, 0.0), *,
                  att_p=(5.0, 5.0, 2.8),
                  rate_max=(math.radians(220.0), math.radians(220.0), math.radians(200.0)),
-                 rate_kp=(30.0, 30.0, 12.0), rate_ki=(20.0, 20.0, 10.0), rate_tau=0.01,
+                 rate_kp=(30.0, 30.0, 3.0), rate_ki=(20.0, 20.0, 3.0), rate_tau=0.01,
                  hover: float = 0.49, delay: float = 0.04, land_detect: float = 1.0) -> None:
         self.att_p = tuple(float(v) for v in att_p)
         self.rate_max = tuple(float(v) for v in rate_max)

@@ -126,6 +126,7 @@ def test_identify_the_ardupilot_personality_over_udp(tmp_path):
         out2 = tmp_path / "log.toml"
         assert main(["identify", str(tmp_path / "m.tlog"), "-o", str(out2)]) == 0
         prof2 = VehicleProfile.from_toml(out2)
+        assert prof2.angle_boost is True                    # the tlog's HEARTBEAT: ArduPilot
         assert prof2.roll.wn == pytest.approx(prof.roll.wn, rel=0.1)
         assert prof2.roll.delay == pytest.approx(prof.roll.delay, abs=0.02)
     finally:

@@ -36,12 +36,12 @@ def airborne(name):
     return af, loop, hover
 
 
-def step_response(name, axis):
+def step_response(name, axis, n=1500):
     af, loop, hover = airborne(name)
     kw = {3: "theta", 4: "phi", 5: "psi"}[axis]
     psi0 = af.x[5]
     t, y = [], []
-    for k in range(1500):
+    for k in range(n):
         ref = STEP + (psi0 if axis == 5 else 0.0)
         af.step(AttitudeCommand(u1=P.g, thrust=hover, stamp=2, **{kw: ref}))
         t.append((k + 1) * H)
@@ -67,7 +67,7 @@ def test_ideal_loop_is_much_faster():
 
 def test_yaw_reaches_its_target():
     for name in ("ardupilot", "px4"):
-        t, y = step_response(name, 5)
+        t, y = step_response(name, 5, n=4000)                 # yaw is slow on both stacks
         assert abs(y[-1] - STEP) < math.radians(1.0), name
         assert step_lag(t, y, STEP) > 0.15, name           # not the ideal loop's 0.07 s
 
