@@ -255,6 +255,7 @@ def _fly(link: Link, v: _Vehicle, cfg: ManoeuvreConfig, sent: list, summary: dic
     t_start = v.now()
     next_send = time.monotonic()
     aborted = None
+    error = None
     try:
         while True:
             pump(max(0.0, next_send - time.monotonic()))
@@ -333,6 +334,9 @@ def _fly(link: Link, v: _Vehicle, cfg: ManoeuvreConfig, sent: list, summary: dic
                 sent.append((now, roll, pitch, yaw, thrust))
     except KeyboardInterrupt:
         aborted = "interrupted (Ctrl-C)"
+    except Exception as e:   # whatever went wrong, a flying vehicle is handed back first
+        error = e
+        aborted = str(e) if isinstance(e, ManoeuvreError) else f"internal error: {e!r}"
     if "window" in summary:
         summary["window"][1] = v.now()
     summary["aborted"] = aborted
@@ -343,6 +347,8 @@ def _fly(link: Link, v: _Vehicle, cfg: ManoeuvreConfig, sent: list, summary: dic
     if v.armed:
         _land(link, v, cfg, land_cmd, land_ok, pump, summary, say)
     summary["texts"] = v.texts[-10:]
+    if error is not None:
+        raise error if isinstance(error, ManoeuvreError) else ManoeuvreError(aborted)
 
 
 def _height_hold(hover: float, h_ref: float, h: float, vz: float) -> float:

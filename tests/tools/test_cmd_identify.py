@@ -164,3 +164,28 @@ def test_manoeuvre_aborts_on_a_limit_and_lands(tmp_path):
         except subprocess.TimeoutExpired:
             veh.kill()
             veh.wait(5)
+
+
+@pytest.mark.integration
+def test_manoeuvre_refuses_ardupilot_without_raw_thrust(tmp_path):
+    """GUID_OPTIONS without bit 3: thrust would be a climb rate; refused before arming."""
+    port = _free_udp_port()
+    veh = subprocess.Popen(
+        [sys.executable, "-m", "tools", "vehicle", "--autopilot", "ardupilot", "--connect",
+         f"udpin:127.0.0.1:{port}", "--duration", "60"], cwd=REPO,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.5)
+        r = subprocess.run(
+            [sys.executable, "-m", "tools", "identify", "--connect", f"udpout:127.0.0.1:{port}"],
+            cwd=REPO, capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2
+        assert "GUID_OPTIONS = 0: bit 3 (value 8) is not set" in r.stderr, r.stderr[-1000:]
+        assert "armed" not in r.stderr
+    finally:
+        veh.terminate()
+        try:
+            veh.wait(10)
+        except subprocess.TimeoutExpired:
+            veh.kill()
+            veh.wait(5)
