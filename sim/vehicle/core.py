@@ -9,9 +9,9 @@ The server (:mod:`sim.vehicle.server`) owns sockets and clocks and calls into th
 """
 from __future__ import annotations
 
-from gs_core.params import Params
-
 import dataclasses
+
+from gs_core.params import Params
 
 from .attitude import AttitudeLoop
 from .inner_loop import SIH_KDV, InnerLoop, make_inner_loop
