@@ -95,7 +95,7 @@ def register(subparsers) -> None:
     g.add_argument("--inner-loop", choices=("ideal", "ardupilot", "px4", "auto"),
                    help="attitude loop: ideal (default: PD, wn 25 rad/s), or as the real stacks "
                         "do it: ardupilot (input shaping ATC_INPUT_TC 0.15 s, angle boost, "
-                        "spool-up, hover 0.39), px4 (P + rate PID, SIH drag 1 N s/m, hover "
+                        "spool-up, hover 0.39), px4 (P + rate PI, SIH drag 1 N s/m, hover "
                         "0.49); auto: the --autopilot's (docs/vehicle.md)")
     g.add_argument("--guid-options", type=int, metavar="N",
                    help="ArduPilot GUID_OPTIONS (8: thrust is raw thrust, as the bridge needs; "
