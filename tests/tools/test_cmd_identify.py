@@ -1,11 +1,9 @@
 """``gsq identify``: refusals, the log path, and the manoeuvre against a running gsq vehicle."""
 from __future__ import annotations
 
+import contextlib
 import json
-import socket
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -13,6 +11,7 @@ import pytest
 from gs_core.identify import step_time
 from gs_core.vehicle_profile import VehicleProfile
 from tools.cli import main
+from tools.procs import gsq_command, start_ready, stop_process
 from tools.synthlog import write_synthetic_tlog
 
 REPO = Path(__file__).resolve().parents[2]
@@ -87,10 +86,17 @@ def test_reads_bin_and_ulg_and_refuses_their_still_setpoints(name, capsys):
     assert "setpoint hardly moves" in err and "nothing to identify" in err
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+@contextlib.contextmanager
+def running_vehicle(tmp_path, *args):
+    """``gsq vehicle ARGS`` on a free loopback port (its ready file says which); yields the
+    port and ends the process (by its handle) afterwards."""
+    ready = tmp_path / "vehicle.ready.json"
+    proc = start_ready(gsq_command("vehicle", "--connect", "udpin:127.0.0.1:0", "--ready-file",
+                                   str(ready), "--duration", "240", *args), ready)
+    try:
+        yield json.loads(ready.read_text())["port"]
+    finally:
+        stop_process(proc)
 
 
 @pytest.mark.integration
@@ -98,18 +104,13 @@ def test_identify_the_ardupilot_personality_over_udp(tmp_path):
     """The manoeuvre against ``gsq vehicle --inner-loop ardupilot`` (real time) recovers its
     lag: the fitted model's half-step time within 40 ms of the personality's 0.30 s
     (tests/sim/vehicle/test_inner_loop.py), and the vehicle ends disarmed after LAND."""
-    port = _free_udp_port()
-    veh = subprocess.Popen(
-        [sys.executable, "-m", "tools", "vehicle", "--autopilot", "ardupilot", "--inner-loop",
-         "ardupilot", "--guid-options", "8", "--connect", f"udpin:127.0.0.1:{port}",
-         "--duration", "240"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        time.sleep(1.5)
+    with running_vehicle(tmp_path, "--autopilot", "ardupilot", "--inner-loop", "ardupilot",
+                         "--guid-options", "8") as port:
         out = tmp_path / "p.toml"
         r = subprocess.run(
-            [sys.executable, "-m", "tools", "identify", "--connect", f"udpout:127.0.0.1:{port}",
-             "-o", str(out), "--plot", str(tmp_path / "p.png"), "--json", str(tmp_path / "p.json"),
-             "--settle", "2", "--tlog", str(tmp_path / "m.tlog")],
+            gsq_command("identify", "--connect", f"udpout:127.0.0.1:{port}", "-o", str(out),
+                        "--plot", str(tmp_path / "p.png"), "--json", str(tmp_path / "p.json"),
+                        "--settle", "2", "--tlog", str(tmp_path / "m.tlog")),
             cwd=REPO, capture_output=True, text=True, timeout=200)
         assert r.returncode == 0, r.stderr[-2000:]
         prof = VehicleProfile.from_toml(out)
@@ -129,63 +130,29 @@ def test_identify_the_ardupilot_personality_over_udp(tmp_path):
         assert prof2.angle_boost is True                    # the tlog's HEARTBEAT: ArduPilot
         assert prof2.roll.wn == pytest.approx(prof.roll.wn, rel=0.1)
         assert prof2.roll.delay == pytest.approx(prof.roll.delay, abs=0.02)
-    finally:
-        veh.terminate()
-        try:
-            veh.wait(10)
-        except subprocess.TimeoutExpired:
-            veh.kill()
-            veh.wait(5)
-        veh.stderr.close()
 
 
 @pytest.mark.integration
 def test_manoeuvre_aborts_on_a_limit_and_lands(tmp_path):
     """--max-time shorter than the manoeuvre: it aborts, commands AUTO.LAND and waits for the
     disarm (PX4 personality), and says so; nothing is fitted from so little."""
-    port = _free_udp_port()
-    veh = subprocess.Popen(
-        [sys.executable, "-m", "tools", "vehicle", "--inner-loop", "px4", "--connect",
-         f"udpin:127.0.0.1:{port}", "--duration", "120"], cwd=REPO,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        time.sleep(1.5)
+    with running_vehicle(tmp_path, "--inner-loop", "px4") as port:
         r = subprocess.run(
-            [sys.executable, "-m", "tools", "identify", "--connect", f"udpout:127.0.0.1:{port}",
-             "--max-time", "8", "--json", str(tmp_path / "p.json"), "-o", str(tmp_path / "p.toml")],
+            gsq_command("identify", "--connect", f"udpout:127.0.0.1:{port}", "--max-time", "8",
+                        "--json", str(tmp_path / "p.json"), "-o", str(tmp_path / "p.toml")),
             cwd=REPO, capture_output=True, text=True, timeout=120)
         assert "ABORT: 8 s of vehicle time" in r.stderr, r.stderr[-2000:]
         assert "disarmed" in r.stderr and "after LAND" in r.stderr
         assert r.returncode in (0, 2) and "Traceback" not in r.stderr
-    finally:
-        veh.terminate()
-        try:
-            veh.wait(10)
-        except subprocess.TimeoutExpired:
-            veh.kill()
-            veh.wait(5)
 
 
 @pytest.mark.integration
 def test_manoeuvre_refuses_ardupilot_without_raw_thrust(tmp_path):
     """GUID_OPTIONS without bit 3: thrust would be a climb rate; refused before arming."""
-    port = _free_udp_port()
-    veh = subprocess.Popen(
-        [sys.executable, "-m", "tools", "vehicle", "--autopilot", "ardupilot", "--connect",
-         f"udpin:127.0.0.1:{port}", "--duration", "60"], cwd=REPO,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        time.sleep(1.5)
+    with running_vehicle(tmp_path, "--autopilot", "ardupilot") as port:
         r = subprocess.run(
-            [sys.executable, "-m", "tools", "identify", "--connect", f"udpout:127.0.0.1:{port}"],
+            gsq_command("identify", "--connect", f"udpout:127.0.0.1:{port}"),
             cwd=REPO, capture_output=True, text=True, timeout=60)
         assert r.returncode == 2
         assert "GUID_OPTIONS = 0: bit 3 (value 8) is not set" in r.stderr, r.stderr[-1000:]
         assert "armed" not in r.stderr
-    finally:
-        veh.terminate()
-        try:
-            veh.wait(10)
-        except subprocess.TimeoutExpired:
-            veh.kill()
-            veh.wait(5)
