@@ -38,7 +38,7 @@ import numpy as np
 from .vehicle_profile import AxisResponse, VehicleProfile
 
 __all__ = ["AxisFit", "simulate_axis", "fit_axis", "fit_hover", "fit_drag", "kinematics",
-           "step_time", "IdentifyData", "identify", "AXES"]
+           "step_time", "IdentifyData", "IdentifyResult", "identify", "AXES"]
 
 #: axis names in the model's Euler order (theta, phi, psi)
 AXES = ("pitch", "roll", "yaw")
