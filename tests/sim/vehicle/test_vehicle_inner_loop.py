@@ -50,8 +50,9 @@ def take_off(c, thrust: float, hover: float, height: float = 3.0, max_ticks: int
     return lift, _att(msgs)
 
 
-def roll_step(c, quat, hover: float, n: int = 150):
-    """A 10 deg roll step at hover thrust; returns the half-step time on the vehicle clock."""
+def roll_step(c, quat, hover: float, n: int = 150, name: str = ""):
+    """A 10 deg roll step at hover thrust; returns the half-step time on the vehicle clock
+    (and prints the half, 63 % and 90 % times and the overshoot: ``pytest -s``)."""
     t0 = c.tick(hover)[-1].time_boot_ms          # the instant the step setpoint arrives
     q = quat(STEP, 0.0, 0.0)
     t, roll = [], []
@@ -60,7 +61,12 @@ def roll_step(c, quat, hover: float, n: int = 150):
         t.append((a.time_boot_ms - t0) / 1000.0)
         roll.append(a.roll)
     assert abs(roll[-1] - STEP) < math.radians(1.0), math.degrees(roll[-1])
-    return step_lag(t, roll, STEP)
+    half = step_lag(t, roll, STEP)
+    print(f"\n{name}: 10 deg roll step: half {half:.3f} s, 63 % "
+          f"{step_lag(t, roll, STEP, frac=1 - math.exp(-1)):.3f} s, 90 % "
+          f"{step_lag(t, roll, STEP, frac=0.9):.3f} s, overshoot "
+          f"{math.degrees(max(roll) - STEP):.2f} deg")
+    return half
 
 
 def test_ardupilot_inner_loop_over_udp(vehicle, quat):
@@ -73,8 +79,9 @@ def test_ardupilot_inner_loop_over_udp(vehicle, quat):
     assert c.command(176, 1.0, GUIDED_NOGPS).result == M.MAV_RESULT_ACCEPTED
     assert c.arm().result == M.MAV_RESULT_ACCEPTED
     lift, _ = take_off(c, 0.5, 0.39)
+    print(f"\nardupilot: lift-off {lift:.2f} s after the first setpoint at thrust 0.5")
     assert 1.5 <= lift <= 2.0, f"lift-off {lift:.2f} s after the first command (spool-up)"
-    lag = roll_step(c, quat, 0.39)
+    lag = roll_step(c, quat, 0.39, name="ardupilot")
     assert 0.28 <= lag <= 0.32, f"ArduCopter personality: 50 % after {lag:.3f} s"
     # disarm refused in the air: COMMAND_ACK FAILED and a STATUSTEXT, as ArduCopter
     c.drain()
@@ -109,8 +116,9 @@ def test_px4_inner_loop_over_udp(vehicle, quat):
     assert c.arm().result == M.MAV_RESULT_ACCEPTED
     assert c.set_px4_mode(6).result == M.MAV_RESULT_ACCEPTED
     lift, _ = take_off(c, 0.6, 0.49)
+    print(f"\npx4: lift-off {lift:.2f} s after the first setpoint at thrust 0.6")
     assert lift < 0.2                              # no spool-up on PX4
-    lag = roll_step(c, quat, 0.49)
+    lag = roll_step(c, quat, 0.49, name="px4")
     assert 0.155 <= lag <= 0.205, f"PX4 personality: 50 % after {lag:.3f} s"
     ack = c.arm(False)
     assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
@@ -123,5 +131,6 @@ def test_ideal_inner_loop_stays_fast_over_udp(vehicle, quat):
     c.tick(0.5)
     assert c.arm().result == M.MAV_RESULT_ACCEPTED
     assert c.set_px4_mode(6).result == M.MAV_RESULT_ACCEPTED
-    take_off(c, 0.6, 0.5)
-    assert roll_step(c, quat, 0.5) < 0.08
+    lift, _ = take_off(c, 0.6, 0.5)
+    print(f"\nideal: lift-off {lift:.2f} s after the first setpoint at thrust 0.6")
+    assert roll_step(c, quat, 0.5, name="ideal") < 0.08
