@@ -121,6 +121,11 @@ def data_from_log(path, window=None):
     from mavbridge.logs import read_log
 
     d = read_log(path)
+    if (d.format == "tlog" and d.messages.get("SET_ATTITUDE_TARGET") and d.targets is not None
+            and d.targets.source.startswith("ATTITUDE_TARGET")):
+        # what was sent, not the vehicle's report of its target: ArduCopter reports the
+        # target after its input shaping, which would hide the shaping's lag
+        d = read_log(path, targets="SET_ATTITUDE_TARGET")
     need_sp, need_att = NEEDS[d.format]
     missing = [w for w, ok in ((need_sp, d.targets is not None), (need_att, d.attitude is not None))
                if not ok]

@@ -156,3 +156,25 @@ def test_manoeuvre_refuses_ardupilot_without_raw_thrust(tmp_path):
         assert r.returncode == 2
         assert "GUID_OPTIONS = 0: bit 3 (value 8) is not set" in r.stderr, r.stderr[-1000:]
         assert "armed" not in r.stderr
+
+
+def test_a_tlog_with_both_fits_what_was_sent(tmp_path):
+    """A tlog with the vehicle's ATTITUDE_TARGET and the SET_ATTITUDE_TARGET sent to it: the
+    setpoints sent are used (ArduCopter's ATTITUDE_TARGET is its shaped target)."""
+    import struct
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from tools.cmd_identify import data_from_log
+
+    log = tmp_path / "both.tlog"
+    write_synthetic_tlog(log, duration=5.0, targets=True)
+    enc = mavlink.MAVLink(None, 255, 190)
+    with log.open("ab") as fh:   # tlog records: 8-byte big-endian us stamp + the packet
+        for k in range(10):
+            m = enc.set_attitude_target_encode(k * 100, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5)
+            fh.write(struct.pack(">Q", 1_700_000_001_000_000 + k * 100_000) + m.pack(enc))
+    data, d = data_from_log(log)
+    assert d.messages["ATTITUDE_TARGET"] > 0 and d.messages["SET_ATTITUDE_TARGET"] == 10
+    assert d.targets.source.startswith("SET_ATTITUDE_TARGET")
+    assert data.t_sp.shape[0] == 10
