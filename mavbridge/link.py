@@ -16,17 +16,13 @@ from dataclasses import dataclass
 
 from pymavlink import mavutil
 
+from .modes import NOT_VEHICLE_TYPES
 from .setpoint import AttitudeSetpoint
 from .tlog import TlogWriter
 
 __all__ = ["Link", "Received", "mavlink", "reset_parser"]
 
 mavlink = mavutil.mavlink
-
-#: HEARTBEAT types that are not vehicles
-_NOT_VEHICLES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-                 mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA}
-
 
 #: setpoint messages: another source sending them to our vehicle is a second controller
 _SETPOINTS = {"SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"}
@@ -211,7 +207,7 @@ class Link:
     def _accept(self, msg) -> bool:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         if not self.locked:
-            if msg.get_type() != "HEARTBEAT" or msg.type in _NOT_VEHICLES \
+            if msg.get_type() != "HEARTBEAT" or msg.type in NOT_VEHICLE_TYPES \
                     or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
                 self.stats["rx_before_lock"] += 1
                 return False

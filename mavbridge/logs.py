@@ -81,6 +81,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import frames
+from .modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
 
 __all__ = ["AttitudeSamples", "read_log", "LogData", "PositionSamples", "YawSamples", "Targets", "Measurement",
            "detect_format", "geodetic_to_local_enu", "FLAG_GLOBAL", "FLAG_XY_INVALID",
@@ -551,8 +552,6 @@ _WANTED = {_MSG_HEARTBEAT: "HEARTBEAT", _MSG_ATTITUDE: "ATTITUDE", _MSG_LOCAL: "
            _MSG_SET_TARGET: "SET_ATTITUDE_TARGET", _MSG_ODOMETRY: "ODOMETRY"}
 _MARKER = re.compile(b"[\xfd\xfe]")
 #: HEARTBEAT types that are not vehicles: GCS, onboard controller, gimbal, ADS-B, camera
-_NOT_VEHICLES = {6, 18, 26, 27, 30}
-_MAV_AUTOPILOT_INVALID = 8
 _ODOM_FRAMES = {1: "LOCAL_NED", 20: "LOCAL_FRD"}
 
 
@@ -702,9 +701,9 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
             tv = msg.time_boot_ms * 1000
             rows[name].append((t, tv, src, (msg.x, msg.y, msg.z), tv, None, order))
         elif mid == _MSG_HEARTBEAT:
-            if msg.type not in _NOT_VEHICLES and msg.autopilot != _MAV_AUTOPILOT_INVALID:
+            if msg.type not in NOT_VEHICLE_TYPES and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 autopilots.setdefault(src, int(msg.autopilot))
-            if vehicle is None and msg.type not in _NOT_VEHICLES and msg.autopilot != _MAV_AUTOPILOT_INVALID:
+            if vehicle is None and msg.type not in NOT_VEHICLE_TYPES and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 vehicle = src
             continue
         elif mid == _MSG_GLOBAL:

@@ -6,8 +6,15 @@ ArduCopter: ``custom_mode`` is the mode number; DO_SET_MODE param2 = number.
 """
 from __future__ import annotations
 
-__all__ = ["PX4_MAIN", "PX4_AUTO_SUB", "px4_custom_mode", "px4_mode", "px4_mode_name", "ARDUCOPTER",
+__all__ = ["NOT_VEHICLE_TYPES", "MAV_AUTOPILOT_INVALID", "PX4_MAIN", "PX4_AUTO_SUB",
+           "px4_custom_mode", "px4_mode", "px4_mode_name", "ARDUCOPTER",
            "arducopter_mode_name"]
+
+#: HEARTBEAT.type values that are not vehicles (MAV_TYPE_GCS 6, ONBOARD_CONTROLLER 18, GIMBAL 26,
+#: ADSB 27, CAMERA 30): the bridge's link and the log readers never lock onto them
+NOT_VEHICLE_TYPES = frozenset({6, 18, 26, 27, 30})
+#: HEARTBEAT.autopilot of a component that is no autopilot
+MAV_AUTOPILOT_INVALID = 8
 
 #: PX4 main modes
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6,
