@@ -272,8 +272,9 @@ class Controller:
             ubuf = [[self.params.g, float(x_hat[ITHETA]), float(x_hat[IPHI]), float(x_hat[IPSI])]
                     for _ in range(self.n_delay + 1)]
 
-        # 2. schedule on the (corrected) yaw
+        # 2. schedule on the (corrected) yaw; a refusal below restores the schedule
         psi = float(x_hat[IPSI])
+        snap = sched.snapshot()
         sched.update(psi)
         K = sched.K
 
@@ -320,6 +321,7 @@ class Controller:
         u_raw = [a - b for a, b in zip(u_ref, Kxi)]
         u = self._saturate(u_raw, u_ref, att)
         if not all(map(math.isfinite, u)):
+            sched.restore(snap)
             raise ValueError("controller produced a non-finite input (diverged estimate?); state unchanged")
         saturated = [v != w for v, w in zip(u, u_raw)]
 
@@ -368,6 +370,7 @@ class Controller:
             att[2] += k * (xn[IPHI] - att[2])
             att[3] += k * (xn[IPHI + 6] - att[3])
         if not all(map(math.isfinite, x_next.tolist())):
+            sched.restore(snap)
             raise ValueError("observer prediction is non-finite (diverged); state unchanged")
 
         # commit

@@ -9,9 +9,10 @@ The timing rule
 All times are integer microseconds on the log's clock.
 
 1. **Grid.** The core steps at its fixed ``dt`` on the grid ``g_k = t_a + k dt``, k = 0, 1, ...
-   anchored at ``t_a``: the first position sample's time, or ``anchor_us`` if given (then
-   position samples at or before ``t_a - dt`` are ignored, as if the controller had been started
-   at ``t_a``). The reference is evaluated at ``g_k - t_a`` (a CSV reference's t = 0 is the
+   anchored at ``t_a``: the first position sample's time, or ``anchor_us`` if given (then the
+   newest position sample at or before ``t_a`` is the first step's, as when the bridge starts
+   its controller at ``t_a`` from the latest sample; older ones are superseded, and those more
+   than ``stale_timeout`` before ``t_a`` are dropped, counted "before the anchor"). The reference is evaluated at ``g_k - t_a`` (a CSV reference's t = 0 is the
    anchor); the default reference holds the first used sample's position and yaw.
 2. **What a step sees.** The step at ``g_k`` sees every sample with ``t <= g_k``. If position
    samples arrived in ``(g_{k-1}, g_k]``, it corrects with the newest of them (earlier ones in
@@ -42,6 +43,8 @@ from collections import Counter
 from dataclasses import dataclass, fields
 
 import numpy as np
+
+from gs_core.loop import ControlLoop, LoopBounds
 
 from . import frames
 from .setpoint import TYPE_MASK_ALL, TYPE_MASK_NO_RATES, SetpointMapping
@@ -215,6 +218,9 @@ class ReplayEngine:
         if not (isinstance(stale_timeout, (int, float)) and math.isfinite(stale_timeout) and stale_timeout > 0):
             raise ValueError(f"stale timeout must be a finite number > 0 s, got {stale_timeout!r}")
         self.ctl = controller
+        # the one control loop (gs_core.loop) steps the controller; the grid and the stale
+        # timeout of this module (integer microseconds, rules above) decide when
+        self.loop = ControlLoop(controller, LoopBounds(stale_timeout=math.inf))
         self.dt_us = int(dt_us)
         self.stale_us = int(round(stale_timeout * 1e6))
         self.mapping = mapping if mapping is not None else SetpointMapping(g=controller.params.g)
@@ -284,7 +290,7 @@ class ReplayEngine:
         if self.anchor_us is None:
             self.anchor_us = t_us
             self._k = 0
-        elif t_us <= self.anchor_us - self.dt_us:
+        elif t_us < self.anchor_us - self.stale_us:
             self.dropped["position: before the anchor"] += 1
             return
         self._advance(t_us)
@@ -344,7 +350,7 @@ class ReplayEngine:
             if self._live:  # the bridge's failsafe: telemetry stale
                 self._live = False
                 self._gap_from = self._t_last
-                self.ctl.reset()
+                self.loop.reset()
             # nothing to do until t_new: jump there (huge gaps cost nothing)
             self._k = max(self._k, -(-(t_new - a) // dt))
             return
@@ -385,13 +391,18 @@ class ReplayEngine:
             r, row = self._ref_const, self._const_row
         else:
             r, row = self._hold, self._hold_row
-        try:
-            u = ctl.step(y, r)
-        except ValueError as e:
-            self.refused[str(e).split(";")[0]] += 1
-            ctl.reset()
+        loop = self.loop
+        if y is not None:
+            loop.offer(y, sample[1] * 1e-6)
+        loop.next_t = g * 1e-6  # this module's grid (integer us) decides the slot and staleness
+        tick = loop.tick(g * 1e-6, r)
+        if tick.kind == "refused":
+            self.refused[tick.reason.split(";")[0]] += 1
             self._live = False
             return
+        if not tick.ok:  # "waiting": nothing to correct yet
+            return
+        u = tick.u
         if y is not None:
             self.used += 1
         self._live = True
