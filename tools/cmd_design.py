@@ -21,9 +21,10 @@ def add_design_options(p: argparse.ArgumentParser) -> None:
                    help="scheduler the table is for (switch: a fine table)")
     g.add_argument("--force", action="store_true",
                    help="accept a schedule whose worst yaw deviation exceeds delta_crit")
-    g.add_argument("--vehicle-profile", metavar="TOML",
+    g.add_argument("--vehicle-profile", metavar="NAME|TOML",
                    help="design for a vehicle flown through attitude setpoints with this inner "
-                        "loop ([profile] table; the profile model, docs/design.md)")
+                        "loop (a shipped name, e.g. arducopter-sitl, or a TOML file with a "
+                        "[profile] table; the profile model, docs/design.md)")
 
 
 def config_from_args(args):

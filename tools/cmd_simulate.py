@@ -96,10 +96,11 @@ def add_profile_options(p: argparse.ArgumentParser) -> None:
     """--vehicle-profile and --design-model of ``gsq simulate`` (read by :func:`table_and_config`
     with ``profile_ok`` and by :func:`run`)."""
     g = p.add_argument_group("vehicle flown through attitude setpoints")
-    g.add_argument("--vehicle-profile", metavar="TOML",
-                   help="fly the plant behind an inner loop that realises this profile "
-                        "([profile] table: attitude lag and delay, hover thrust, angle boost, "
-                        "drag) and design for it (the profile model)")
+    g.add_argument("--vehicle-profile", metavar="NAME|TOML",
+                   help="fly the plant behind an inner loop that realises this profile (a "
+                        "shipped name, e.g. arducopter-sitl, or a TOML file with a [profile] "
+                        "table: attitude lag and delay, hover thrust, angle boost, drag) and "
+                        "design for it (the profile model)")
     g.add_argument("--design-model", choices=("profile", "thesis"), default=None,
                    help="with --vehicle-profile: design for the profile (default) or use the "
                         "thesis model (4.4) mapped like the bridge's attitude_setpoint (the "
@@ -108,7 +109,7 @@ def add_profile_options(p: argparse.ArgumentParser) -> None:
 
 def profile_from_args(args):
     """The VehicleProfile of --vehicle-profile, or None."""
-    from gs_core.vehicle_profile import VehicleProfile
+    from gs_core.vehicle_profile import resolve_profile
 
     from tools.cli import UserError
 
@@ -118,7 +119,7 @@ def profile_from_args(args):
     if not path:
         return None
     try:
-        return VehicleProfile.from_toml(path)
+        return resolve_profile(path)  # a shipped name (e.g. arducopter-sitl) or a TOML file
     except ValueError as e:
         raise UserError(str(e)) from None
 
