@@ -49,7 +49,7 @@ from .handover import Handover
 from .link import Link, mavlink
 from .outcome import judge
 from .profiles import HandshakeError, make_handshake
-from .setpoint import AttitudeSetpoint, SetpointMapping, attitude_setpoint
+from .setpoint import AttitudeSetpoint, SetpointMapping, attitude_setpoint, profile_setpoint
 from .telemetry import Telemetry, acquire
 
 __all__ = ["Bridge", "FlightResult", "BridgeError"]
@@ -123,6 +123,12 @@ class Bridge:
         if controller.feedback != "output":
             raise ValueError("the bridge flies output feedback (position and yaw telemetry)")
         self.cfg, self.link, self.ctl = cfg, link, controller
+        # a table designed for the vehicle's inner loop (gs_core.profile_model): its command is
+        # the attitude setpoint itself, its observer also reads roll and pitch, and with
+        # preview the reference is evaluated ahead by the vehicle's delay
+        self.profile = controller.table.profile if getattr(controller, "profile_model", False) else None
+        self._preview = float(getattr(controller, "preview_s", 0.0)) if getattr(
+            controller, "preview", False) else 0.0
         self.plan_factory = plan_factory
         self.feedforward = feedforward
         self.clock, self.echo = clock, echo
@@ -187,6 +193,19 @@ class Bridge:
             hist.popleft()
         if vz > -0.1 and self.telem.pos[2] - self._ground_z < 1.0:
             self.result.touchdown_speed = max(0.0, max(v for _, v in hist))
+
+    def _measure(self) -> np.ndarray:
+        """The controller's measurement from the latest telemetry."""
+        return self.telem.measurement(attitude=self.profile is not None)
+
+    def _reference(self, plan, t: float) -> np.ndarray:
+        return plan.full(t, self.ctl.params) if self.feedforward else plan.output(t)
+
+    def _setpoint(self, u: np.ndarray) -> AttitudeSetpoint:
+        """The core's command as SET_ATTITUDE_TARGET (mavbridge.setpoint)."""
+        if self.profile is not None:
+            return profile_setpoint(u, self.profile, self.mapping)
+        return attitude_setpoint(u, self.ctl.x_hat, self.mapping)
 
     def _idle(self) -> AttitudeSetpoint:
         x = np.zeros(12)
@@ -304,10 +323,10 @@ class Bridge:
         # after the vehicle's time now, where the handshake's last setpoint takes a lockstep
         # vehicle (so it is one period ahead after each setpoint, never more); rate: now
         if event:
-            loop.offer(telem.measurement(), telem.pos_time)
+            loop.offer(self._measure(), telem.pos_time)
             loop.next_t = telem.vehicle_time + dt
         else:
-            loop.offer(telem.measurement(), self.clock())
+            loop.offer(self._measure(), self.clock())
         t0 = None
         ended_at = None           # plan time when the plan ended (settling on the ground)
         last_send = self.clock()
@@ -326,7 +345,7 @@ class Bridge:
                 if loop.pending:
                     wait = min(wait, (nt - 0.5 * dt) - self.clock())
             for t_mono, t_veh in self._pump(wait):
-                loop.offer(telem.measurement(), t_veh if event else t_mono)
+                loop.offer(self._measure(), t_veh if event else t_mono)
             mono = self.clock()
 
             # ---- reasons to hand over (checked on every wake-up) ------------------------
@@ -360,14 +379,15 @@ class Bridge:
                 t0 = slot
             t = slot - t0
             tp = min(t, plan.duration)
-            r = plan.full(tp, self.ctl.params) if self.feedforward else plan.output(tp)
-            tick = loop.tick(now, r)
+            r = self._reference(plan, tp)
+            r_ahead = r if not self._preview else self._reference(plan, min(tp + self._preview, plan.duration))
+            tick = loop.tick(now, r_ahead)
             if not tick.ok:
                 kind = "diverged" if tick.kind == "diverged" else tick.kind
                 self._handover(f"{tick.kind}: {tick.reason}", kind)
                 return
             u = tick.u
-            sp = attitude_setpoint(u, self.ctl.x_hat, self.mapping)
+            sp = self._setpoint(u)
             self._send(sp)
             last_sp, last_send = sp, self.clock()
             new = tick.y is not None

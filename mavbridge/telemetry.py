@@ -117,8 +117,12 @@ class Telemetry:
     def has_position(self) -> bool:
         return self.pos_count > 0 and self.att_count > 0
 
-    def measurement(self) -> np.ndarray:
-        """y = (x, y, z, psi) in the model frame (the core unwraps psi)."""
+    def measurement(self, attitude: bool = False) -> np.ndarray:
+        """y = (x, y, z, psi) in the model frame (the core unwraps psi); with ``attitude``
+        y = (x, y, z, theta, phi, psi), the output of the profile model."""
+        if attitude:
+            th, ph, ps = self.euler
+            return np.array([self.pos[0], self.pos[1], self.pos[2], th, ph, ps])
         return np.array([self.pos[0], self.pos[1], self.pos[2], self.euler[2]])
 
     def update(self, rx: Received) -> str | None:

@@ -46,12 +46,13 @@ def bridge_config_from_args(args):
 
 
 def register(sub) -> None:
-    from tools.cmd_simulate import add_controller_options, add_scenario_options
+    from tools.cmd_simulate import add_controller_options, add_profile_options, add_scenario_options
 
     p = sub.add_parser("fly", help="fly a scenario on a MAVLink vehicle", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scenario_options(p)
     add_controller_options(p, feedback=False)
+    add_profile_options(p)
     add_bridge_options(p)
     g = p.add_argument_group("output")
     g.add_argument("--log", metavar="BASE", help="write BASE.tlog (MAVLink both ways) and BASE.csv "
@@ -70,15 +71,19 @@ def run(args) -> int:
     from mavbridge.outcome import exit_code
     from tools.cli import UserError
     from tools.procs import on_stop_signals
-    from tools.cmd_simulate import table_and_config, trajectory_from_args
+    from tools.cmd_simulate import profile_from_args, table_and_config, trajectory_from_args
     from tools.flight_report import flight_metrics, print_summary, write_outputs
 
     cfg = bridge_config_from_args(args)
     if not args.table and cfg.table:
         args.table = cfg.table
     mission = trajectory_from_args(args)
-    table, scheduler, switch_tol, force = table_and_config(args)
-    ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force)
+    table, scheduler, switch_tol, force = table_and_config(args, profile_ok=True)
+    profile = table.profile if table.model_kind == "profile" else profile_from_args(args)
+    if profile is not None and args.hover_thrust is None:
+        cfg = cfg.with_overrides(hover_thrust=profile.hover_thrust)  # the vehicle's, identified
+    ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force,
+                     preview=table.model_kind == "profile")
     if ctl.schedule_warning:
         print(f"gsq fly: warning: {ctl.schedule_warning}", file=sys.stderr)
     key = None

@@ -89,7 +89,9 @@ def test_export_refuses_a_profile_table(tmp_path, profile_file, capsys):
     assert "thesis model" in err and "Traceback" not in err
 
 
-def test_commands_that_fly_the_bridge_refuse_a_profile_table(tmp_path, profile_file):
+def test_the_hil_path_refuses_a_profile_table(tmp_path, profile_file):
+    """gsq hil drives motors through the mixer: it needs the thesis model (gsq fly maps a
+    profile table with mavbridge.setpoint.profile_setpoint)."""
     import argparse
 
     from tools.cli import UserError
