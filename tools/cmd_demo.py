@@ -15,7 +15,9 @@ from pathlib import Path
 
 from tools.procs import free_udp_port, gsq_command, start_ready, stop_process
 
-DEMO_SCENARIO = ["--scenario", "lissajous", "--set", "z_levels=[2.0, 4.0, 8.0]"]
+DEMO_SCENARIO = ["--scenario", "lissajous", "--set", "z_levels=[2.0, 4.0, 8.0]",
+                 # the built-in vehicle flies like PX4 (its default inner loop): design for it
+                 "--vehicle-profile", "gsq-vehicle-px4", "--feedforward"]
 
 
 def register(sub) -> None:

@@ -93,10 +93,11 @@ def register(subparsers) -> None:
                    help="exit after this many wall-clock seconds (default: run until stopped)")
     g = p.add_argument_group("vehicle")
     g.add_argument("--inner-loop", choices=("ideal", "ardupilot", "px4", "auto"),
-                   help="attitude loop: ideal (default: PD, wn 25 rad/s), or as the real stacks "
-                        "do it: ardupilot (input shaping ATC_INPUT_TC 0.15 s, angle boost, "
+                   help="attitude loop: auto (default: the --autopilot's, as the real stacks do "
+                        "it), ardupilot (input shaping ATC_INPUT_TC 0.15 s, angle boost, "
                         "spool-up, hover 0.39), px4 (P + rate PI, SIH drag 1 N s/m, hover "
-                        "0.49); auto: the --autopilot's (docs/vehicle.md)")
+                        "0.49), or ideal (PD, wn 25 rad/s; the chapter-5 comparisons) "
+                        "(docs/vehicle.md)")
     g.add_argument("--guid-options", type=int, metavar="N",
                    help="ArduPilot GUID_OPTIONS (8: thrust is raw thrust, as the bridge needs; "
                         "default 0)")

@@ -15,7 +15,8 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     hover_thrust = 0.5          # normalised thrust that hovers; default: personality's
                                 # (PX4 MPC_THR_HOVER 0.5, ArduPilot MOT_THST_HOVER 0.39)
     home = [47.397742, 8.545594, 488.0]   # lat deg, lon deg, alt m (AMSL) of the local origin
-    inner_loop = "ideal"        # attitude loop: "ideal" (PD below), "ardupilot" or "px4"
+    inner_loop = "auto"         # attitude loop: "auto" (the autopilot's, as real as the stacks),
+                                # "ideal" (PD below), "ardupilot" or "px4"
                                 # (sim.vehicle.inner_loop: input shaping, rate loops, angle
                                 # boost, spool-up, drag, delays as the real stacks), "auto":
                                 # the one of the autopilot personality
@@ -148,7 +149,7 @@ class VehicleConfig:
     plant_rate: float = 1000.0
     hover_thrust: float | None = None
     home: tuple[float, float, float] = DEFAULT_HOME
-    inner_loop: str = "ideal"
+    inner_loop: str = "auto"
     att_wn: float = 25.0
     att_zeta: float = 0.8
     yaw_wn: float = 12.0
@@ -264,8 +265,11 @@ class VehicleConfig:
 
     @property
     def inner(self) -> str:
-        """The inner loop in force: ``inner_loop`` with "auto" resolved to the autopilot's."""
-        return self.autopilot if self.inner_loop == "auto" else self.inner_loop
+        """The inner loop in force: ``inner_loop`` with "auto" resolved to the autopilot's (to
+        none, "ideal", with motor input: the controller then flies the motors itself)."""
+        if self.inner_loop == "auto":
+            return "ideal" if self.motor_input else self.autopilot
+        return self.inner_loop
 
     @property
     def hover(self) -> float:

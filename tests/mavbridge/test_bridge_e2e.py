@@ -38,11 +38,17 @@ def vehicle(tmp_path):
         log.close()
 
 
-def fly(tmp_path, port, *args, timeout=240):
-    """Run ``gsq fly`` to the end; returns (exit code, metrics dict, stdout)."""
+def fly(tmp_path, port, *args, timeout=240, profile="auto"):
+    """Run ``gsq fly`` to the end; returns (exit code, metrics dict, stdout). ``profile``: the
+    vehicle profile the bridge designs for ("auto": the one identified on ``gsq vehicle`` with
+    the handshake's autopilot, as the vehicle's default inner loop is that autopilot's; None:
+    the thesis model)."""
     out = tmp_path / f"fly-{port}.json"
+    if profile == "auto":
+        profile = "gsq-vehicle-ardupilot" if "ardupilot" in args else "gsq-vehicle-px4"
     cmd = gsq_command("fly", "--connect", f"udpout:127.0.0.1:{port}", "--timing", "event",
-                      "--json", str(out), "--log", str(tmp_path / f"flight-{port}"), *args)
+                      "--json", str(out), "--log", str(tmp_path / f"flight-{port}"), *args,
+                      *(["--vehicle-profile", profile] if profile else []))
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     m = json.loads(out.read_text()) if out.exists() else {}
     return p.returncode, m, p.stdout + p.stderr
@@ -271,7 +277,7 @@ def test_signed_flight_ignores_a_third_partys_unsigned_setpoints(tmp_path):
 
 def test_ardupilot_profile_refuses_without_guid_options_bit_3(tmp_path, vehicle):
     port = vehicle("--autopilot", "ardupilot")
-    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot", "--hover-thrust", "0.39",
+    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot",
                      "--scenario", "hover", "--set", "duration=2", timeout=60)
     assert rc == 2 and "GUID_OPTIONS" in out and "bit 3" in out, out
 
@@ -280,8 +286,10 @@ def test_ardupilot_profile_flies_guided_nogps(tmp_path, vehicle):
     cfg = tmp_path / "ap.toml"
     cfg.write_text("[vehicle]\nguid_options = 8\n")
     port = vehicle("--autopilot", "ardupilot", "--config", str(cfg))
-    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot", "--hover-thrust", "0.39",
-                     "--scenario", "step", "--set", "duration=6")
+    # 8 s: ArduCopter's inner loop (input shaping, 0.3 s to a step) settles the yaw step of
+    # t = 5 s more slowly than the ideal one did in 6 s
+    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot",
+                     "--scenario", "step", "--set", "duration=8")
     assert rc == 0, out
     assert m["outcome"] == "landed" and m["disarmed"]
     assert m["final_pos_err_m"] < 0.3 and m["rmse_pos_m"] < 1.0
@@ -296,9 +304,9 @@ def test_replay_of_a_bridge_flight_reproduces_its_setpoints(tmp_path, vehicle):
     from mavbridge.logs import read_log
     from mavbridge.replay import replay
 
-    port = vehicle()
+    port = vehicle("--inner-loop", "ideal")  # replay steps thesis-model tables (y = x, y, z, psi)
     rc, m, out = fly(tmp_path, port, "--scenario", "circle-tangent", "--set", "duration=6",
-                     "--scheduler", "sector")
+                     "--scheduler", "sector", profile=None)
     assert rc == 0, out
     log = np.genfromtxt(tmp_path / f"flight-{port}.csv", delimiter=",", names=True, dtype=None,
                         encoding="utf-8")
