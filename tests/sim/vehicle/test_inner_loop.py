@@ -138,7 +138,8 @@ def test_px4_vehicle_has_sih_drag_and_land_detector():
     assert v.cfg.params.k1 == P.k1                          # the design's params are untouched
     assert isinstance(v.airframe.loop, PX4Loop)
     assert v.commander.land_detect == 1.0
-    assert Vehicle(VehicleConfig()).commander.land_detect == 0.0
+    assert Vehicle(VehicleConfig()).commander.land_detect == 1.0          # the default: auto = px4
+    assert Vehicle(VehicleConfig(inner_loop="ideal")).commander.land_detect == 0.0
 
 
 def test_bad_names_are_refused():
