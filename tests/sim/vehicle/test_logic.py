@@ -103,6 +103,9 @@ def test_ardupilot_rejects_partial_rates_and_ignored_thrust():
 
 # -- commander (through the pure Vehicle) ---------------------------------------
 def vehicle(**kw):
+    """The commander's logic is independent of the inner loop: these run on the ideal one (its
+    timings are the ones written below; the realistic loops have their own tests)."""
+    kw.setdefault("inner_loop", "ideal")
     return Vehicle(VehicleConfig(**kw))
 
 
