@@ -160,8 +160,14 @@ def test_runtime_install_flies_the_demo_with_the_example_config(runtime_venv, ta
 
     py, gsq, setup_s = runtime_venv
     t0 = time.monotonic()
-    table = tmp_path / "table.npz"
-    table_pi.save(table)  # designed here, in the main environment (scipy), copied as a file
+    from gs_core.config import Config
+    from gs_core.design import build_table
+    from gs_core.vehicle_profile import resolve_profile
+
+    table = tmp_path / "table.npz"  # designed here, in the main environment (scipy), copied as a file:
+    build_table(Config(), profile=resolve_profile("gsq-vehicle-px4"))[0].save(table)  # for the vehicle
+    thesis_table = tmp_path / "thesis.npz"  # the firmware export is of the thesis model
+    table_pi.save(thesis_table)
     port = free_udp_port()
     ready = tmp_path / "vehicle.ready"
     with open(tmp_path / "vehicle.out", "w") as log:
@@ -183,7 +189,7 @@ def test_runtime_install_flies_the_demo_with_the_example_config(runtime_venv, ta
     assert "Traceback" not in p.stderr
     # and the firmware export runs on the runtime install too (numpy only)
     fw = tmp_path / "fw"
-    _run([str(gsq), "export", "--table", str(table), "--out", str(fw), "--no-sources"],
+    _run([str(gsq), "export", "--table", str(thesis_table), "--out", str(fw), "--no-sources"],
          timeout=60, cwd=tmp_path, env=_clean_env())
     assert (fw / "gs_table.h").exists()
     print(f"deploy: venv + wheel {setup_s:.1f} s, flight {time.monotonic() - t0:.1f} s")

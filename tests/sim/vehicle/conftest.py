@@ -164,6 +164,8 @@ class VehicleProc:
         cmd = [sys.executable, "-m", "tools", "vehicle",
                "--connect", connect or "udpin:127.0.0.1:0", "--ready-file", str(self.ready)]
         cmd += list(args)
+        if "--inner-loop" not in args:  # these tests check the wire and the modes, with the
+            cmd += ["--inner-loop", "ideal"]  # ideal loop's timings (the realistic ones: test_inner_loop*)
         if "--duration" not in args:
             cmd += ["--duration", "120"]  # a safety net: never outlive a test by much
         env = dict(os.environ, PYTHONUNBUFFERED="1")
