@@ -667,12 +667,18 @@ class FlightPlan(Trajectory):
         return self.legs[i][1].flat(t - self.starts[i])
 
 
+#: the take-off leg climbs at least this high before it moves sideways, m
+TAKEOFF_MIN_HEIGHT = 1.0
+
+
 def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: float = 1.0,
                 descent_rate: float = 0.5, hold: float = 2.0) -> FlightPlan:
     """Take off from ``start``, fly ``mission``, land below its end point.
 
-    Legs: ``takeoff`` (a smooth transfer from the ground position ``start`` and yaw ``psi_start``
-    to the mission's first point and yaw, at about ``climb_rate``), ``hold`` (``hold`` seconds at
+    Legs: ``takeoff`` (straight up from the ground position ``start`` at yaw ``psi_start`` to the
+    height of the mission's first point, at least ``TAKEOFF_MIN_HEIGHT`` above the ground, at about
+    ``climb_rate``), ``approach`` (a smooth transfer from there to the mission's first point and
+    yaw, yaw at most 0.5 rad/s on average; left out when there is nothing to approach), ``hold`` (``hold`` seconds at
     rest there), ``mission``, ``settle`` (a smooth transfer from the mission's last point to rest
     above it, ``hold`` seconds; the mission may end moving), ``land`` (down to the ground
     height of ``start`` at about ``descent_rate``).
@@ -702,12 +708,18 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
         mission = YawShifted(mission, 2.0 * math.pi * k)
         first = mission.flat(0.0)
     last = mission.flat(mission.duration)
-    dist_up = float(np.linalg.norm(first.p - start))
-    t_up = max(2.0, 1.875 * dist_up / climb_rate)  # 1.875: peak/average speed of the transfer
+    # take off vertically (a vehicle on the ground cannot follow a horizontal reference: it would
+    # be dragged along it, and its autopilot's spool-up makes it lift off late), then approach
+    up = np.array([start[0], start[1], max(float(first.p[2]), float(start[2]) + TAKEOFF_MIN_HEIGHT)])
+    t_up = max(2.0, 1.875 * float(up[2] - start[2]) / climb_rate)  # 1.875: peak/average speed
+    dist = float(np.linalg.norm(first.p - up))
+    legs = [("takeoff", TransferTrajectory(start, psi_start, up, psi_start, t_up, "takeoff"))]
+    if dist > 0.05 or abs(first.psi - psi_start) > 0.05:
+        t_ap = max(2.0, 1.875 * dist / climb_rate, 1.875 * abs(first.psi - psi_start) / 0.5)
+        legs.append(("approach", TransferTrajectory(up, psi_start, first.p, first.psi, t_ap, "approach")))
     ground = np.array([last.p[0], last.p[1], start[2]])
     t_down = max(2.0, 1.875 * float(last.p[2] - start[2]) / descent_rate)
-    return FlightPlan([
-        ("takeoff", TransferTrajectory(start, psi_start, first.p, first.psi, t_up, "takeoff")),
+    return FlightPlan(legs + [
         ("hold", TransferTrajectory(first.p, first.psi, first.p, first.psi, hold, "hold")),
         ("mission", mission),
         ("settle", TransferTrajectory(last.p, last.psi, last.p, last.psi, hold, "settle")),

@@ -21,8 +21,10 @@ def test_the_thesis_paths_raised_above_the_ground_pass():
 
 def test_a_reference_on_or_under_the_ground_is_refused_with_its_time():
     p, air = _plan("lissajous")  # the thesis' Lissajous starts at z = 0
-    with pytest.raises(ValueError, match=r"0.00 m above the take-off ground at t = 2.00 s"):
+    with pytest.raises(ValueError, match=r"0.00 m above the take-off ground at t = ") as e:
         check_reference(p, dt=0.02, ground_z=0.0, airborne=air)
+    t = float(str(e.value).split("at t = ")[1].split(" s")[0])
+    assert air[0] <= t < air[0] + 0.02 + 1e-9  # the first sample of the hold at the mission's start
     p, air = _plan("hover", z0=-50.0)
     with pytest.raises(ValueError, match="above the take-off ground"):
         check_reference(p, dt=0.02, ground_z=0.0, airborne=air)
