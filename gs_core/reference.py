@@ -672,10 +672,12 @@ TAKEOFF_MIN_HEIGHT = 1.0
 
 
 def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: float = 1.0,
-                descent_rate: float = 0.5, hold: float = 2.0) -> FlightPlan:
+                descent_rate: float = 0.5, hold: float = 2.0, spool: float = 0.0) -> FlightPlan:
     """Take off from ``start``, fly ``mission``, land below its end point.
 
-    Legs: ``takeoff`` (straight up from the ground position ``start`` at yaw ``psi_start`` to the
+    Legs: ``spool`` (``spool`` seconds on the ground at ``start``, left out when 0: the motors of
+    a real autopilot spool up before the reference climbs; ArduCopter lifts off 1.5-2 s after
+    its first command), ``takeoff`` (straight up from the ground position ``start`` at yaw ``psi_start`` to the
     height of the mission's first point, at least ``TAKEOFF_MIN_HEIGHT`` above the ground, at about
     ``climb_rate``), ``approach`` (a smooth transfer from there to the mission's first point and
     yaw, yaw at most 0.5 rad/s on average; left out when there is nothing to approach), ``hold`` (``hold`` seconds at
@@ -701,6 +703,8 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
     for name, v in (("climb_rate", climb_rate), ("descent_rate", descent_rate), ("hold", hold)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"flight plan: {name} must be > 0, got {v!r}")
+    if not (math.isfinite(spool) and spool >= 0):
+        raise ValueError(f"flight plan: spool must be >= 0, got {spool!r}")
     start = np.array(start, dtype=float)
     first = mission.flat(0.0)
     k = round((psi_start - first.psi) / (2.0 * math.pi))
@@ -713,7 +717,8 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
     up = np.array([start[0], start[1], max(float(first.p[2]), float(start[2]) + TAKEOFF_MIN_HEIGHT)])
     t_up = max(2.0, 1.875 * float(up[2] - start[2]) / climb_rate)  # 1.875: peak/average speed
     dist = float(np.linalg.norm(first.p - up))
-    legs = [("takeoff", TransferTrajectory(start, psi_start, up, psi_start, t_up, "takeoff"))]
+    legs = [("spool", TransferTrajectory(start, psi_start, start, psi_start, spool, "spool"))] if spool else []
+    legs.append(("takeoff", TransferTrajectory(start, psi_start, up, psi_start, t_up, "takeoff")))
     if dist > 0.05 or abs(first.psi - psi_start) > 0.05:
         t_ap = max(2.0, 1.875 * dist / climb_rate, 1.875 * abs(first.psi - psi_start) / 0.5)
         legs.append(("approach", TransferTrajectory(up, psi_start, first.p, first.psi, t_ap, "approach")))

@@ -52,6 +52,13 @@ class BridgeConfig:
         Average vertical speed of the landing leg, m/s.
     climb_rate : float
         Average vertical speed of the take-off leg, m/s.
+    spool_s : float
+        Seconds the plan holds the vehicle on the ground before it climbs (its motors spool up;
+        ArduCopter lifts off 1.5-2 s after its first command), s (0: none).
+    air_u1_min : float
+        Least thrust per mass the core commands to a vehicle flown through attitude setpoints
+        (profile tables), as a fraction of g: an autopilot at zero throttle has no attitude
+        authority (ArduCopter at spin-min), so the core never asks for less in the air.
     telemetry_hz : float
         Rate requested for LOCAL_POSITION_NED and ATTITUDE with SET_MESSAGE_INTERVAL.
     signing_key : str
@@ -100,6 +107,8 @@ class BridgeConfig:
     thrust_max: float = 1.0
     descent_rate: float = 0.5
     climb_rate: float = 1.0
+    spool_s: float = 2.0
+    air_u1_min: float = 0.3
     telemetry_hz: float = 50.0
     signing_key: str = ""
     table: str = ""
@@ -139,6 +148,13 @@ class BridgeConfig:
             object.__setattr__(self, name, float(v))
         if not 0.0 <= self.thrust_min < self.thrust_max <= 1.0 or not 0 < self.hover_thrust < 1:
             raise ValueError("bridge: need 0 <= thrust_min < thrust_max <= 1 and 0 < hover_thrust < 1")
+        for name in ("spool_s", "air_u1_min"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"bridge.{name} must be a finite number >= 0, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if self.air_u1_min >= 1.0:
+            raise ValueError(f"bridge.air_u1_min must be below 1 (a fraction of g), got {self.air_u1_min}")
         if self.failsafe_action not in ("land", "hold_then_land"):
             raise ValueError(f"bridge.failsafe_action must be 'land' or 'hold_then_land', "
                              f"got {self.failsafe_action!r}")

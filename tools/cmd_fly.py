@@ -82,8 +82,14 @@ def run(args) -> int:
     profile = table.profile if table.model_kind == "profile" else profile_from_args(args)
     if profile is not None and args.hover_thrust is None:
         cfg = cfg.with_overrides(hover_thrust=profile.hover_thrust)  # the vehicle's, identified
+    limits = None
+    if table.model_kind == "profile" and cfg.air_u1_min > 0:  # never zero throttle in the air
+        import dataclasses
+
+        lim = table.limits
+        limits = dataclasses.replace(lim, u1_min=max(lim.u1_min, cfg.air_u1_min * table.params.g))
     ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force,
-                     preview=table.model_kind == "profile")
+                     preview=table.model_kind == "profile", limits=limits)
     if ctl.schedule_warning:
         print(f"gsq fly: warning: {ctl.schedule_warning}", file=sys.stderr)
     key = None
@@ -97,7 +103,7 @@ def run(args) -> int:
 
     def plan(start, psi):
         return flight_plan(mission, start, psi, climb_rate=cfg.climb_rate,
-                           descent_rate=cfg.descent_rate)
+                           descent_rate=cfg.descent_rate, spool=cfg.spool_s)
 
     bridge = Bridge(cfg, link, ctl, plan, feedforward=args.feedforward,
                     echo=lambda s: print(s, flush=True))
