@@ -82,12 +82,18 @@ def run(args) -> int:
     profile = table.profile if table.model_kind == "profile" else profile_from_args(args)
     if profile is not None and args.hover_thrust is None:
         cfg = cfg.with_overrides(hover_thrust=profile.hover_thrust)  # the vehicle's, identified
-    limits = None
-    if table.model_kind == "profile" and cfg.air_u1_min > 0:  # never zero throttle in the air
-        import dataclasses
+    import dataclasses
+    import math
 
-        lim = table.limits
+    lim = table.limits
+    if table.model_kind == "profile":  # never zero throttle in the air
         limits = dataclasses.replace(lim, u1_min=max(lim.u1_min, cfg.air_u1_min * table.params.g))
+    else:
+        # the thesis model through an autopilot: the tilt is limited where it is sent (the
+        # setpoint's max_tilt_deg; the autopilot tracks the attitude); the core's braking on its
+        # own integrated attitude (for motors and offline runs) only fights the autopilot's lag
+        # (PX4 SIH, tangent-yaw circle with feed-forward: 2.49 m RMSE with it, 0.71 m without)
+        limits = dataclasses.replace(lim, max_tilt=math.inf)
     ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force,
                      preview=table.model_kind == "profile", limits=limits)
     if ctl.schedule_warning:
