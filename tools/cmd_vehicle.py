@@ -16,7 +16,7 @@ _EPILOG = """\
 configuration file (--config FILE, table [vehicle]; the flags below override it):
   connect, gcs, autopilot, sysid, gcs_sysids, lockstep, lockstep_period, plant_rate,
   hover_thrust, inner_loop, home, noise, wind, latency, loss_in, loss_out, seed, log, signing_key,
-  duration, ready_file, stats_interval                       (same meaning as the flags)
+  duration, ready_file, stats_file, stats_interval           (same meaning as the flags)
   att_wn = 25.0, att_zeta = 0.8    roll/pitch attitude loop natural frequency rad/s, damping
   yaw_wn = 12.0, yaw_zeta = 0.9    yaw loop
   motor_tau = 0.02                 motor time constant, s
@@ -127,6 +127,9 @@ def register(subparsers) -> None:
     g.add_argument("--log", metavar="FILE.tlog", help="record both directions as a .tlog")
     g.add_argument("--ready-file", metavar="PATH",
                    help="write this JSON file (endpoints, bound ports, pid) once bound")
+    g.add_argument("--stats-file", metavar="PATH",
+                   help="write this JSON file at exit: the counters of the statistics line and "
+                        "the wire latency of the controller (docs/vehicle.md)")
     p.set_defaults(func=run)
 
 
@@ -143,7 +146,7 @@ def config_from_args(args):
                       ("hover_thrust", "hover_thrust"), ("latency", "latency"),
                       ("inner_loop", "inner_loop"), ("guid_options", "guid_options"),
                       ("loss_in", "loss_in"), ("loss_out", "loss_out"), ("seed", "seed"),
-                      ("log", "log"), ("ready_file", "ready_file"),
+                      ("log", "log"), ("ready_file", "ready_file"), ("stats_file", "stats_file"),
                       ("motor_input", "motor_input"), ("motor_timeout", "motor_timeout"),
                       ("motor_f_max", "motor_f_max")):
         v = getattr(args, flag, None)

@@ -47,6 +47,7 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     signing_key = ""            # key file ("" = no signing)
     duration = 0.0              # exit after this many wall-clock seconds (0: run until signalled)
     ready_file = ""             # written (JSON) once the endpoints are bound
+    stats_file = ""             # written (JSON) at exit: the counters and the wire latency
     stats_interval = 10.0       # STATUSTEXT with the counters this often when they changed, s
     motor_input = ""            # HIL: a CAN bus spec (mavbridge.can_bus.open_bus, e.g. "udp_multicast"):
                                 # fly the DroneCAN RawCommand motor commands received there, with no
@@ -176,6 +177,7 @@ class VehicleConfig:
     signing_key: str = ""
     duration: float = 0.0
     ready_file: str = ""
+    stats_file: str = ""
     stats_interval: float = 10.0
     bundle_datagrams: bool | str = "auto"
     motor_input: str = ""
@@ -189,7 +191,8 @@ class VehicleConfig:
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        for k in ("connect", "gcs", "log", "signing_key", "ready_file", "motor_input"):
+        for k in ("connect", "gcs", "log", "signing_key", "ready_file", "stats_file",
+                  "motor_input"):
             _str(k, getattr(self, k))
         if not self.connect:
             raise ValueError("vehicle.connect must not be empty")

@@ -155,6 +155,7 @@ class VehicleServer:
         self._next_stats = time.monotonic() + cfg.stats_interval
         self._stats_version = 0
         self.ticks = 0
+        self._rx_more = False
 
     # -- clocks ------------------------------------------------------------------
     def _wall(self) -> float:
@@ -176,6 +177,7 @@ class VehicleServer:
     def _emit_due(self, now: float, *, tick: bool = False) -> None:
         v = self.vehicle
         step = v.steps
+        pos_t = None  # when this instant's LOCAL_POSITION_NED first left (wire latency)
         for l in self.links:
             names = self.sched[id(l)].due(step)
             if tick and (not names or names[-1] != "ATTITUDE"):
@@ -184,8 +186,30 @@ class VehicleServer:
                 continue
             snap = v.snapshot()
             for n in names:   # the state group travels together, status messages alone
+                if n == "LOCAL_POSITION_NED" and pos_t is None:
+                    pending = self._input_waiting()
                 l.send(self.telemetry.build(n, snap), now, group=n in STATE_GROUP)
+                if n == "LOCAL_POSITION_NED" and pos_t is None and not l.bundle:
+                    pos_t = time.monotonic()
             l.flush()
+            if pos_t is None and "LOCAL_POSITION_NED" in names:
+                pos_t = time.monotonic()
+        if pos_t is not None:
+            if v.commander.armed:
+                self.stats.latency.sent(pos_t, ambiguous=pending)
+            else:
+                self.stats.latency.cancel()
+
+    def _input_waiting(self) -> bool:
+        """Input already waits (read and not yet handled, or on a socket): a sample sent now
+        is ambiguous for the wire latency."""
+        if self._rx_more:
+            return True
+        fds = [fd for fd in (l.fileno() for l in self.links) if fd is not None]
+        try:
+            return bool(fds) and bool(select.select(fds, [], [], 0)[0])
+        except (OSError, ValueError):
+            return False
 
     def _flush_commander(self, now: float) -> None:
         c = self.vehicle.commander
@@ -309,7 +333,10 @@ class VehicleServer:
         if self.motor_reader is not None:
             self._receive_motors()
         for l in self.links:
-            for msg in l.poll(now):
+            msgs = l.poll(now)
+            last = len(msgs) - 1
+            for i, msg in enumerate(msgs):
+                self._rx_more = i < last   # read, not yet handled (wire latency)
                 try:
                     tick = self._handle(msg, l, now)
                 except Exception as e:  # never let one message stop the vehicle
@@ -322,6 +349,7 @@ class VehicleServer:
                 if tick and self.lockstep:
                     self._free_run = False
                     self._lockstep_tick(now)
+            self._rx_more = False
             self._flush_commander(now)
 
     def _handle(self, msg, link: Link, now: float) -> bool:
@@ -372,6 +400,7 @@ class VehicleServer:
         if not c.px4 and c.mode.behaviour != "setpoint":
             self.stats.ignore("setpoint_not_guided")
             return True
+        self.stats.latency.answered(time.monotonic())
         c.on_setpoint(tgt, v.t, v.link_t())
         v.refresh()
         return True
@@ -642,8 +671,21 @@ class VehicleServer:
                           f"timeouts {self.vehicle.motor.timeouts}")
             print(f"gsq vehicle: stats: {self.stats.line()}; sim {self.vehicle.t:.3f} s, "
                   f"ticks {self.ticks}, slips {self.slips}{motors}", file=self.out, flush=True)
+            if cfg.stats_file:
+                self._write_stats_file(cfg.stats_file)
             self.close()
         return 0
+
+    def _write_stats_file(self, path: str) -> None:
+        d = self.stats.as_dict()
+        d.update(sim_s=self.vehicle.t, ticks=self.ticks, slips=self.slips, errors=self.errors)
+        p = Path(path)
+        try:
+            tmp = p.with_name(p.name + ".tmp")
+            tmp.write_text(json.dumps(d, indent=1) + "\n")
+            os.replace(tmp, p)
+        except OSError as e:
+            print(f"gsq vehicle: cannot write stats file {path}: {e}", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self.can_bus is not None:
