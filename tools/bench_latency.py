@@ -11,6 +11,9 @@ Flights, one after the other, each on a fresh ``gsq vehicle`` with the same conf
 
 - ``gsq fly`` (default ``--timing rate``) and ``gsq fly --timing event``: the hover scenario
   (take-off, ``--set duration=`` hover, landing);
+- the floor, ``tools/wire_echo.py``: a raw socket answering each datagram that carries a
+  position with a pre-encoded setpoint (armed on the ground, up to 8 s): the kernel, both
+  wake-ups and the vehicle's own reading, no controller;
 - ``tools/mavsdk_client.py`` (MAVSDK 4.x, the test extra), answering each position sample with
   an attitude setpoint from MAVSDK's telemetry callback (``--api callback``, the fastest path
   MAVSDK offers) and, unless ``--quick``, through ``mavsdk.asyncio`` (``--api asyncio``);
@@ -52,7 +55,10 @@ def fly(tmp: Path, tag: str, client: list[str] | None, *, hover: float) -> dict:
     res: dict = {}
     try:
         out = tmp / f"{tag}.json"
-        if client[:1] == ["mavsdk"]:
+        if client[:1] == ["echo"]:
+            cmd = [sys.executable, "-m", "tools.wire_echo", "--port", str(port),
+                   "--duration", str(min(hover, 8.0))]
+        elif client[:1] == ["mavsdk"]:
             cmd = [sys.executable, "-m", "tools.mavsdk_client", "--port", str(port),
                    "--api", client[1], "--hover", str(hover), "--json", str(out)]
         else:
@@ -62,10 +68,13 @@ def fly(tmp: Path, tag: str, client: list[str] | None, *, hover: float) -> dict:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=hover + 120,
                            check=False, stdin=subprocess.DEVNULL)
         try:
-            m = json.loads(out.read_text())
-        except (OSError, ValueError):
+            m = json.loads(out.read_text() if out.exists() else r.stdout.strip().splitlines()[-1])
+        except (OSError, ValueError, IndexError):
             m = {}
-        if client[:1] == ["mavsdk"]:
+        if client[:1] == ["echo"]:
+            res["outcome"] = "disarmed (on the ground)" if m.get("disarmed") else f"failed (rc {r.returncode})"
+            res["client_latency_us"] = None
+        elif client[:1] == ["mavsdk"]:
             res["outcome"] = "landed" if m.get("ok") else f"failed (rc {r.returncode})"
             res["client_latency_us"] = None
         else:
@@ -95,7 +104,8 @@ def run(args) -> list[dict]:
         have_mavsdk = True
     except ImportError:
         have_mavsdk = False
-    flights = [("gsq fly (default timing: rate)", "rate", []),
+    flights = [("floor: pymavlink echo of a pre-encoded setpoint (on the ground)", "floor", ["echo"]),
+               ("gsq fly (default timing: rate)", "rate", []),
                ("gsq fly --timing event", "event", ["--timing", "event"])]
     if have_mavsdk:
         flights.append(("MAVSDK 4.1 offboard, telemetry callback", "mavsdk", ["mavsdk", "callback"]))

@@ -170,8 +170,8 @@ class WireLatency:
         return list(self._ring[k:]) + list(self._ring[:k])
 
     def summary(self) -> dict:
-        """``count`` (timed samples kept), ``median_us``, ``p99_us``, ``max_us`` (None without
-        any), ``sent``, ``unanswered``, ``ambiguous``, ``timed_total``."""
+        """``count`` (timed samples kept), ``median_us``, ``p99_us``, ``min_us``, ``max_us``
+        (None without any), ``sent``, ``unanswered``, ``ambiguous``, ``timed_total``."""
         v = sorted(self.values())
         n = len(v)
         def q(p):
@@ -182,7 +182,8 @@ class WireLatency:
             j = min(i + 1, n - 1)
             return (v[i] + (v[j] - v[i]) * (x - i)) * 1e6
         return {"count": n, "median_us": q(0.5), "p99_us": q(0.99),
-                "max_us": v[-1] * 1e6 if n else None, "sent": self.sent_count,
+                "min_us": v[0] * 1e6 if n else None, "max_us": v[-1] * 1e6 if n else None,
+                "sent": self.sent_count,
                 "unanswered": self.unanswered, "ambiguous": self.ambiguous,
                 "timed_total": self.count}
 
