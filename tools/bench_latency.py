@@ -37,21 +37,22 @@ HOVER_S = 10.0
 QUICK_HOVER_S = 3.0
 
 
-def _vehicle(tmp: Path, tag: str):
+def _vehicle(tmp: Path, tag: str, extra=()):
     port = free_udp_port()
     ready, stats = tmp / f"{tag}.ready", tmp / f"{tag}.stats.json"
     log = open(tmp / f"{tag}.vehicle.out", "w")
     proc = start_ready(gsq_command("vehicle", "--connect", f"udpout:127.0.0.1:{port}",
-                                   "--ready-file", str(ready), "--stats-file", str(stats)),
+                                   "--ready-file", str(ready), "--stats-file", str(stats),
+                                   *extra),
                        ready, log=log)
     return proc, port, stats, log
 
 
-def fly(tmp: Path, tag: str, client: list[str] | None, *, hover: float) -> dict:
+def fly(tmp: Path, tag: str, client: list[str], *, hover: float, vehicle_args=()) -> dict:
     """One flight: a fresh vehicle, ``gsq fly`` (``client`` = its extra flags) or MAVSDK
     (``client`` = ``["mavsdk", API]``); returns the vehicle's wire latency and the client's
-    outcome."""
-    veh, port, stats, log = _vehicle(tmp, tag)
+    outcome; ``vehicle_args``: extra ``gsq vehicle`` flags."""
+    veh, port, stats, log = _vehicle(tmp, tag, vehicle_args)
     res: dict = {}
     try:
         out = tmp / f"{tag}.json"

@@ -177,7 +177,10 @@ class VehicleServer:
     def _emit_due(self, now: float, *, tick: bool = False) -> None:
         v = self.vehicle
         step = v.steps
-        pos_t = None  # when this instant's LOCAL_POSITION_NED first left (wire latency)
+        # wire latency: when this instant's LOCAL_POSITION_NED is handed to the kernel (just
+        # before the send: a client woken inside our sendto may answer before it returns)
+        pos_t = None
+        pending = False
         for l in self.links:
             names = self.sched[id(l)].due(step)
             if tick and (not names or names[-1] != "ATTITUDE"):
@@ -185,15 +188,17 @@ class VehicleServer:
             if not names:
                 continue
             snap = v.snapshot()
+            pos_here = False
             for n in names:   # the state group travels together, status messages alone
+                msg = self.telemetry.build(n, snap)
                 if n == "LOCAL_POSITION_NED" and pos_t is None:
-                    pending = self._input_waiting()
-                l.send(self.telemetry.build(n, snap), now, group=n in STATE_GROUP)
-                if n == "LOCAL_POSITION_NED" and pos_t is None and not l.bundle:
-                    pos_t = time.monotonic()
+                    pos_here = True
+                    if not l.bundle:
+                        pending, pos_t = self._input_waiting(), time.monotonic()
+                l.send(msg, now, group=n in STATE_GROUP)
+            if pos_here and pos_t is None:   # bundled: it leaves with the flush
+                pending, pos_t = self._input_waiting(), time.monotonic()
             l.flush()
-            if pos_t is None and "LOCAL_POSITION_NED" in names:
-                pos_t = time.monotonic()
         if pos_t is not None:
             if v.commander.armed:
                 self.stats.latency.sent(pos_t, ambiguous=pending)
