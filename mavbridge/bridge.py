@@ -201,6 +201,13 @@ class Bridge:
     def _reference(self, plan, t: float) -> np.ndarray:
         return plan.full(t, self.ctl.params) if self.feedforward else plan.output(t)
 
+    def _references(self, plan, tp: float) -> tuple[np.ndarray, np.ndarray]:
+        """The reference at plan time ``tp`` and the one the controller gets (ahead by the
+        preview, if any)."""
+        r = self._reference(plan, tp)
+        return r, (r if not self._preview else
+                   self._reference(plan, min(tp + self._preview, plan.duration)))
+
     def _setpoint(self, u: np.ndarray) -> AttitudeSetpoint:
         """The core's command as SET_ATTITUDE_TARGET (mavbridge.setpoint)."""
         if self.profile is not None:
@@ -334,6 +341,7 @@ class Bridge:
         res.took_off = True
         last_sp = self._idle()
         self._fly_t0 = self.clock()
+        r_next = None   # (slot, r, r_ahead) of the next slot, computed after the last send
 
         while True:
             # ---- wait for the next tick, taking telemetry as it comes -------------------
@@ -379,8 +387,10 @@ class Bridge:
                 t0 = slot
             t = slot - t0
             tp = min(t, plan.duration)
-            r = self._reference(plan, tp)
-            r_ahead = r if not self._preview else self._reference(plan, min(tp + self._preview, plan.duration))
+            if r_next is not None and r_next[0] == slot:
+                r, r_ahead = r_next[1], r_next[2]
+            else:
+                r, r_ahead = self._references(plan, tp)
             tick = loop.tick(now, r_ahead)
             if not tick.ok:
                 kind = "diverged" if tick.kind == "diverged" else tick.kind
@@ -404,6 +414,8 @@ class Bridge:
                            ref=(r if r.shape[0] == 4 else r[[0, 1, 2, 5]]), u=u,
                            sector=self.ctl.sector, switches=self.ctl.switches, sigma=self.ctl.sigma,
                            x_hat=self.ctl.x_hat, sp=sp, latency_us=lat)
+            # the next slot's references now, off the path from a sample to its setpoint
+            r_next = (loop.next_t, *self._references(plan, min(loop.next_t - t0, plan.duration)))
             if t >= plan.duration:
                 if ended_at is None:
                     ended_at = t
