@@ -156,6 +156,7 @@ class VehicleServer:
         self._stats_version = 0
         self.ticks = 0
         self._rx_more = False
+        self._lat_fds = None   # the link sockets (wire latency: input waiting?)
 
     # -- clocks ------------------------------------------------------------------
     def _wall(self) -> float:
@@ -210,7 +211,11 @@ class VehicleServer:
         is ambiguous for the wire latency."""
         if self._rx_more:
             return True
-        fds = [fd for fd in (l.fileno() for l in self.links) if fd is not None]
+        fds = self._lat_fds
+        if fds is None:
+            fds = [fd for fd in (l.fileno() for l in self.links) if fd is not None]
+            if all(l.udp for l in self.links):   # a TCP link's socket changes on reconnect
+                self._lat_fds = fds
         try:
             return bool(fds) and bool(select.select(fds, [], [], 0)[0])
         except (OSError, ValueError):
