@@ -2,7 +2,9 @@
 
 :class:`Telemetry` keeps the vehicle's latest position and attitude in the model frame
 (world ENU, ZYX Euler angles) with the vehicle's own timestamps (``time_boot_ms`` /
-``time_usec``), and its state from HEARTBEAT and EXTENDED_SYS_STATE. Inputs that must not reach
+``time_usec``), and its state from HEARTBEAT and EXTENDED_SYS_STATE. Position comes from one
+source: ODOMETRY only while no LOCAL_POSITION_NED arrived for a second (else counted
+``odometry_ignored``). Inputs that must not reach
 the core are dropped and counted in :attr:`Telemetry.stats` as ``<message>_<reason>``:
 
 - ``non_finite``, ``position_out_of_range``, ``velocity_out_of_range`` (absolute bounds of
@@ -104,6 +106,7 @@ class Telemetry:
         self.base_mode = 0
         self.heartbeats = 0
         self.autopilot = mavlink.MAV_AUTOPILOT_INVALID
+        self._lpn_mono = -math.inf  # arrival of the last LOCAL_POSITION_NED (one position source)
         self.hb_mono = -math.inf
         self.target: tuple | None = None
         self.target_count = 0
@@ -130,6 +133,7 @@ class Telemetry:
         msg = rx.msg
         typ = msg.get_type()
         if typ == "LOCAL_POSITION_NED":
+            self._lpn_mono = rx.t_mono
             return self._position(msg.time_boot_ms * 1000, (msg.x, msg.y, msg.z),
                                   (msg.vx, msg.vy, msg.vz), rx.t_mono, typ)
         if typ == "ATTITUDE":
@@ -252,6 +256,11 @@ class Telemetry:
         return "attitude"
 
     def _odometry(self, msg, t_mono: float) -> str | None:
+        if t_mono - self._lpn_mono < 1.0:
+            # one position source: LOCAL_POSITION_NED, while it streams (ODOMETRY's own time
+            # stamps interleaved with it would be dropped as out of order, or move the clock)
+            self.stats["odometry_ignored"] += 1
+            return None
         t = int(msg.time_usec)
         if msg.frame_id != mavlink.MAV_FRAME_LOCAL_NED:
             self.stats["odometry_unsupported_frame"] += 1

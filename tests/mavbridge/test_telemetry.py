@@ -87,6 +87,24 @@ def test_odometry_position_velocity_and_attitude():
     assert t.euler[2] == pytest.approx(0.0, abs=1e-6)
 
 
+def test_one_position_source_odometry_only_without_local_position():
+    """While LOCAL_POSITION_NED streams, ODOMETRY (PX4 streams both) is ignored, counted; a
+    second without LOCAL_POSITION_NED and ODOMETRY is the position again."""
+    q = [1.0, 0.0, 0.0, 0.0]
+
+    def odo(us, x):
+        return _TX.odometry_encode(us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
+                                   x, 0.0, -2.0, q, 0.0, 0.0, 0.0, 0, 0, 0, [math.nan] * 21,
+                                   [math.nan] * 21, 0, 0, 0)
+
+    t = Telemetry()
+    assert _feed(t, _pos(1000, n=1.0), t_mono=10.0) == "position"
+    assert _feed(t, odo(1_010_000, 5.0), t_mono=10.5) is None
+    assert t.stats["odometry_ignored"] == 1 and np.allclose(t.pos[:2], [0.0, 1.0])
+    assert _feed(t, odo(2_100_000, 1.2), t_mono=11.2) == "position"  # LOCAL_POSITION_NED stopped
+    assert t.pos[1] == pytest.approx(1.2)
+
+
 def test_heartbeat_state():
     t = Telemetry()
     _feed(t, _TX.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
