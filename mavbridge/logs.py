@@ -778,6 +778,16 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
             fin = [r for r, u in zip(fin, unit) if u]
             cand += list(zip(fin, _psi_from_quat(q[unit]).tolist()))
         cand.sort(key=lambda c: c[0][6])
+        if src_name == MERGED:  # one position source, as the bridge's Telemetry: ODOMETRY only
+            last_lpn, one = -math.inf, []  # while no LOCAL_POSITION_NED came for a second
+            for c in cand:
+                if c[1] is None:
+                    last_lpn = c[0][0]
+                elif c[0][0] - last_lpn < 1_000_000:
+                    continue
+                one.append(c)
+            rej.add("position", "ODOMETRY while LOCAL_POSITION_NED streams", len(cand) - len(one))
+            cand = one
         keep = _validate("position", [c[0][1] if vt else c[0][0] for c in cand],
                          [c[0][3][:3] for c in cand], rej, None if vt else [c[0][4] for c in cand])
         cand = [cand[i] for i in keep]
@@ -807,8 +817,9 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
         pos_label = {
             "LOCAL_POSITION_NED": "LOCAL_POSITION_NED (x, y, z NED -> ENU)",
             "ODOMETRY": f"ODOMETRY (x, y, z {'/'.join(frames_used) or 'LOCAL_NED'} -> ENU)",
-            MERGED: "LOCAL_POSITION_NED + ODOMETRY (x, y, z NED -> ENU; both, in arrival order, "
-                    "as the bridge's telemetry takes them)"}[src_name]
+            MERGED: "LOCAL_POSITION_NED + ODOMETRY (x, y, z NED -> ENU; ODOMETRY only while no "
+                    "LOCAL_POSITION_NED came for 1 s; in arrival order, as the bridge's telemetry "
+                    "takes them)"}[src_name]
     else:
         att = stream("ATTITUDE", "yaw")
         yaw = YawSamples(times(att), _psi_from_mavlink(np.array([r[3] for r in att], dtype=float).reshape(-1, 3)))

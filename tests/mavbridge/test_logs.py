@@ -320,17 +320,16 @@ def test_flat_earth_accuracy():
 
 
 def test_local_position_and_odometry_merged(tmp_path):
-    """Both in the log (as gsq vehicle sends them): one stream in arrival order, as the
-    bridge's telemetry takes them; an ODOMETRY at the instant of a LOCAL_POSITION_NED is a
-    duplicate (first arrival wins), and its yaw is then not taken either."""
+    """Both in the log (as gsq vehicle sends them): one position source, as the bridge's
+    telemetry takes them: ODOMETRY only while no LOCAL_POSITION_NED came for a second, so here
+    (both at 50 Hz) every ODOMETRY is left out, counted, its yaw too."""
     info = write_synthetic_tlog(tmp_path / "b.tlog", 2.0, 50.0, position="both")
     for base in ("record", "vehicle"):
         d = read_log(info.path, time_base=base)
         assert d.position_source.startswith("LOCAL_POSITION_NED + ODOMETRY")
-        assert "ODOMETRY.q" in d.yaw_source
         assert len(d.position) == 100 and len(d.yaw) == 100
-        dup = "duplicate message (same time_boot_ms)" if base == "record" else "duplicate timestamp"
-        assert d.rejected["position"][dup] == 100 and "yaw" not in d.rejected
+        assert d.rejected["position"] == {"ODOMETRY while LOCAL_POSITION_NED streams": 100}
+        assert "yaw" not in d.rejected
     d = read_log(info.path, position_source="ODOMETRY")
     assert d.yaw_source.startswith("ODOMETRY.q") and len(d.position) == 100
     d = read_log(info.path, position_source="LOCAL_POSITION_NED")
