@@ -332,12 +332,16 @@ def probe_position_lost(h: Harness, r: ProbeResult) -> None:
     _vehicle_safe(r, v)
 
 
-def _inject_once(h: Harness, v: Vehicle, msg_type: str, change) -> tuple:
-    """A proxy that rewrites the first ``msg_type`` from the vehicle after ``arm['on']``."""
+def _inject_once(h: Harness, v: Vehicle, msg_types, change) -> tuple:
+    """A proxy that rewrites the first message of each type in ``msg_types`` from the vehicle
+    once ``state['on']`` is set (``state['done']`` counts them)."""
+    msg_types = {msg_types} if isinstance(msg_types, str) else set(msg_types)
     state = {"on": False, "done": 0}
+    todo = set(msg_types)
 
     def to_bridge(pkt, msg):
-        if state["on"] and not state["done"] and msg is not None and msg.get_type() == msg_type:
+        if state["on"] and msg is not None and msg.get_type() in todo:
+            todo.discard(msg.get_type())
             change(msg)
             state["done"] += 1
             return repack(msg)
@@ -361,11 +365,35 @@ def probe_position_jump(h: Harness, r: ProbeResult) -> None:
     m = _fly_result(r, f, 40)
     r.check("one jump injected", state["done"] == 1, state["done"])
     _expect(r, m, "failsafe-landed", 3)
-    r.check("failsafe kind implausible", m.get("failsafe_kind") == "implausible", m.get("failsafe_kind"))
+    r.check("failsafe kind implausible, the autopilot's LAND mode",
+            m.get("failsafe_kind") == "implausible" and m.get("handover_stage") == "landing",
+            f"{m.get('failsafe_kind')}, {m.get('handover_stage')}")
     r.check("setpoints forwarded to the vehicle within 35 deg of tilt", p.max_sp_tilt_deg <= 35.5,
             f"{p.max_sp_tilt_deg:.1f} deg")
     r.check("the vehicle's tilt stayed under 10 deg", v.obs.max_tilt_deg < 10.0, f"{v.obs.max_tilt_deg:.1f} deg")
     r.notes["max_sp_tilt_deg"] = round(p.max_sp_tilt_deg, 1)
+    _vehicle_safe(r, v)
+
+
+def probe_position_huge(h: Harness, r: ProbeResult) -> None:
+    v = h.vehicle()
+
+    def huge(msg):
+        msg.x = 1e30
+
+    p, state = _inject_once(h, v, "LOCAL_POSITION_NED", huge)
+    f = h.fly(p.port, *HOVER, "--set", "duration=30")
+    if not _airborne(r, f, v):
+        return
+    state["on"] = True
+    m = _fly_result(r, f, 40)
+    r.check("one x = 1e30 injected", state["done"] == 1, state["done"])
+    _expect(r, m, "failsafe-landed", 3)
+    r.check("failsafe kind implausible (position out of range)",
+            m.get("failsafe_kind") == "implausible" and "range" in (m.get("failsafe_reason") or ""),
+            m.get("failsafe_reason"))
+    r.check("setpoints forwarded to the vehicle within 35 deg of tilt", p.max_sp_tilt_deg <= 35.5,
+            f"{p.max_sp_tilt_deg:.1f} deg")
     _vehicle_safe(r, v)
 
 
@@ -375,18 +403,24 @@ def probe_future_timestamp(h: Harness, r: ProbeResult) -> None:
     def future(msg):
         msg.time_boot_ms = 0xFFFFFFF0
 
-    p, state = _inject_once(h, v, "LOCAL_POSITION_NED", future)
-    f = h.fly(p.port, *HOVER, "--set", "duration=3")
+    p, state = _inject_once(h, v, ("LOCAL_POSITION_NED", "ATTITUDE"), future)
+    # a quarter-turn yaw step after the injection: a frozen yaw would leave it at 0
+    f = h.fly(p.port, "--scenario", "step", "--set", "t_yaw=1.5", "--set", "duration=5")
     if not _airborne(r, f, v):
         return
     state["on"] = True
     m = _fly_result(r, f, 40)
-    r.check("one far-future time_boot_ms injected", state["done"] == 1, state["done"])
+    r.check("one far-future time_boot_ms in a LOCAL_POSITION_NED and in an ATTITUDE", state["done"] == 2,
+            state["done"])
     _landed_ok(r, m)
     ts = m.get("telemetry_stats") or {}
-    r.check("counted as a future timestamp, not a lock-out",
-            ts.get("local_position_ned_future_timestamp", 0) >= 1,
+    r.check("each counted once as a future timestamp, no lock-out",
+            ts.get("local_position_ned_future_timestamp", 0) >= 1 and ts.get("attitude_future_timestamp", 0) >= 1,
             {k: v for k, v in ts.items() if "future" in k or "reset" in k or "order" in k})
+    fy = m.get("final_yaw_err_rad")
+    r.check("the yaw step was tracked (yaw not frozen)",
+            fy is not None and fy < 0.1 and (m.get("switches") or 0) >= 1 and (m.get("final_pos_err_m") or 99) < 0.5,
+            f"final yaw error {fy} rad, switches {m.get('switches')}, final_pos_err {m.get('final_pos_err_m')}")
     _vehicle_safe(r, v)
 
 
@@ -584,7 +618,9 @@ PROBES: tuple[Probe, ...] = (
           "failsafe-landed (3), autopilot LAND", probe_position_lost),
     Probe("position-jump", "one LOCAL_POSITION_NED with x + 1 km (re-packed, same ids)",
           "failsafe-landed (3), implausible, no tilt", probe_position_jump),
-    Probe("future-timestamp", "one time_boot_ms = 0xFFFFFFF0",
+    Probe("position-1e30", "one LOCAL_POSITION_NED with x = 1e30",
+          "failsafe-landed (3), implausible", probe_position_huge),
+    Probe("future-timestamp", "time_boot_ms = 0xFFFFFFF0 once in position and attitude",
           "landed (0), no lock-out", probe_future_timestamp),
     Probe("two-bridges", "a second gsq fly started mid-flight (real time)",
           "a hand-over; nobody says landed; on the ground", probe_two_bridges,

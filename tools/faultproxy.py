@@ -14,7 +14,8 @@ to 127.0.0.1.
     through ``to_vehicle(pkt, msg)``, which return the bytes to forward (``pkt`` unchanged, a
     rewritten packet from :func:`repack`, or ``None`` to drop it). What is left of a datagram
     travels as one datagram again. The proxy counts what it dropped and rewrote and records
-    the tilt of every setpoint it forwarded to the vehicle.
+    the tilt of every setpoint it forwarded to the vehicle; it remembers the vehicle's last
+    height, armed flag and landed state as the vehicle sent them.
 :class:`Observer`
     A ground station on the vehicle's ``--gcs`` endpoint (system 250): the vehicle's own view
     of itself (HEARTBEAT armed flag and mode, EXTENDED_SYS_STATE landed state, the largest
@@ -133,6 +134,8 @@ class FaultProxy:
         self.max_sp_tilt_deg = 0.0    # largest tilt of a setpoint forwarded to the vehicle
         self.max_sp_thrust = 0.0
         self.altitude = 0.0           # the vehicle's last reported height (-z NED), m
+        self.armed: bool | None = None  # the vehicle's last HEARTBEAT (before any hook)
+        self.landed_state = None      # its last EXTENDED_SYS_STATE
         self._pin, self._pout = _parser(), _parser()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fault-proxy", daemon=True)
@@ -160,9 +163,15 @@ class FaultProxy:
         return b"".join(kept)
 
     def _watch(self, msg, from_vehicle: bool, sent: bool = False) -> None:
-        if from_vehicle and msg.get_type() == "LOCAL_POSITION_NED" and not sent:
-            if math.isfinite(msg.z):
-                self.altitude = -msg.z
+        if not from_vehicle or sent:
+            return
+        t = msg.get_type()
+        if t == "LOCAL_POSITION_NED" and math.isfinite(msg.z):
+            self.altitude = -msg.z
+        elif t == "HEARTBEAT" and msg.type not in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
+            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif t == "EXTENDED_SYS_STATE":
+            self.landed_state = msg.landed_state
 
     def _sp(self, msg) -> None:
         self.setpoints += 1

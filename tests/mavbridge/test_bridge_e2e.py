@@ -130,84 +130,26 @@ def test_repeatable_in_lockstep(tmp_path, vehicle):
     assert np.max(np.abs(a[-100:, 1:4] - b[-100:, 1:4])) < 1e-3
 
 
-class _Proxy:
-    """A UDP relay bridge <-> vehicle on 127.0.0.1 that can stop forwarding the vehicle's
-    position telemetry, and remembers the vehicle's last HEARTBEAT and landed state."""
-
-    def __init__(self, vehicle_port: int) -> None:
-        import socket
-        import threading
-
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.front.bind(("127.0.0.1", 0))
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.bind(("127.0.0.1", 0))
-        self.port = self.front.getsockname()[1]
-        self.vehicle = ("127.0.0.1", vehicle_port)
-        self.client = None
-        self.drop_position = False
-        self.drop_above = None  # start dropping once the vehicle is higher than this (m)
-        self.dropped = 0
-        self.last_base_mode = None
-        self.landed_state = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    @staticmethod
-    def _msgid(pkt: bytes) -> int:
-        if pkt[:1] == b"\xfd" and len(pkt) >= 10:
-            return pkt[7] | pkt[8] << 8 | pkt[9] << 16
-        if pkt[:1] == b"\xfe" and len(pkt) >= 6:
-            return pkt[5]
-        return -1
-
-    def _run(self) -> None:
-        import select
-        import time
-
-        t_end = time.monotonic() + 300  # bounded
-        while not self._stop.is_set() and time.monotonic() < t_end:
-            r, _, _ = select.select([self.front, self.back], [], [], 0.05)
-            for s in r:
-                pkt, addr = s.recvfrom(65535)
-                if s is self.front:
-                    self.client = addr
-                    self.back.sendto(pkt, self.vehicle)
-                elif self.client is not None:
-                    mid = self._msgid(pkt)
-                    if mid == 0 and len(pkt) > 16:  # HEARTBEAT payload: base_mode at offset 6
-                        self.last_base_mode = pkt[10 + 6]
-                    if mid == 245 and len(pkt) > 11:  # EXTENDED_SYS_STATE: landed_state at 1
-                        self.landed_state = pkt[11] if len(pkt) > 11 else None
-                    if mid == 32 and self.drop_above is not None and pkt[:1] == b"\xfd":
-                        import struct
-
-                        payload = pkt[10:-2] + bytes(28)  # MAVLink 2 trims trailing zeros
-                        z_ned = struct.unpack_from("<f", payload, 12)[0]
-                        if -z_ned > self.drop_above:
-                            self.drop_position = True
-                    if self.drop_position and mid in (32, 331):  # LOCAL_POSITION_NED, ODOMETRY
-                        self.dropped += 1
-                        continue
-                    self.front.sendto(pkt, self.client)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2)
-        self.front.close()
-        self.back.close()
-
-
 def test_telemetry_lost_mid_flight_hands_over_to_the_autopilot_which_lands(tmp_path, vehicle):
+    from tools.faultproxy import FaultProxy
+
     vport = vehicle()
-    proxy = _Proxy(vport)
-    proxy.drop_above = 1.5  # position telemetry stops during the climb to 2 m
+    dropped = [0]
+    cut = [False]
+
+    def to_bridge(pkt, msg):  # position telemetry stops for good during the climb to 2 m
+        cut[0] = cut[0] or proxy.altitude > 1.5
+        if cut[0] and msg is not None and msg.get_type() in ("LOCAL_POSITION_NED", "ODOMETRY"):
+            dropped[0] += 1
+            return None
+        return pkt
+
+    proxy = FaultProxy(vport, to_bridge=to_bridge)
     try:
         rc, m, out = fly(tmp_path, proxy.port, "--scenario", "hover", "--set", "duration=30")
     finally:
         proxy.close()
-    assert proxy.dropped > 0
+    assert dropped[0] > 0
     assert rc == 3, out
     assert m["outcome"] == "failsafe-landed" and "stale" in m["failsafe_reason"]
     assert m["failsafe_kind"] == "stale" and m["handover_stage"] == "landing"
@@ -217,8 +159,7 @@ def test_telemetry_lost_mid_flight_hands_over_to_the_autopilot_which_lands(tmp_p
     assert m["duration_s"] < 10  # it did not fly the 30 s hover
     from pymavlink import mavutil
 
-    assert proxy.last_base_mode is not None
-    assert not proxy.last_base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # disarmed
+    assert proxy.armed is False  # the vehicle's own HEARTBEAT
     assert proxy.landed_state == mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND
 
 

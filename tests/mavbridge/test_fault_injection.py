@@ -17,10 +17,9 @@ from tools.fault_probes import PROBES, run_probe
 pytestmark = pytest.mark.integration
 
 
-def _params():
-    for p in PROBES:
-        marks = [pytest.mark.xfail(strict=True, reason=p.xfail)] if p.xfail else []
-        yield pytest.param(p, id=p.name, marks=marks)
+def _params() -> list:
+    return [pytest.param(p, id=p.name, marks=[pytest.mark.xfail(strict=True, reason=p.xfail)] if p.xfail else [])
+            for p in PROBES]
 
 
 @pytest.mark.parametrize("probe", _params())
@@ -33,7 +32,7 @@ def test_the_probe_table_is_complete_and_unique():
     names = [p.name for p in PROBES]
     assert len(names) == len(set(names))
     for needed in ("kill-vehicle-rate", "kill-vehicle-event", "downlink-lost", "vehicle-sigstop",
-                   "position-lost", "position-jump", "future-timestamp", "two-bridges",
+                   "position-lost", "position-jump", "position-1e30", "future-timestamp", "two-bridges",
                    "ref-below-ground", "ref-too-fast", "ref-lissajous-z0", "hover-0.42",
                    "hover-0.47", "junk-flood", "sigterm-before-connect", "sigint-handshake",
                    "sigint-in-flight", "sigint-twice"):
