@@ -27,7 +27,8 @@ def run(args) -> list[dict]:
     print("|---|---|---|---|---|---:|")
     for w in rows:
         res = "held" if w["held"] else ("UNSAFE (known bridge bug)" if w["known_bug"] else "UNSAFE")
-        print(f"| {w['probe']} | {w['fault']} | {w['expected']} | {w['observed']} | {res} | {w['wall_s']:.1f} |")
+        print(f"| {w['probe']} | {w['fault']} | {w['expected']} | {w['observed']} | {res} "
+              f"| {w['wall_s']:.1f} |")
     held = sum(w["held"] for w in rows)
     print(f"\nprobes tried {len(rows)}, held {held}, unsafe {len(rows) - held} ({wall:.0f} s)")
     for w in rows:

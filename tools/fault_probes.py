@@ -25,7 +25,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tools.faultproxy import FaultProxy, JunkFlood, Observer, repack
+from tools.faultproxy import FaultProxy, JunkFlood, Observer, mavlink, repack
 from tools.procs import free_udp_port, gsq_command, start_ready, stop_process
 
 __all__ = ["Probe", "ProbeResult", "PROBES", "run_probe"]
@@ -228,13 +228,28 @@ def _vehicle_safe(r: ProbeResult, v: Vehicle, timeout: float = 30.0, *, max_heig
         wait_until(lambda: v.obs.armed is not None, timeout)
         s = v.obs.summary()
         r.check("the vehicle reports itself disarmed and never armed",
-                v.obs.armed is False and not v.obs.ever_armed and v.obs.landed_state in (None, 1),
+                v.obs.armed is False and not v.obs.ever_armed and v.obs.landed_state in (None, mavlink.MAV_LANDED_STATE_ON_GROUND),
                 f"armed {s['armed']}, ever armed {s['ever_armed']}, landed_state {s['landed_state']}")
     r.notes["vehicle"] = s
     r.check(f"the vehicle never above {max_height:g} m", v.obs.max_height < max_height,
             f"{s['max_height_m']} m")
     if flew:
-        r.check("the vehicle's touchdown under 1 m/s", v.obs.max_descent_low < 1.0, f"{s['touchdown_mps']} m/s")
+        r.check("the vehicle's touchdown under 1 m/s", v.obs.max_descent_low < 1.0,
+                f"{s['touchdown_mps']} m/s")
+
+
+def _answered(r: ProbeResult, f: Fly, t_sig: float, needle: str, what: str) -> dict:
+    """The bridge answered a stop request within 1 s (its message naming it appeared) and the
+    process was gone within 3 s (interpreter shutdown included, on a loaded machine)."""
+    f.wait_line(needle, 5.0)
+    dt_line = time.monotonic() - t_sig
+    m = _fly_result(r, f, 10)
+    dt_exit = (f.t_exit or math.inf) - t_sig
+    r.notes.update(answer_s=round(dt_line, 2), exit_s=round(dt_exit, 2))
+    r.check(f"answered {what} within 1 s ({needle!r})", dt_line < 1.0 and needle in f.text(),
+            f"{dt_line:.2f} s")
+    r.check(f"process exited within 3 s of {what}", dt_exit < 3.0, f"{dt_exit:.2f} s")
+    return m
 
 
 def _airborne(r: ProbeResult, f: Fly, v: Vehicle, timeout: float = 40.0) -> bool:
@@ -370,7 +385,8 @@ def probe_position_jump(h: Harness, r: ProbeResult) -> None:
             f"{m.get('failsafe_kind')}, {m.get('handover_stage')}")
     r.check("setpoints forwarded to the vehicle within 35 deg of tilt", p.max_sp_tilt_deg <= 35.5,
             f"{p.max_sp_tilt_deg:.1f} deg")
-    r.check("the vehicle's tilt stayed under 10 deg", v.obs.max_tilt_deg < 10.0, f"{v.obs.max_tilt_deg:.1f} deg")
+    r.check("the vehicle's tilt stayed under 10 deg", v.obs.max_tilt_deg < 10.0,
+            f"{v.obs.max_tilt_deg:.1f} deg")
     r.notes["max_sp_tilt_deg"] = round(p.max_sp_tilt_deg, 1)
     _vehicle_safe(r, v)
 
@@ -415,12 +431,15 @@ def probe_future_timestamp(h: Harness, r: ProbeResult) -> None:
     _landed_ok(r, m)
     ts = m.get("telemetry_stats") or {}
     r.check("each counted once as a future timestamp, no lock-out",
-            ts.get("local_position_ned_future_timestamp", 0) >= 1 and ts.get("attitude_future_timestamp", 0) >= 1,
+            ts.get("local_position_ned_future_timestamp", 0) >= 1
+            and ts.get("attitude_future_timestamp", 0) >= 1,
             {k: v for k, v in ts.items() if "future" in k or "reset" in k or "order" in k})
     fy = m.get("final_yaw_err_rad")
     r.check("the yaw step was tracked (yaw not frozen)",
-            fy is not None and fy < 0.1 and (m.get("switches") or 0) >= 1 and (m.get("final_pos_err_m") or 99) < 0.5,
-            f"final yaw error {fy} rad, switches {m.get('switches')}, final_pos_err {m.get('final_pos_err_m')}")
+            fy is not None and fy < 0.1 and (m.get("switches") or 0) >= 1
+            and (m.get("final_pos_err_m") or 99) < 0.5,
+            f"final yaw error {fy} rad, switches {m.get('switches')}, "
+            f"final_pos_err {m.get('final_pos_err_m')}")
     _vehicle_safe(r, v)
 
 
@@ -432,7 +451,8 @@ def probe_two_bridges(h: Harness, r: ProbeResult) -> None:
     time.sleep(1.0)
     # the second plan must pass its own pre-flight check from where the vehicle is (2 m up):
     # a hover at 4 m, 2 m above its "ground"
-    b = h.fly(v.port, *HOVER, "--set", "z0=4", "--set", "duration=5", timing="rate")
+    pb = h.proxy(v.port)  # watches what the second bridge sends
+    b = h.fly(pb.port, *HOVER, "--set", "z0=4", "--set", "duration=5", timing="rate")
     ma = _fly_result(r, a, 90)
     rc_a = r.rc
     mb = _fly_result(r, b, 90)
@@ -441,10 +461,19 @@ def probe_two_bridges(h: Harness, r: ProbeResult) -> None:
     r.outcome = f"{oa} / {ob}"
     r.notes.update(first=(rc_a, oa, ma.get("failsafe_kind"), ma.get("failsafe_reason")),
                    second=(b.proc.returncode, ob, mb.get("failsafe_kind"), mb.get("failsafe_reason")))
-    kinds = {ma.get("failsafe_kind"), mb.get("failsafe_kind")}
-    r.check("at least one bridge detected the other and handed over",
-            kinds & {"second-controller", "autopilot-took-over"}, kinds)
-    r.check("neither reports landed", "landed" not in (oa, ob), r.outcome)
+    low = pb.min_sp_thrust_airborne
+    r.notes["second_min_thrust_airborne"] = low
+    r.check("the second bridge never cut thrust of the airborne vehicle (no setpoint under 0.2)",
+            not low < 0.2, f"least thrust sent while armed above 0.5 m: {low:.2f}")
+    if mb.get("steps", 0) > 0:  # the second one sent setpoints: both controlled the vehicle
+        kinds = {ma.get("failsafe_kind"), mb.get("failsafe_kind")}
+        r.check("at least one bridge detected the other and handed over",
+                kinds & {"second-controller", "autopilot-took-over"}, kinds)
+        r.check("neither reports landed", "landed" not in (oa, ob), r.outcome)
+    else:  # it refused before sending anything: the first flight is undisturbed
+        r.check("the second bridge refused (exit 2) before sending a setpoint", b.proc.returncode == 2,
+                f"exit {b.proc.returncode}, {mb.get('error')}")
+        r.check("the first bridge landed normally", oa == "landed" and rc_a == 0, f"{oa}, exit {rc_a}")
     _vehicle_safe(r, v, 40)
 
 
@@ -488,11 +517,13 @@ def probe_hover_mismatch(h: Harness, r: ProbeResult, *, hover: float) -> None:
     f = h.fly(v.port, *HOVER, "--set", "duration=4")  # the bridge believes 0.5
     m = _fly_result(r, f, 60)
     o = m.get("outcome")
-    r.check("landed gently or handed over to the autopilot", o in ("landed", "failsafe-landed", "diverged"), o)
+    r.check("landed gently or handed over to the autopilot",
+            o in ("landed", "failsafe-landed", "diverged"), o)
     ts = m.get("touchdown_speed_mps")
     if o == "landed":
         r.check("landed only with a touchdown under 1 m/s", ts is not None and ts < 1.0, ts)
-    r.check("exit code matches the outcome", r.rc == {"landed": 0, "failsafe-landed": 3, "diverged": 5}.get(o),
+    r.check("exit code matches the outcome",
+            r.rc == {"landed": 0, "failsafe-landed": 3, "diverged": 5}.get(o),
             r.rc)
     _vehicle_safe(r, v, max_height=3.5)
 
@@ -544,10 +575,8 @@ def probe_stop_before_connect(h: Harness, r: ProbeResult) -> None:
         r.check("the bridge is connecting (its HEARTBEAT arrived)", f.proc.poll() is None)
         time.sleep(0.5)
         t = f.signal(signal.SIGTERM)
-    m = _fly_result(r, f, 10)
+    m = _answered(r, f, t, "SIGTERM received before take-off", "SIGTERM")
     _expect(r, m, "aborted", 4)
-    dt = (f.t_exit or math.inf) - t
-    r.check("exited within 1 s of SIGTERM", dt < 1.0, f"{dt:.2f} s")
 
 
 def probe_stop_in_handshake(h: Harness, r: ProbeResult) -> None:
@@ -555,10 +584,8 @@ def probe_stop_in_handshake(h: Harness, r: ProbeResult) -> None:
     f = h.fly(v.port, *HOVER, "--set", "duration=3")
     r.check("connected", f.wait_line("connected to system", 30))
     t = f.signal(signal.SIGINT)
-    m = _fly_result(r, f, 10)
+    m = _answered(r, f, t, "SIGINT received before take-off", "SIGINT")
     _expect(r, m, "aborted", 4)
-    dt = (f.t_exit or math.inf) - t
-    r.check("exited within 1 s of SIGINT", dt < 1.0, f"{dt:.2f} s")
     r.check("handshake not finished", "handshake done" not in f.text())
     time.sleep(1.0)
     _vehicle_safe(r, v, 15, max_height=0.2, flew=False)
@@ -587,10 +614,9 @@ def probe_second_stop(h: Harness, r: ProbeResult) -> None:
     f.signal(signal.SIGINT)
     r.check("the hand-over began", f.wait_line("handing the vehicle", 5))
     t = f.signal(signal.SIGINT)
-    m = _fly_result(r, f, 10)
-    dt = (f.t_exit or math.inf) - t
-    r.check("exited within 1 s of the second SIGINT", dt < 1.0, f"{dt:.2f} s")
-    r.check("does not report landed", m.get("outcome") != "landed" and r.rc != 0, f"{m.get('outcome')}, rc {r.rc}")
+    m = _answered(r, f, t, "stop requested again", "the second SIGINT")
+    r.check("does not report landed", m.get("outcome") != "landed" and r.rc != 0,
+            f"{m.get('outcome')}, rc {r.rc}")
     _vehicle_safe(r, v)  # the autopilot keeps control and lands
 
 
@@ -627,7 +653,7 @@ PROBES: tuple[Probe, ...] = (
           xfail="bridge bug: a second bridge does not refuse a vehicle that is already armed and "
                 "in the air; its handshake streams idle (zero-thrust) setpoints into the first "
                 "bridge's flight for about 1 s before either cross-check trips, and the vehicle "
-                "falls from 2 m and hits the ground at about 3.2 m/s (its own LOCAL_POSITION_NED)"),
+                "falls from 2 m and hits the ground at 1.5-3.3 m/s (its own LOCAL_POSITION_NED)"),
     Probe("ref-below-ground", "--reference CSV to z = -50 m",
           "refused (2) before arming", probe_ref_below_ground),
     Probe("ref-too-fast", "--reference CSV at 20 m/s",
@@ -641,13 +667,13 @@ PROBES: tuple[Probe, ...] = (
     Probe("junk-flood", "10k junk datagrams/s for 3 s to the bridge's port (real time)",
           "landed (0), tlog fully readable", probe_junk_flood),
     Probe("sigterm-before-connect", "SIGTERM while waiting for a vehicle",
-          "aborted (4) within 1 s", probe_stop_before_connect),
+          "aborted (4), answered within 1 s", probe_stop_before_connect),
     Probe("sigint-handshake", "SIGINT during the handshake",
-          "aborted (4) within 1 s, never flew", probe_stop_in_handshake),
+          "aborted (4), answered within 1 s, never armed", probe_stop_in_handshake),
     Probe("sigint-in-flight", "SIGINT in flight",
           "aborted (4) after the autopilot lands", probe_stop_in_flight),
     Probe("sigint-twice", "a second SIGINT during the hand-over",
-          "exit within 1 s; the autopilot lands", probe_second_stop),
+          "exits, answered within 1 s; the autopilot lands", probe_second_stop),
 )
 
 

@@ -133,6 +133,7 @@ class FaultProxy:
         self.setpoints = 0
         self.max_sp_tilt_deg = 0.0    # largest tilt of a setpoint forwarded to the vehicle
         self.max_sp_thrust = 0.0
+        self.min_sp_thrust_airborne = math.inf  # least thrust forwarded while armed above 0.5 m
         self.altitude = 0.0           # the vehicle's last reported height (-z NED), m
         self.armed: bool | None = None  # the vehicle's last HEARTBEAT (before any hook)
         self.landed_state = None      # its last EXTENDED_SYS_STATE
@@ -180,6 +181,8 @@ class FaultProxy:
             self.max_sp_tilt_deg = max(self.max_sp_tilt_deg, t)
         if math.isfinite(msg.thrust):
             self.max_sp_thrust = max(self.max_sp_thrust, msg.thrust)
+            if self.armed and self.altitude > 0.5:
+                self.min_sp_thrust_airborne = min(self.min_sp_thrust_airborne, msg.thrust)
 
     def _run(self) -> None:
         t_end = time.monotonic() + self.max_s
@@ -254,7 +257,8 @@ class Observer:
         self._thread.start()
 
     def _heartbeat(self) -> None:
-        pkt = self.enc.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(self.enc)
+        hb = self.enc.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        pkt = hb.pack(self.enc)
         try:
             self.sock.sendto(bytes(pkt), self.addr)
         except OSError:

@@ -18,7 +18,8 @@ pytestmark = pytest.mark.integration
 
 
 def _params() -> list:
-    return [pytest.param(p, id=p.name, marks=[pytest.mark.xfail(strict=True, reason=p.xfail)] if p.xfail else [])
+    return [pytest.param(p, id=p.name,
+                         marks=[pytest.mark.xfail(strict=True, reason=p.xfail)] if p.xfail else [])
             for p in PROBES]
 
 
