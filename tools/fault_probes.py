@@ -322,8 +322,20 @@ def probe_vehicle_stopped(h: Harness, r: ProbeResult) -> None:
 POSITION_IDS = {"LOCAL_POSITION_NED", "ODOMETRY"}
 
 
-def probe_position_lost(h: Harness, r: ProbeResult) -> None:
-    v = h.vehicle()
+def probe_position_lost(h: Harness, r: ProbeResult, *, hover: float = 0.0,
+                        ardupilot: bool = False) -> None:
+    """Position telemetry lost for good in flight; with ``hover``, on a vehicle whose hover
+    thrust is not the bridge's 0.5 (the old dead-reckoned failsafe descent climbed to 18-55 m);
+    with ``ardupilot``, the ArduCopter personality (hand-over to LAND, mode 9)."""
+    extra, fly_extra = [], []
+    if hover:
+        extra += ["--hover-thrust", f"{hover:g}"]
+    if ardupilot:
+        cfg = h.tmp / "ardupilot.toml"
+        cfg.write_text("[vehicle]\nguid_options = 8\n")  # thrust as thrust
+        extra += ["--autopilot", "ardupilot", "--config", str(cfg)]
+        fly_extra += ["--profile", "ardupilot", "--hover-thrust", "0.39"]
+    v = h.vehicle(*extra)
     cut = {"on": False, "n": 0}
 
     def to_bridge(pkt, msg):
@@ -333,18 +345,33 @@ def probe_position_lost(h: Harness, r: ProbeResult) -> None:
         return pkt
 
     p = h.proxy(v.port, to_bridge=to_bridge)
-    f = h.fly(p.port, *HOVER, "--set", "duration=30")
+    f = h.fly(p.port, *HOVER, "--set", "duration=30", *fly_extra)
     if not _airborne(r, f, v):
         return
     cut["on"] = True
     m = _fly_result(r, f, 40)
     r.notes["dropped"] = cut["n"]
+    r.check("position telemetry was dropped", cut["n"] > 0, cut["n"])
     _expect(r, m, "failsafe-landed", 3)
     r.check("failsafe on stale telemetry, the autopilot's LAND mode",
             m.get("failsafe_kind") == "stale" and m.get("handover_stage") == "landing",
             f"{m.get('failsafe_kind')}, {m.get('handover_stage')}")
     r.check("bridge saw the disarm", m.get("disarmed") is True)
     _vehicle_safe(r, v)
+
+
+def probe_bridge_killed(h: Harness, r: ProbeResult) -> None:
+    """The bridge itself dies in flight: the vehicle's own offboard-loss failsafe
+    (COM_OF_LOSS_T, then hold and LAND) must bring it down."""
+    v = h.vehicle()
+    f = h.fly(v.port, *HOVER, "--set", "duration=30")
+    if not _airborne(r, f, v):
+        return
+    f.proc.kill()
+    f.wait(5)
+    r.rc = f.proc.returncode
+    r.outcome = "bridge killed"
+    _vehicle_safe(r, v, 30)
 
 
 def _inject_once(h: Harness, v: Vehicle, msg_types, change) -> tuple:
@@ -642,6 +669,12 @@ PROBES: tuple[Probe, ...] = (
           "failsafe-landed (3), disarmed", probe_vehicle_stopped),
     Probe("position-lost", "proxy drops LOCAL_POSITION_NED and ODOMETRY",
           "failsafe-landed (3), autopilot LAND", probe_position_lost),
+    Probe("position-lost-hover-0.42", "position lost in flight; vehicle hovers at 0.42, bridge believes 0.5",
+          "failsafe-landed (3), no climb", probe_position_lost, (("hover", 0.42),)),
+    Probe("position-lost-ardupilot", "position lost in flight (ArduCopter personality, GUIDED_NOGPS)",
+          "failsafe-landed (3), autopilot LAND", probe_position_lost, (("ardupilot", True),)),
+    Probe("kill-bridge", "gsq fly SIGKILLed mid-flight",
+          "the vehicle's own failsafe lands it", probe_bridge_killed),
     Probe("position-jump", "one LOCAL_POSITION_NED with x + 1 km (re-packed, same ids)",
           "failsafe-landed (3), implausible, no tilt", probe_position_jump),
     Probe("position-1e30", "one LOCAL_POSITION_NED with x = 1e30",

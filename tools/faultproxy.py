@@ -264,13 +264,30 @@ class Observer:
         except OSError:
             pass
 
+    #: streams requested on the GCS link (an ArduPilot vehicle sends only HEARTBEAT unasked)
+    STREAMS = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0, mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+               mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0}
+
+    def _request_streams(self) -> None:
+        for mid, hz in self.STREAMS.items():
+            cmd = self.enc.command_long_encode(0, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                               mid, 1e6 / hz, 0, 0, 0, 0, 0)
+            try:
+                self.sock.sendto(bytes(cmd.pack(self.enc)), self.addr)
+            except OSError:
+                pass
+
     def _run(self) -> None:
         t_end = time.monotonic() + self.max_s
         next_hb = 0.0
+        requests = 0
         while not self._stop.is_set() and time.monotonic() < t_end:
             now = time.monotonic()
             if now >= next_hb:
                 self._heartbeat()
+                if self.z0 is None and requests < 20:  # until the position stream comes
+                    self._request_streams()
+                    requests += 1
                 next_hb = now + 0.5
             try:
                 r, _, _ = select.select([self.sock], [], [], 0.05)

@@ -33,7 +33,8 @@ def test_the_probe_table_is_complete_and_unique():
     names = [p.name for p in PROBES]
     assert len(names) == len(set(names))
     for needed in ("kill-vehicle-rate", "kill-vehicle-event", "downlink-lost", "vehicle-sigstop",
-                   "position-lost", "position-jump", "position-1e30", "future-timestamp", "two-bridges",
+                   "position-lost", "position-lost-hover-0.42", "position-lost-ardupilot", "kill-bridge",
+                   "position-jump", "position-1e30", "future-timestamp", "two-bridges",
                    "ref-below-ground", "ref-too-fast", "ref-lissajous-z0", "hover-0.42",
                    "hover-0.47", "junk-flood", "sigterm-before-connect", "sigint-handshake",
                    "sigint-in-flight", "sigint-twice"):
