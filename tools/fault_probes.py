@@ -228,7 +228,8 @@ def _vehicle_safe(r: ProbeResult, v: Vehicle, timeout: float = 30.0, *, max_heig
         wait_until(lambda: v.obs.armed is not None, timeout)
         s = v.obs.summary()
         r.check("the vehicle reports itself disarmed and never armed",
-                v.obs.armed is False and not v.obs.ever_armed and v.obs.landed_state in (None, mavlink.MAV_LANDED_STATE_ON_GROUND),
+                v.obs.armed is False and not v.obs.ever_armed
+                and v.obs.landed_state in (None, mavlink.MAV_LANDED_STATE_ON_GROUND),
                 f"armed {s['armed']}, ever armed {s['ever_armed']}, landed_state {s['landed_state']}")
     r.notes["vehicle"] = s
     r.check(f"the vehicle never above {max_height:g} m", v.obs.max_height < max_height,
@@ -669,7 +670,8 @@ PROBES: tuple[Probe, ...] = (
           "failsafe-landed (3), disarmed", probe_vehicle_stopped),
     Probe("position-lost", "proxy drops LOCAL_POSITION_NED and ODOMETRY",
           "failsafe-landed (3), autopilot LAND", probe_position_lost),
-    Probe("position-lost-hover-0.42", "position lost in flight; vehicle hovers at 0.42, bridge believes 0.5",
+    Probe("position-lost-hover-0.42",
+          "position lost in flight; vehicle hovers at 0.42, bridge believes 0.5",
           "failsafe-landed (3), no climb", probe_position_lost, (("hover", 0.42),)),
     Probe("position-lost-ardupilot", "position lost in flight (ArduCopter personality, GUIDED_NOGPS)",
           "failsafe-landed (3), autopilot LAND", probe_position_lost, (("ardupilot", True),)),
