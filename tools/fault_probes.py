@@ -253,6 +253,19 @@ def _answered(r: ProbeResult, f: Fly, t_sig: float, needle: str, what: str) -> d
     return m
 
 
+def _handed_over(r: ProbeResult, p: FaultProxy) -> None:
+    """Seen on the wire: the bridge stopped streaming once the vehicle was in its LAND mode, and
+    its HEARTBEAT kept coming through the hand-over (at 1 Hz: measured pauses 1.02-1.05 s; the
+    bound leaves room for a loaded machine)."""
+    r.notes.update(setpoints_after_land=p.setpoints_after_land,
+                   bridge_hb_max_gap_s=round(p.bridge_hb_max_gap, 2))
+    r.check("the vehicle showed its LAND mode; no setpoint from the bridge after that",
+            p.land_mode_at is not None and p.setpoints_after_land == 0,
+            f"LAND shown {p.land_mode_at is not None}, {p.setpoints_after_land} setpoints after")
+    r.check("the bridge's HEARTBEAT never paused 1.5 s or more", 0 < p.bridge_hb_max_gap < 1.5,
+            f"longest pause {p.bridge_hb_max_gap:.2f} s")
+
+
 def _airborne(r: ProbeResult, f: Fly, v: Vehicle, timeout: float = 40.0) -> bool:
     ok = f.wait_line("flying a", timeout) and wait_until(lambda: v.obs.height > AIRBORNE_M, timeout)
     return r.check(f"in flight (above {AIRBORNE_M:g} m) before the fault", ok,
@@ -302,6 +315,7 @@ def probe_downlink_lost(h: Harness, r: ProbeResult) -> None:
     dt = (f.t_exit or math.inf) - t_cut
     r.notes["exit_after_cut_s"] = round(dt, 2)
     r.check("bridge exited within 6 s of the cut", dt < 6.0, f"{dt:.2f} s")
+    _handed_over(r, p)
     _vehicle_safe(r, v)
 
 
@@ -358,6 +372,7 @@ def probe_position_lost(h: Harness, r: ProbeResult, *, hover: float = 0.0,
             m.get("failsafe_kind") == "stale" and m.get("handover_stage") == "landing",
             f"{m.get('failsafe_kind')}, {m.get('handover_stage')}")
     r.check("bridge saw the disarm", m.get("disarmed") is True)
+    _handed_over(r, p)
     _vehicle_safe(r, v)
 
 
@@ -416,6 +431,7 @@ def probe_position_jump(h: Harness, r: ProbeResult) -> None:
     r.check("the vehicle's tilt stayed under 10 deg", v.obs.max_tilt_deg < 10.0,
             f"{v.obs.max_tilt_deg:.1f} deg")
     r.notes["max_sp_tilt_deg"] = round(p.max_sp_tilt_deg, 1)
+    _handed_over(r, p)
     _vehicle_safe(r, v)
 
 
@@ -438,6 +454,7 @@ def probe_position_huge(h: Harness, r: ProbeResult) -> None:
             m.get("failsafe_reason"))
     r.check("setpoints forwarded to the vehicle within 35 deg of tilt", p.max_sp_tilt_deg <= 35.5,
             f"{p.max_sp_tilt_deg:.1f} deg")
+    _handed_over(r, p)
     _vehicle_safe(r, v)
 
 

@@ -15,7 +15,9 @@ to 127.0.0.1.
     rewritten packet from :func:`repack`, or ``None`` to drop it). What is left of a datagram
     travels as one datagram again. The proxy counts what it dropped and rewrote and records
     the tilt of every setpoint it forwarded to the vehicle; it remembers the vehicle's last
-    height, armed flag and landed state as the vehicle sent them.
+    height, armed flag and landed state as the vehicle sent them, when the vehicle first showed
+    its LAND mode and how many setpoints the bridge sent after that, and the longest pause
+    between the bridge's HEARTBEATs.
 :class:`Observer`
     A ground station on the vehicle's ``--gcs`` endpoint (system 250): the vehicle's own view
     of itself (HEARTBEAT armed flag and mode, EXTENDED_SYS_STATE landed state, the largest
@@ -37,6 +39,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from mavbridge.handover import mode_command  # noqa: E402
 from mavbridge.link import reset_parser  # noqa: E402
 
 __all__ = ["split_packets", "repack", "tilt_deg", "FaultProxy", "Observer", "JunkFlood"]
@@ -137,6 +140,10 @@ class FaultProxy:
         self.altitude = 0.0           # the vehicle's last reported height (-z NED), m
         self.armed: bool | None = None  # the vehicle's last HEARTBEAT (before any hook)
         self.landed_state = None      # its last EXTENDED_SYS_STATE
+        self.land_mode_at: float | None = None  # when its HEARTBEAT first showed its LAND mode
+        self.setpoints_after_land = 0  # setpoints the bridge sent after that
+        self.bridge_hb_max_gap = 0.0  # longest pause between the bridge's HEARTBEATs, s
+        self._bridge_hb_last: float | None = None
         self._pin, self._pout = _parser(), _parser()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fault-proxy", daemon=True)
@@ -158,8 +165,14 @@ class FaultProxy:
                     m2 = _decode(parser, out)
                     if m2 is not None:
                         self._watch(m2, forward_to, sent=True)
-            elif msg is not None and not forward_to and msg.get_type() == "SET_ATTITUDE_TARGET":
-                self._sp(msg)
+            elif msg is not None and not forward_to:
+                if msg.get_type() == "SET_ATTITUDE_TARGET":
+                    self._sp(msg)
+                elif msg.get_type() == "HEARTBEAT":
+                    now = time.monotonic()
+                    if self._bridge_hb_last is not None:
+                        self.bridge_hb_max_gap = max(self.bridge_hb_max_gap, now - self._bridge_hb_last)
+                    self._bridge_hb_last = now
             kept.append(out)
         return b"".join(kept)
 
@@ -171,11 +184,17 @@ class FaultProxy:
             self.altitude = -msg.z
         elif t == "HEARTBEAT" and msg.type not in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            land = mode_command(msg.autopilot, "land")
+            if self.land_mode_at is None and land is not None \
+                    and (msg.custom_mode & land[2]) == (land[1] & land[2]):
+                self.land_mode_at = time.monotonic()
         elif t == "EXTENDED_SYS_STATE":
             self.landed_state = msg.landed_state
 
     def _sp(self, msg) -> None:
         self.setpoints += 1
+        if self.land_mode_at is not None:
+            self.setpoints_after_land += 1
         t = tilt_deg(msg.q)
         if math.isfinite(t):
             self.max_sp_tilt_deg = max(self.max_sp_tilt_deg, t)
