@@ -1,0 +1,125 @@
+"""The profile-aware design against a delayed, lagging plant (sim.inner_loop), and the thesis
+design behind the same plant (issue 10: the regression the real stacks showed).
+
+The plant: ArduCopter-like attitude response (wn 8 rad/s, zeta 0.9; yaw 5 rad/s, zeta 1),
+angle boost, hover thrust 0.39, and a transport delay of 0.2 s or 0.3 s on every attitude axis.
+"Sustained oscillation" is measured as the rms deviation of the true pitch and roll from the
+attitude the flatness reference needs, over the second half of the run.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gs_core.config import Config
+from gs_core.controller import Controller
+from gs_core.design import build_table
+from gs_core.reference import make_scenario
+from gs_core.vehicle_profile import AxisResponse, VehicleProfile
+from sim.closed_loop import simulate
+from sim.inner_loop import InnerLoopPlant, thesis_bridge_setpoint
+
+DURATION = 20.0
+
+
+def arducopter_like(delay: float) -> VehicleProfile:
+    return VehicleProfile(name=f"ac-{delay}", hover_thrust=0.39, angle_boost=True,
+                          roll=AxisResponse(8.0, 0.9, delay), pitch=AxisResponse(8.0, 0.9, delay),
+                          yaw=AxisResponse(5.0, 1.0, delay))
+
+
+@pytest.fixture(scope="module")
+def profile_tables():
+    return {d: build_table(Config(), profile=arducopter_like(d))[0] for d in (0.2, 0.3)}
+
+
+@pytest.fixture(scope="module")
+def thesis_table():
+    return build_table(Config())[0]
+
+
+def _attitude_error_deg(res, traj, params) -> float:
+    h = res.n // 2
+    ref = np.array([traj.full(t, params)[3:5] for t in res.t[h:]])
+    return float(np.degrees(np.sqrt(np.mean((res.x[h:, 3:5] - ref) ** 2))))
+
+
+def _rmse(res) -> float:
+    return float(np.sqrt(np.mean(np.sum((res.x[:, :3] - res.r[:, :3]) ** 2, axis=1))))
+
+
+@pytest.mark.parametrize("delay", [0.2, 0.3])
+@pytest.mark.parametrize("scenario", ["circle-tangent", "helix", "lissajous"])
+@pytest.mark.parametrize("feedforward", [False, True])
+def test_profile_design_flies_the_delayed_plant_without_oscillation(profile_tables, delay,
+                                                                    scenario, feedforward):
+    table = profile_tables[delay]
+    prof = arducopter_like(delay)
+    c = Controller(table)
+    traj = make_scenario(scenario)
+    res = simulate(c, traj, duration=DURATION, plant=InnerLoopPlant(table.params, prof),
+                   feedforward=feedforward)
+    assert not res.diverged, res.reason
+    assert res.t_end == pytest.approx(DURATION)
+    # never more tilt than the limit (the setpoint is clipped; the response overshoots a little)
+    assert np.max(np.hypot(res.u[:, 1], res.u[:, 2])) <= table.limits.max_tilt + 1e-12
+    assert np.max(np.abs(res.x[:, 3:5])) < table.limits.max_tilt + math.radians(3)
+    att = _attitude_error_deg(res, traj, c.params)
+    rmse = _rmse(res)
+    # (most of the feed-forward RMSE is the start: the estimate starts at rest on the moving
+    # reference; measured 0.38-0.40 m circle and helix, 1.8-2.2 m Lissajous)
+    if scenario == "lissajous":  # 5 m/s with steps in z: transients, but bounded
+        assert att < 8.0 and rmse < (2.5 if feedforward else 4.0)
+    else:
+        assert att < 1.0 and rmse < (0.5 if feedforward else 1.5)
+        assert _pitch_peak(res)[1] < 3.0  # bounded by the reference's own attitude (a few deg)
+        if feedforward:  # settled: the last quarter tracks to centimetres
+            q = 3 * res.n // 4
+            e = np.linalg.norm(res.x[q:, :3] - res.r[q:, :3], axis=1)
+            assert np.sqrt(np.mean(e ** 2)) < 0.05
+
+
+@pytest.mark.parametrize("delay", [0.2, 0.3])
+@pytest.mark.parametrize("scenario", ["circle-tangent", "helix"])
+def test_thesis_design_behind_the_same_plant_oscillates(thesis_table, delay, scenario):
+    prof = arducopter_like(delay)
+    c = Controller(thesis_table)
+    traj = make_scenario(scenario)
+    plant = InnerLoopPlant(thesis_table.params, prof, measure_attitude=False,
+                           setpoint_of=thesis_bridge_setpoint(c))
+    res = simulate(c, traj, duration=DURATION, plant=plant, feedforward=True)
+    # the attitude swings at a fraction of a hertz (ArduCopter SITL: 0.33 Hz) instead of
+    # following the few degrees the reference needs, and the vehicle is metres off the path
+    assert res.diverged or _attitude_error_deg(res, traj, c.params) > 10.0
+    assert res.diverged or _rmse(res) > 1.5
+    if not res.diverged:
+        f, amp = _pitch_peak(res)
+        assert 0.1 <= f <= 0.6 and amp > 10.0
+
+
+def _pitch_peak(res) -> tuple[float, float]:
+    """(frequency Hz, amplitude deg) of the largest spectral line of the pitch over the second
+    half of the run (mean removed)."""
+    h = res.n // 2
+    x = res.x[h:, 3] - np.mean(res.x[h:, 3])
+    spec = np.abs(np.fft.rfft(x))
+    k = int(np.argmax(spec))
+    return float(np.fft.rfftfreq(len(x), res.dt)[k]), float(np.degrees(2 * spec[k] / len(x)))
+
+
+def test_measurement_noise_does_not_make_the_tilt_setpoint_chatter(profile_tables):
+    # 2 cm position, 0.01 rad attitude and yaw noise: with the default R of the profile model
+    # (wu_profile, attitude setpoints at 1) the setpoint moves by milliradians per step;
+    # with the thesis' R = 0.001 I it jumped by 0.2 rad per step (median, docs/design.md)
+    table = profile_tables[0.2]
+    prof = arducopter_like(0.2)
+    plant = InnerLoopPlant(table.params, prof, output_noise=[0.02, 0.02, 0.02, 0.01],
+                           attitude_noise=[0.01, 0.01], seed=0)
+    res = simulate(Controller(table), make_scenario("circle-tangent"), duration=DURATION,
+                   plant=plant, feedforward=True)
+    assert not res.diverged
+    assert np.median(np.abs(np.diff(res.u[:, 1]))) < 0.02
+    assert np.median(np.abs(np.diff(res.u[:, 2]))) < 0.02
+    assert _rmse(res) < 0.5
