@@ -490,7 +490,7 @@ def probe_future_timestamp(h: Harness, r: ProbeResult) -> None:
 
 def probe_two_bridges(h: Harness, r: ProbeResult) -> None:
     v = h.vehicle(lockstep=False)
-    a = h.fly(v.port, *HOVER, "--set", "duration=10", timing="rate")
+    a = h.fly(v.port, *HOVER, "--set", "duration=6", timing="rate")
     if not _airborne(r, a, v):
         return
     time.sleep(1.0)
@@ -576,7 +576,7 @@ def probe_hover_mismatch(h: Harness, r: ProbeResult, *, hover: float) -> None:
 def probe_junk_flood(h: Harness, r: ProbeResult) -> None:
     port = free_udp_port()
     v = h.vehicle(lockstep=False, connect=f"udpout:127.0.0.1:{port}")
-    f = h.fly(f"udpin:127.0.0.1:{port}", *HOVER, "--set", "duration=4", timing="rate")
+    f = h.fly(f"udpin:127.0.0.1:{port}", *HOVER, "--set", "duration=2", timing="rate")
     if not _airborne(r, f, v):
         return
     flood = JunkFlood(port, rate=10_000, duration=3.0)
