@@ -705,7 +705,7 @@ PROBES: tuple[Probe, ...] = (
           xfail="bridge bug: a second bridge does not refuse a vehicle that is already armed and "
                 "in the air; its handshake streams idle (zero-thrust) setpoints into the first "
                 "bridge's flight for about 1 s before either cross-check trips, and the vehicle "
-                "falls from 2 m and hits the ground at 1.5-3.3 m/s (its own LOCAL_POSITION_NED)"),
+                "falls from 2 m and hits the ground at up to 4 m/s (its own LOCAL_POSITION_NED)"),
     Probe("ref-below-ground", "--reference CSV to z = -50 m",
           "refused (2) before arming", probe_ref_below_ground),
     Probe("ref-too-fast", "--reference CSV at 20 m/s",
