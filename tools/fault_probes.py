@@ -198,12 +198,12 @@ def wait_until(cond, timeout: float, step: float = 0.02) -> bool:
 
 
 # -- common checks -----------------------------------------------------------------------
-def _fly_result(r: ProbeResult, f: Fly, timeout: float) -> dict:
+def _fly_result(r: ProbeResult, f: Fly, timeout: float, who: str = "gsq fly") -> dict:
     rc = f.wait(timeout)
-    r.check(f"gsq fly exited within {timeout:g} s", rc is not None, f"rc {rc}")
+    r.check(f"{who} exited within {timeout:g} s", rc is not None, f"rc {rc}")
     r.rc = rc
     m = f.metrics()
-    r.check("metrics JSON written", bool(m))
+    r.check(f"{who}: metrics JSON written", bool(m))
     r.outcome = m.get("outcome", "-")
     r.notes.update({k: m.get(k) for k in ("failsafe_kind", "failsafe_reason", "touchdown_speed_mps",
                                            "disarmed", "handover_stage") if m.get(k) is not None})
@@ -498,9 +498,9 @@ def probe_two_bridges(h: Harness, r: ProbeResult) -> None:
     # a hover at 4 m, 2 m above its "ground"
     pb = h.proxy(v.port)  # watches what the second bridge sends
     b = h.fly(pb.port, *HOVER, "--set", "z0=4", "--set", "duration=5", timing="rate")
-    ma = _fly_result(r, a, 90)
+    ma = _fly_result(r, a, 90, "the first gsq fly")
     rc_a = r.rc
-    mb = _fly_result(r, b, 90)
+    mb = _fly_result(r, b, 90, "the second gsq fly")
     r.rc = rc_a
     oa, ob = ma.get("outcome"), mb.get("outcome")
     r.outcome = f"{oa} / {ob}"

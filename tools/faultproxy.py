@@ -149,36 +149,25 @@ class FaultProxy:
         self._thread = threading.Thread(target=self._run, name="fault-proxy", daemon=True)
         self._thread.start()
 
-    def _relay(self, data: bytes, parser, hook, forward_to: bool) -> bytes:
+    def _relay(self, data: bytes, parser, hook, from_vehicle: bool) -> bytes:
         kept = []
         for pkt in split_packets(data):
             msg = _decode(parser, pkt)
-            if msg is not None:
-                self._watch(msg, forward_to)
+            if msg is not None and from_vehicle:
+                self._watch_vehicle(msg)  # as the vehicle sent it
             out = pkt if hook is None else hook(pkt, msg)
             if out is None:
                 self.counts["dropped"] += 1
                 continue
             if out is not pkt:
                 self.counts["rewritten"] += 1
-                if forward_to:  # record what the vehicle will really see
-                    m2 = _decode(parser, out)
-                    if m2 is not None:
-                        self._watch(m2, forward_to, sent=True)
-            elif msg is not None and not forward_to:
-                if msg.get_type() == "SET_ATTITUDE_TARGET":
-                    self._sp(msg)
-                elif msg.get_type() == "HEARTBEAT":
-                    now = time.monotonic()
-                    if self._bridge_hb_last is not None:
-                        self.bridge_hb_max_gap = max(self.bridge_hb_max_gap, now - self._bridge_hb_last)
-                    self._bridge_hb_last = now
+                msg = _decode(parser, out)
+            if msg is not None and not from_vehicle:
+                self._watch_bridge(msg)  # as the vehicle receives it
             kept.append(out)
         return b"".join(kept)
 
-    def _watch(self, msg, from_vehicle: bool, sent: bool = False) -> None:
-        if not from_vehicle or sent:
-            return
+    def _watch_vehicle(self, msg) -> None:
         t = msg.get_type()
         if t == "LOCAL_POSITION_NED" and math.isfinite(msg.z):
             self.altitude = -msg.z
@@ -190,6 +179,16 @@ class FaultProxy:
                 self.land_mode_at = time.monotonic()
         elif t == "EXTENDED_SYS_STATE":
             self.landed_state = msg.landed_state
+
+    def _watch_bridge(self, msg) -> None:
+        t = msg.get_type()
+        if t == "SET_ATTITUDE_TARGET":
+            self._sp(msg)
+        elif t == "HEARTBEAT":
+            now = time.monotonic()
+            if self._bridge_hb_last is not None:
+                self.bridge_hb_max_gap = max(self.bridge_hb_max_gap, now - self._bridge_hb_last)
+            self._bridge_hb_last = now
 
     def _sp(self, msg) -> None:
         self.setpoints += 1
