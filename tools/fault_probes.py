@@ -465,7 +465,9 @@ def probe_future_timestamp(h: Harness, r: ProbeResult) -> None:
         msg.time_boot_ms = 0xFFFFFFF0
 
     p, state = _inject_once(h, v, ("LOCAL_POSITION_NED", "ATTITUDE"), future)
-    # a quarter-turn yaw step after the injection: a frozen yaw would leave it at 0
+    # a quarter-turn yaw step after the injection: a frozen yaw would leave an error of pi/2
+    # (the same flight without the fault ends 0.16 rad off on the default PX4 inner loop, 0.04
+    # on the ideal one: the yaw is still turning when the plan ends)
     f = h.fly(p.port, "--scenario", "step", "--set", "t_yaw=1.5", "--set", "duration=5")
     if not _airborne(r, f, v):
         return
@@ -481,7 +483,7 @@ def probe_future_timestamp(h: Harness, r: ProbeResult) -> None:
             {k: v for k, v in ts.items() if "future" in k or "reset" in k or "order" in k})
     fy = m.get("final_yaw_err_rad")
     r.check("the yaw step was tracked (yaw not frozen)",
-            fy is not None and fy < 0.1 and (m.get("switches") or 0) >= 1
+            fy is not None and fy < 0.5 and (m.get("switches") or 0) >= 1
             and (m.get("final_pos_err_m") or 99) < 0.5,
             f"final yaw error {fy} rad, switches {m.get('switches')}, "
             f"final_pos_err {m.get('final_pos_err_m')}")
