@@ -38,6 +38,13 @@ AIRBORNE_M = 1.5
 MAX_HEIGHT_M = 5.0
 
 
+def HOVER_MISMATCH(hover: float) -> list:
+    """``gsq vehicle`` options for a vehicle whose true hover thrust is ``hover``: the ideal
+    inner loop, the one that flies ``--hover-thrust`` (the PX4 and ArduCopter loops, the
+    default, have their airframes' own true hover, 0.49 and 0.39, whatever the option says)."""
+    return ["--inner-loop", "ideal", "--hover-thrust", f"{hover:g}"]
+
+
 # -- results ---------------------------------------------------------------------------
 @dataclass
 class ProbeResult:
@@ -344,7 +351,7 @@ def probe_position_lost(h: Harness, r: ProbeResult, *, hover: float = 0.0,
     with ``ardupilot``, the ArduCopter personality (hand-over to LAND, mode 9)."""
     extra, fly_extra = [], []
     if hover:
-        extra += ["--hover-thrust", f"{hover:g}"]
+        extra += HOVER_MISMATCH(hover)
     if ardupilot:
         cfg = h.tmp / "ardupilot.toml"
         cfg.write_text("[vehicle]\nguid_options = 8\n")  # thrust as thrust
@@ -560,7 +567,7 @@ def probe_ref_lissajous_z0(h: Harness, r: ProbeResult) -> None:
 
 
 def probe_hover_mismatch(h: Harness, r: ProbeResult, *, hover: float) -> None:
-    v = h.vehicle("--hover-thrust", f"{hover:g}")
+    v = h.vehicle(*HOVER_MISMATCH(hover))
     f = h.fly(v.port, *HOVER, "--set", "duration=4")  # the bridge believes 0.5
     m = _fly_result(r, f, 60)
     o = m.get("outcome")
