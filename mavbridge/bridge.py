@@ -85,6 +85,7 @@ class FlightResult:
     disarmed: bool = False
     disarm_refused: bool = False
     link_lost: bool = False
+    user_exit: bool = False       # a second stop request ended the watch of the hand-over
     handover_stage: str = ""
     steps: int = 0
     ticks: dict = field(default_factory=dict)
@@ -178,7 +179,7 @@ class Bridge:
                 positions.append((rx.t_mono, telem.pos_time))
                 if self._landing:
                     self._watch_touchdown(rx.t_mono)
-        self.link.heartbeat(self.clock())
+        self.link.heartbeat(self.clock(), period=0.5)  # 2 Hz: 1 Hz with margin on the wire
         return positions
 
     def _watch_touchdown(self, t: float) -> None:
@@ -245,6 +246,10 @@ class Bridge:
             raise BridgeError(str(e)) from None
         if self._stop:
             raise _Stopped(self._stop)
+        if self.telem.armed:  # somebody flies it: never stream our idle (zero-thrust) setpoints
+            raise BridgeError(
+                f"the vehicle is already armed (custom_mode {self.telem.custom_mode:#x}): another "
+                "controller or a pilot has it; gsq fly takes control of a disarmed vehicle only")
         self._say(f"connected to system {link.target_system} component {link.target_component}; "
                   f"position ({', '.join(f'{v:.2f}' for v in self.telem.pos)}) m ENU")
         self._make_plan()
@@ -512,6 +517,7 @@ class Bridge:
                           "(docs/bridge.md)", mavlink.MAV_SEVERITY_EMERGENCY)
                 return
             if self._stops > stops0:
+                res.user_exit = True
                 self._say("stop requested again: exiting; the autopilot keeps control")
                 return
             if now > deadline:

@@ -7,7 +7,8 @@ near the ground), never from what it intended. In order of precedence:
 outcome           exit  when
 ================  ====  ==========================================================================
 aborted           4     stopped before take-off, or a stop request (SIGINT/SIGTERM) handed the
-                        vehicle to the autopilot, which landed it and disarmed (gently)
+                        vehicle to the autopilot, which landed it and disarmed (gently), or a
+                        second stop request ended the bridge while the autopilot was landing it
 lost-link         7     the vehicle's HEARTBEAT stopped during the hand-over: the bridge exited,
                         relying on the autopilot's own offboard-loss failsafe
 disarm-refused    6     the vehicle was still armed when the bridge gave up
@@ -40,8 +41,8 @@ GENTLE_MPS = 1.0
 
 def judge(res) -> str:
     """The outcome of a :class:`mavbridge.bridge.FlightResult` (module docstring)."""
-    if not res.took_off:
-        return "aborted"
+    if not res.took_off or res.user_exit:  # a second stop request: the user left the autopilot
+        return "aborted"                     # in control before it had disarmed
     if res.link_lost:
         return "lost-link"
     if not res.disarmed:

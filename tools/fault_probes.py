@@ -710,11 +710,7 @@ PROBES: tuple[Probe, ...] = (
     Probe("future-timestamp", "time_boot_ms = 0xFFFFFFF0 once in position and attitude",
           "landed (0), no lock-out", probe_future_timestamp),
     Probe("two-bridges", "a second gsq fly started mid-flight (real time)",
-          "a hand-over; nobody says landed; on the ground", probe_two_bridges,
-          xfail="bridge bug: a second bridge does not refuse a vehicle that is already armed and "
-                "in the air; its handshake streams idle (zero-thrust) setpoints into the first "
-                "bridge's flight for about 1 s before either cross-check trips, and the vehicle "
-                "falls from 2 m and hits the ground at up to 4 m/s (its own LOCAL_POSITION_NED)"),
+          "a hand-over; nobody says landed; on the ground", probe_two_bridges),
     Probe("ref-below-ground", "--reference CSV to z = -50 m",
           "refused (2) before arming", probe_ref_below_ground),
     Probe("ref-too-fast", "--reference CSV at 20 m/s",
