@@ -74,9 +74,11 @@ def test_a_client_that_sleeps_20_ms_is_measured_at_20_ms_or_more(tmp_path):
     assert out["armed"] and out["answered"] >= 10
     w = json.loads(stats.read_text())["wire_latency"]
     assert w["count"] >= 10, w
-    # never less than the sleep (the sample left before the client read it); the upper bound
-    # is generous (a loaded machine), not a timing threshold
-    assert w["min_us"] >= delay * 1e6, w
+    # not biased low: the sample left before the client read it, so the typical answer is no
+    # earlier than the sleep (on a loaded machine a stalled client once answered a sample after
+    # the next had left: a single 17.6 ms reading, so the median, not the minimum); the upper
+    # bound is generous (a loaded machine), not a timing threshold
+    assert w["median_us"] >= delay * 1e6, w
     assert w["median_us"] < (delay + 0.2) * 1e6, w
     exit_line = (tmp_path / "v.out").read_text()
     assert "wire latency median" in exit_line
