@@ -78,7 +78,7 @@ __all__ = [
     "wrap_pi", "unwrap", "shortest_angle",
     "enu_to_ned", "ned_to_enu", "flu_to_frd", "frd_to_flu",
     "gamma", "R_ned_frd_from_quat", "quat_from_R",
-    "mavlink_euler_from_model", "model_euler_from_mavlink",
+    "mavlink_euler_from_model", "model_euler_from_mavlink", "mavlink_yaw_rate_from_model",
     "quat_ned_frd_from_model", "model_euler_from_quat_ned_frd",
     "body_rates_frd_from_model_euler_rates", "model_euler_rates_from_body_rates_frd",
 ]
@@ -387,6 +387,23 @@ def mavlink_euler_from_model(theta, phi, psi):
     """
     theta, phi, psi = _angles(theta=theta, phi=phi, psi=psi)
     return _scalar(phi), _scalar(-theta), wrap_pi(np.pi / 2 - psi)
+
+
+def mavlink_yaw_rate_from_model(psi_dot):
+    """Model yaw rate -> MAVLink yaw rate (``SET_POSITION_TARGET_LOCAL_NED.yaw_rate``).
+
+    Parameters
+    ----------
+    psi_dot : float or ndarray
+        d psi / dt, rad/s (counter-clockwise about world up).
+
+    Returns
+    -------
+    float or ndarray
+        d yaw / dt = -psi_dot, rad/s (clockwise about world down, the derivative of the MAVLink
+        yaw of :func:`mavlink_euler_from_model`).
+    """
+    return _scalar(-_finite("psi_dot", psi_dot))
 
 
 def model_euler_from_mavlink(roll, pitch, yaw):

@@ -452,3 +452,15 @@ def test_angle_arguments_must_broadcast():
         fr.mavlink_euler_from_model(np.zeros((2, 2)), 0.0, 0.0)
     with pytest.raises(ValueError, match="numeric"):
         fr.wrap_pi("north")
+
+
+@given(yaw, rate)
+def test_mavlink_yaw_rate_is_the_derivative_of_the_mavlink_yaw(psi, psd):
+    h = 1e-6
+    _, _, y1 = fr.mavlink_euler_from_model(0.0, 0.0, psi + psd * h)
+    _, _, y0 = fr.mavlink_euler_from_model(0.0, 0.0, psi - psd * h)
+    assert float(fr.mavlink_yaw_rate_from_model(psd)) == pytest.approx(
+        float(fr.shortest_angle(y1, y0)) / (2 * h), abs=1e-5)
+    np.testing.assert_allclose(fr.mavlink_yaw_rate_from_model(np.array([psd, -psd])), [-psd, psd])
+    with pytest.raises(ValueError):
+        fr.mavlink_yaw_rate_from_model(math.nan)
