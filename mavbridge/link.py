@@ -4,7 +4,8 @@ One :class:`Link` owns the pymavlink connection and does the I/O the rest of the
 our own HEARTBEAT (an onboard controller), locking onto the vehicle (the user's ids or the
 first autopilot heard) and dropping everything from other systems, non-blocking receive with
 counters for malformed input, commands with COMMAND_ACK tracking, SET_MESSAGE_INTERVAL,
-SET_ATTITUDE_TARGET and STATUSTEXT, optional MAVLink 2 signing and a tlog of both directions.
+SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED and STATUSTEXT, optional MAVLink 2 signing
+and a tlog of both directions.
 """
 from __future__ import annotations
 
@@ -108,6 +109,13 @@ class Link:
                                           self.target_component, sp.type_mask, list(sp.q),
                                           *sp.body_rates, sp.thrust)
         self.stats["tx_setpoint"] += 1
+
+    def send_position_target(self, pt, time_boot_ms: int) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED from a :class:`mavbridge.position_target.PositionTarget`."""
+        self.mav.set_position_target_local_ned_send(
+            int(time_boot_ms) & 0xFFFFFFFF, self.target_system, self.target_component,
+            mavlink.MAV_FRAME_LOCAL_NED, pt.type_mask, *pt.pos, *pt.vel, *pt.acc, pt.yaw, pt.yaw_rate)
+        self.stats["tx_position_target"] += 1
 
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:
         self.mav.statustext_send(severity, text.encode()[:50])
