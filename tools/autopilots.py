@@ -9,7 +9,9 @@ directory.
 - ``arducopter``: ``arducopter --model quad --speedup K --defaults copter.parm,extra.parm -I N
   --wipe`` in the scratch directory; ``extra.parm`` (written there) sets ``GUID_OPTIONS 8`` (the
   bridge's attitude path: thrust is thrust) plus any ``params``. MAVLink 2 on TCP
-  ``5760 + 10 N``; the vehicle's clock starts when the first TCP client connects.
+  ``5760 + 10 N``; the vehicle's clock starts when the first TCP client connects. It boots at
+  ``--speedup max(K, 5)`` (its EKF needs about 40 s of vehicle time) and is then set to K with
+  the SITL parameter ``SIM_SPEEDUP``.
 - ``px4``: ``px4 -d etc -w RUN -i N`` with ``PX4_SIM_MODEL=sihsim_quadx``,
   ``PX4_SYS_AUTOSTART=10040`` and ``PX4_PARAM_<NAME>`` presets (defaults: COM_RC_IN_MODE 4,
   NAV_RCL_ACT 0, COM_RCL_EXCEPT 4: no RC is expected; ``sih_kdv`` sets SIH's linear drag);
@@ -254,7 +256,7 @@ def _px4_bin(root: Path, scratch: Path) -> Path:
 
 
 def start(kind: str, *, speedup: float = 1.0, instance: int | None = None, params: dict | None = None,
-          sih_kdv: float | None = None, ready_timeout: float | None = None,
+          sih_kdv: float | None = None, ready_timeout: float | None = None, boot_speedup: float | None = None,
           keep_scratch: bool = False, wait: bool = True) -> Autopilot:
     """Start ``kind`` (``arducopter`` / ``px4``) in a fresh scratch directory and (``wait``)
     wait until it is ready (see the module docstring).
@@ -271,8 +273,12 @@ def start(kind: str, *, speedup: float = 1.0, instance: int | None = None, param
     sih_kdv : float, optional
         PX4 SIH linear drag ``SIH_KDV`` (N s/m; the stack's default is 1).
     ready_timeout : float, optional
-        Wall seconds to wait for ready (default 30 s of vehicle time, scaled by the speedup,
-        plus 20 s).
+        Wall seconds to wait for ready (default 60 s of vehicle time, scaled by the boot
+        speedup, plus 20 s).
+    boot_speedup : float, optional
+        ArduCopter only: the speedup until it is ready (its EKF needs about 40 s of vehicle
+        time), then ``SIM_SPEEDUP`` is set to ``speedup``; default ``max(speedup, 5)``. PX4's
+        speed factor is fixed at start (it is ready in about 5 s of vehicle time).
 
     Raises
     ------
@@ -284,6 +290,11 @@ def start(kind: str, *, speedup: float = 1.0, instance: int | None = None, param
         raise AutopilotError(reason)
     if not (math.isfinite(speedup) and speedup > 0):
         raise ValueError(f"speedup must be > 0, got {speedup!r}")
+    boot = speedup
+    if kind == "arducopter" and wait:  # (without waiting nobody sets SIM_SPEEDUP afterwards)
+        boot = max(speedup, 5.0) if boot_speedup is None else float(boot_speedup)
+        if not (math.isfinite(boot) and boot > 0):
+            raise ValueError(f"boot_speedup must be > 0, got {boot_speedup!r}")
     root = autopilots_dir()
     n = _pick_instance(kind) if instance is None else int(instance)
     if n < 0:
@@ -294,7 +305,7 @@ def start(kind: str, *, speedup: float = 1.0, instance: int | None = None, param
         values = {**ARDUCOPTER_DEFAULT_PARAMS, **(params or {})}
         (scratch / "extra.parm").write_text("".join(f"{k} {_param_value(v)}\n" for k, v in values.items()))
         d = root / "arducopter"
-        cmd = [str(d / "arducopter"), "--model", "quad", "--speedup", f"{speedup:g}",
+        cmd = [str(d / "arducopter"), "--model", "quad", "--speedup", f"{boot:g}",
                "--defaults", f"{d / 'copter.parm'},{scratch / 'extra.parm'}", f"-I{n}", "--wipe"]
         connect, profile, sysid = f"tcp:127.0.0.1:{5760 + 10 * n}", "ardupilot", 1
     else:
@@ -319,7 +330,8 @@ def start(kind: str, *, speedup: float = 1.0, instance: int | None = None, param
                    t_start=t0)
     if wait:
         try:
-            wait_ready(ap, ready_timeout if ready_timeout is not None else 30.0 / speedup + 20.0)
+            wait_ready(ap, ready_timeout if ready_timeout is not None else 60.0 / boot + 20.0,
+                       boot_speedup=boot)
         except BaseException:
             ap.keep_scratch = True  # keep the output for the message, then clean up
             tail = ap.output_tail()
@@ -335,22 +347,27 @@ def _not_ready(ap: Autopilot, tail: str) -> AutopilotError:
 
 
 def _open_link(ap: Autopilot, deadline: float):
-    """The probe's Link; ArduCopter's TCP port opens a moment after the process starts."""
+    """The probe's Link; ArduCopter's TCP port opens a moment after the process starts (wait
+    until it is bound: pymavlink's own TCP connect sleeps a second per refusal)."""
     from mavbridge.link import Link
 
+    port = int(ap.connect.rsplit(":", 1)[1])
     while True:
         if not ap.alive:
             raise AutopilotError(f"exited with code {ap.proc.returncode}")
-        try:
-            return Link(ap.connect, source_system=255, source_component=190, target_system=ap.sysid)
-        except ValueError:
-            if time.monotonic() > deadline:
-                raise AutopilotError(f"could not connect to {ap.connect}") from None
-            time.sleep(0.05)
+        if ap.kind != "arducopter" or not _free(port, socket.SOCK_STREAM):
+            try:
+                return Link(ap.connect, source_system=255, source_component=190, target_system=ap.sysid)
+            except ValueError:
+                pass
+        if time.monotonic() > deadline:
+            raise AutopilotError(f"could not connect to {ap.connect}")
+        time.sleep(0.05)
 
 
-def wait_ready(ap: Autopilot, timeout: float) -> dict:
-    """Block until ``ap`` is ready; fills and returns ``ap.ready``."""
+def wait_ready(ap: Autopilot, timeout: float, *, boot_speedup: float | None = None) -> dict:
+    """Block until ``ap`` is ready; fills and returns ``ap.ready``. ArduCopter started at
+    ``boot_speedup`` is then set to ``ap.speedup`` (SIM_SPEEDUP, confirmed by PARAM_VALUE)."""
     from mavbridge.link import mavlink
     from mavbridge.telemetry import Telemetry
 
@@ -398,15 +415,38 @@ def wait_ready(ap: Autopilot, timeout: float) -> dict:
                     met.setdefault("origin", t)
                 elif typ == "SYS_STATUS" and rx.msg.onboard_control_sensors_health & _PREARM_CHECK:
                     met.setdefault("prearm", t)
+        if ap.kind == "arducopter" and boot_speedup is not None and boot_speedup != ap.speedup:
+            _set_param(link, telem, "SIM_SPEEDUP", ap.speedup, deadline)
         # leave the stream rates as the stack had them: a client's own request must take effect
         for msg_id in streams:
             link.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0)
     finally:
         link.close()
     ap.ready.update({f"{k}_s": round(v, 3) for k, v in met.items()})
+    ap.ready["boot_speedup"] = boot_speedup if boot_speedup is not None else ap.speedup
     ap.ready["wall_s"] = round(time.monotonic() - ap.t_start, 3)
     ap.ready["vehicle_s"] = round(telem.vehicle_time, 3)
     return ap.ready
+
+
+def _set_param(link, telem, name: str, value: float, deadline: float) -> None:
+    """PARAM_SET until the vehicle echoes the value in PARAM_VALUE."""
+    from mavbridge.link import mavlink
+
+    telem.params.pop(name, None)
+    sent = -math.inf
+    while not any(abs(v - value) < 1e-6 for v in telem.params.get(name, [])):
+        now = time.monotonic()
+        if now > deadline:
+            raise AutopilotError(f"{name} = {value:g} not confirmed")
+        if now - sent > 0.5:
+            sent = now
+            link.mav.param_set_send(link.target_system, link.target_component, name.encode(), float(value),
+                                    mavlink.MAV_PARAM_TYPE_REAL32)
+        link.heartbeat(now)
+        link.wait_readable(0.02)
+        for rx in link.poll():
+            telem.update(rx)
 
 
 @contextlib.contextmanager
