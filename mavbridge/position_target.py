@@ -294,12 +294,17 @@ class PositionTargetFlight:
         t0_us = 0
         takeoff_t0 = 0.0
         last_cmd = -math.inf
-        land_t0 = 0.0
-        land_budget = 0.0
+        land_t0 = land_budget = 0.0
         silent_t0 = None
         last_target = hold_ground if cfg.profile == "px4" else None
         last_send = -math.inf
         last_pos_count = tm.pos_count
+
+        def to_land(vt: float, why: str) -> None:
+            nonlocal phase, land_t0, land_budget
+            phase, land_t0 = "land", vt
+            land_budget = max(float(tm.pos[2] - ground[2]), 0.0) / cfg.descent_rate
+            self._say(f"{why}: switching to {mode_name(cfg.profile, land_custom)}")
 
         while True:
             if tm.vehicle_us < next_us:  # nothing to do until telemetry moves the vehicle clock on
@@ -312,13 +317,17 @@ class PositionTargetFlight:
                 if streaming and now - last_send > 0.1:  # keep the stream alive if telemetry pauses
                     link.send_position_target(last_target, int(tm.vehicle_time * 1000))
                     last_send = now
-                if phase in ("nav_takeoff", "plan", "silent") and now - tm.pos_mono > cfg.stale_timeout:
-                    rec.reason = f"position telemetry stale for {cfg.stale_timeout:g} s (wall)"
-                    self._say(f"{rec.reason}: switching to the landing mode")
-                    phase, land_t0, land_budget = "land", tm.vehicle_time, 60.0
+                if phase in ("nav_takeoff", "plan", "silent", "land") and now - tm.pos_mono > cfg.stale_timeout:
+                    # no vehicle time without telemetry: command the landing on the wall clock
+                    if phase != "land":
+                        rec.reason = f"position telemetry stale for {cfg.stale_timeout:g} s (wall)"
+                        to_land(tm.vehicle_time, rec.reason)
+                    if now - last_cmd > 1.0:
+                        last_cmd = now
+                        link.command_long(mavlink.MAV_CMD_DO_SET_MODE, *land_params)
                     if now - tm.pos_mono > 10 * cfg.stale_timeout:
                         rec.outcome = "aborted"
-                        self._say("no telemetry at all: giving up")
+                        self._say(f"no telemetry for {10 * cfg.stale_timeout:g} s: giving up (landing commanded)")
                         return
                 continue
             step_us = next_us
@@ -332,7 +341,7 @@ class PositionTargetFlight:
             rec.steps += 1
             target = None
 
-            if self._stop and phase in ("handshake",):
+            if self._stop and phase == "handshake":
                 rec.outcome, rec.reason = "aborted", self._stop
                 self._say(f"{self._stop} before take-off")
                 if tm.armed:
@@ -340,9 +349,8 @@ class PositionTargetFlight:
                 return
             if self._stop and phase in ("nav_takeoff", "plan", "silent"):
                 rec.reason = self._stop
-                self._say(f"{self._stop}: switching to the landing mode")
+                to_land(vt, self._stop)
                 self._stop = ""
-                phase, land_t0, land_budget = "land", vt, max(float(tm.pos[2] - ground[2]), 0.0) / cfg.descent_rate
 
             if phase == "handshake":
                 target = hold_ground if cfg.profile == "px4" else None
@@ -377,18 +385,19 @@ class PositionTargetFlight:
                     rec.reason = (f"take-off to {alt:.1f} m not reached within {cfg.takeoff_timeout:g} s "
                                   f"(height {tm.pos[2] - ground[2]:.2f} m, armed {tm.armed}, "
                                   f"NAV_TAKEOFF ack {link.acks.get(mavlink.MAV_CMD_NAV_TAKEOFF)})")
-                    self._say(rec.reason)
-                    phase, land_t0, land_budget = "land", vt, alt / cfg.descent_rate
-            if phase == "plan" and plan is None:
-                start = tm.pos.copy() if cfg.profile == "ardupilot" else ground
-                plan = flight_plan(self.mission, start, float(tm.euler[2]) if cfg.profile == "ardupilot" else psi0,
+                    to_land(vt, rec.reason)
+            if phase == "plan" and plan is None:  # from the ground (PX4), from the take-off height (ArduCopter)
+                airborne = cfg.profile == "ardupilot"
+                plan = flight_plan(self.mission, tm.pos.copy() if airborne else ground,
+                                   float(tm.euler[2]) if airborne else psi0,
                                    climb_rate=cfg.climb_rate, descent_rate=cfg.descent_rate, hold=cfg.hold)
                 plan_end = plan.leg_start("land")
                 rec.plan_duration = plan_end
                 rec.mission_start = plan.leg_start("mission")
                 rec.mission_end = rec.mission_start + self.mission.duration
                 t0_us = step_us
-                self._say(f"flying a {plan_end:.1f} s plan ({'position, velocity, acceleration, yaw, yaw rate' if cfg.feedforward else 'position and yaw'} targets at {cfg.rate_hz:g} Hz)")
+                what = "position, velocity, acceleration, yaw, yaw rate" if cfg.feedforward else "position and yaw"
+                self._say(f"flying a {plan_end:.1f} s plan ({what} targets at {cfg.rate_hz:g} Hz)")
             if phase == "plan":
                 t = (step_us - t0_us) * 1e-6
                 if cfg.silence is not None and t >= cfg.silence[0]:
@@ -396,9 +405,7 @@ class PositionTargetFlight:
                     rec.events["silent_at_plan_s"] = t
                     self._say(f"silence: no targets from plan time {t:.1f} s for {cfg.silence[1]:g} s")
                 elif t >= plan_end:
-                    phase, land_t0 = "land", vt
-                    land_budget = max(float(tm.pos[2] - ground[2]), 0.0) / cfg.descent_rate
-                    self._say(f"plan complete: switching to {mode_name(cfg.profile, land_custom)}")
+                    to_land(vt, "plan complete")
                 else:
                     s = plan.flat(t)
                     target = position_target(s, feedforward=cfg.feedforward)
@@ -408,10 +415,7 @@ class PositionTargetFlight:
                 self._row(t, "silent", step_us, new, None)
                 if vt - silent_t0 >= cfg.silence[1]:
                     rec.events["silent_mode"] = mode_name(cfg.profile, tm.custom_mode)
-                    phase, land_t0 = "land", vt
-                    land_budget = max(float(tm.pos[2] - ground[2]), 0.0) / cfg.descent_rate
-                    self._say(f"end of silence (mode {rec.events['silent_mode']}): switching to "
-                              f"{mode_name(cfg.profile, land_custom)}")
+                    to_land(vt, f"end of silence (mode {rec.events['silent_mode']})")
             if phase == "land":
                 t = (step_us - t0_us) * 1e-6 if plan is not None else 0.0
                 self._row(t, "land", step_us, new, None)

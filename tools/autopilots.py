@@ -214,9 +214,6 @@ class Autopilot:
                 proc.wait(timeout)
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(proc.pid, signal.SIGKILL)  # helpers it started (px4-* clients), by group id
-        for fh in (proc.stdout, proc.stderr):
-            if fh is not None:
-                fh.close()
         if not self.keep_scratch:
             shutil.rmtree(self.scratch, ignore_errors=True)
         return proc.returncode
@@ -322,9 +319,9 @@ def start(kind: str, *, speedup: float = 1.0, instance: int | None = None, param
     with open(scratch / "command.txt", "w") as fh:
         fh.write(" ".join(cmd) + "\n")
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, cwd=scratch, env=env, stdin=subprocess.DEVNULL,
-                            stdout=open(scratch / "stdout.txt", "wb"),
-                            stderr=open(scratch / "stderr.txt", "wb"), start_new_session=True)
+    with open(scratch / "stdout.txt", "wb") as out, open(scratch / "stderr.txt", "wb") as err:
+        proc = subprocess.Popen(cmd, cwd=scratch, env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=err,
+                                start_new_session=True)
     ap = Autopilot(kind=kind, instance=n, speedup=float(speedup), connect=connect, profile=profile,
                    sysid=sysid, scratch=scratch, proc=proc, params=values, keep_scratch=keep_scratch,
                    t_start=t0)
@@ -332,18 +329,14 @@ def start(kind: str, *, speedup: float = 1.0, instance: int | None = None, param
         try:
             wait_ready(ap, ready_timeout if ready_timeout is not None else 60.0 / boot + 20.0,
                        boot_speedup=boot)
-        except BaseException:
-            ap.keep_scratch = True  # keep the output for the message, then clean up
-            tail = ap.output_tail()
-            ap.keep_scratch = keep_scratch
+        except BaseException as e:  # Ctrl-C too: never leave it running
+            tail = ap.output_tail()  # before stop() removes the scratch directory
             ap.stop()
-            raise _not_ready(ap, tail) from None
+            if not isinstance(e, Exception):
+                raise
+            raise AutopilotError(f"{kind} instance {n} was not ready: {ap.ready.get('error') or e}"
+                                 + (f"\n{tail}" if tail else "")) from None
     return ap
-
-
-def _not_ready(ap: Autopilot, tail: str) -> AutopilotError:
-    return AutopilotError(f"{ap.kind} instance {ap.instance} was not ready: {ap.ready.get('error', '?')}"
-                          + (f"\n{tail}" if tail else ""))
 
 
 def _open_link(ap: Autopilot, deadline: float):
