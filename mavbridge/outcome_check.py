@@ -8,8 +8,8 @@ telemetry the loop used, columns of :mod:`mavbridge.flightlog`), and returns
 
 - ``disarmed``: the vehicle's last HEARTBEAT shows it disarmed, after one showed it armed;
 - ``touchdown_speed_mps``: the largest descent speed (LOCAL_POSITION_NED ``vz``) in the second
-  before the vehicle came to rest for the last time (the final stretch of samples with
-  ``|vz| <`` 0.2 m/s): the speed it hit the ground with. Taken from the vertical speed, not the
+  before the vehicle came to rest for the last time (the final stretch of samples whose running
+  median of ``|vz|`` over 0.22 s is below 0.2 m/s): the speed it hit the ground with. Taken from the vertical speed, not the
   height, because an EKF's height can be off by a metre at touchdown (PX4 SIH);
 - ``landed``: the vehicle's own land detector (the last EXTENDED_SYS_STATE) says ON_GROUND, or,
   without that message, the last height is within 0.5 m of the ground (the median height of the
@@ -42,6 +42,8 @@ FLEW_HEIGHT = 1.0
 LANDED_HEIGHT = 0.5
 #: at rest: |vz| below this, m/s
 REST_SPEED = 0.2
+#: ... as the running median over this many samples (0.22 s at 50 Hz)
+REST_SAMPLES = 11
 #: the touchdown speed is the largest descent speed in this window before coming to rest, s
 TOUCHDOWN_WINDOW = 1.0
 
@@ -97,6 +99,11 @@ def _is_vehicle_heartbeat(msg, mavlink) -> bool:
     return msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID and msg.type not in (
         mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
         mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA)
+
+
+def _running_median(a: np.ndarray, n: int) -> np.ndarray:
+    """Median of each sample and the n - 1 before it (the first sample repeated at the start)."""
+    return np.median(np.lib.stride_tricks.sliding_window_view(np.pad(a, (n - 1, 0), mode="edge"), n), axis=1)
 
 
 def read_vehicle_track(tlog: str | Path) -> dict:
@@ -193,7 +200,7 @@ def check_flight(tlog: str | Path, csv_path: str | Path | None = None, *, rmse_b
         h = z - f.ground_z_m
         f.max_height_m = float(h.max())
         f.final_height_m = float(h[-1])
-        rest = np.abs(vz) < REST_SPEED
+        rest = _running_median(np.abs(vz), REST_SAMPLES) < REST_SPEED  # one noisy sample is not motion
         f.at_rest = bool(rest[-1])
         i = t.size - 1
         while i > 0 and rest[i - 1]:
