@@ -7,18 +7,20 @@ telemetry the loop used, columns of :mod:`mavbridge.flightlog`), and returns
 :class:`FlightFacts`:
 
 - ``disarmed``: the vehicle's last HEARTBEAT shows it disarmed, after one showed it armed;
-- ``touchdown_speed_mps``: the largest descent speed (LOCAL_POSITION_NED ``vz``) in the second
-  before the vehicle came to rest for the last time (the final stretch of samples whose running
-  median of ``|vz|`` over 0.22 s is below 0.2 m/s): the speed it hit the ground with. Taken from the vertical speed, not the
-  height, because an EKF's height can be off by a metre at touchdown (PX4 SIH);
+- ``touchdown_speed_mps``: the largest descent speed (LOCAL_POSITION_NED ``vz``) of the final
+  approach: the last metre above the ground and the last second before the end of the last
+  descent (the last sample whose running median of the descent speed over 0.22 s exceeds
+  0.2 m/s): the speed it hit the ground with, or more. Taken from the vertical speed,
+  not the height, because an EKF's height can be off by a metre at touchdown, and only descents
+  count because it may drift upwards on the ground (PX4 SIH: 0.3 m/s after a landing);
 - ``landed``: the vehicle's own land detector (the last EXTENDED_SYS_STATE) says ON_GROUND, or,
   without that message, the last height is within 0.5 m of the ground (the median height of the
   samples before the first armed HEARTBEAT);
 - ``rmse_pos_m`` (CSV): the position RMSE of the rows of the ``mission`` phase that carry a new
   measurement, by :func:`gs_core.metrics.tracking_metrics` (the metric ``gsq fly`` reports);
-- ``ok``: it flew (higher than 1 m), it is landed, at rest and disarmed, the touchdown was slower
-  than ``max_touchdown_speed`` (1 m/s) and, when a bound is given, ``rmse_pos_m`` is within it;
-  ``problems`` names every fact that failed.
+- ``ok``: it flew (higher than 1 m), it is landed and disarmed, the touchdown was slower than
+  ``max_touchdown_speed`` (1 m/s) and, when a bound is given, ``rmse_pos_m`` is within it;
+  ``problems`` names every fact that failed (``at_rest`` is reported, not judged).
 
 The vehicle is the first HEARTBEAT source that is an autopilot (not a GCS or an onboard
 controller such as the bridge); other sources are ignored.
@@ -36,15 +38,15 @@ __all__ = ["FlightFacts", "check_flight", "read_vehicle_track", "rmse_from_csv",
 
 #: touchdown vertical speed above which a landing is a crash, m/s
 MAX_TOUCHDOWN_SPEED = 1.0
-#: a flight went higher than this above the ground, m
+#: a flight went higher than this above the ground, m; the final approach starts this high
 FLEW_HEIGHT = 1.0
 #: without EXTENDED_SYS_STATE, a vehicle whose last sample is within this of the ground has landed, m
 LANDED_HEIGHT = 0.5
-#: at rest: |vz| below this, m/s
+#: descending: a descent speed above this, m/s (at rest: |vz| below it)
 REST_SPEED = 0.2
 #: ... as the running median over this many samples (0.22 s at 50 Hz)
-REST_SAMPLES = 11
-#: the touchdown speed is the largest descent speed in this window before coming to rest, s
+SMOOTH_SAMPLES = 11
+#: the final approach: at least this long before the end of the last descent, s
 TOUCHDOWN_WINDOW = 1.0
 
 
@@ -200,18 +202,18 @@ def check_flight(tlog: str | Path, csv_path: str | Path | None = None, *, rmse_b
         h = z - f.ground_z_m
         f.max_height_m = float(h.max())
         f.final_height_m = float(h[-1])
-        rest = _running_median(np.abs(vz), REST_SAMPLES) < REST_SPEED  # one noisy sample is not motion
-        f.at_rest = bool(rest[-1])
-        i = t.size - 1
-        while i > 0 and rest[i - 1]:
-            i -= 1
+        descending = _running_median(-vz, SMOOTH_SAMPLES) > REST_SPEED  # one noisy sample is not motion
+        f.at_rest = bool(_running_median(np.abs(vz), SMOOTH_SAMPLES)[-1] < REST_SPEED)
         if f.max_height_m <= FLEW_HEIGHT:
             f.problems.append(f"never higher than {FLEW_HEIGHT:g} m above the ground")
-        if not f.at_rest:
-            f.problems.append(f"still moving at the end of the log (vz {vz[-1]:.2f} m/s)")
-        elif f.max_height_m > FLEW_HEIGHT:
+        elif not descending.any():
+            f.problems.append("no descent at all")
+        else:
+            i = int(np.flatnonzero(descending)[-1])  # the end of the last descent: touchdown
             f.touchdown_time_s = float(t[i])
-            window = (t >= t[i] - TOUCHDOWN_WINDOW) & (t <= t[i])
+            high = np.flatnonzero((h > FLEW_HEIGHT) & (t <= t[i]))
+            t_from = min(t[i] - TOUCHDOWN_WINDOW, t[high[-1]] if high.size else t[i])
+            window = (t >= t_from) & (t <= t[i] + 0.1)
             f.touchdown_speed_mps = float(max(-vz[window].min(), 0.0))
             if f.touchdown_speed_mps >= max_touchdown_speed:
                 f.problems.append(f"touchdown at {f.touchdown_speed_mps:.2f} m/s "

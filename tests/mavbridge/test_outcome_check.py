@@ -16,7 +16,7 @@ ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
 def write_flight(path, *, land_speed=0.5, disarm=True, ess=True, end_height=0.0, ground=0.3,
-                 land_detector=M.MAV_LANDED_STATE_ON_GROUND, bridge_says_armed=False, jitter_at=()):
+                 land_detector=M.MAV_LANDED_STATE_ON_GROUND, bridge_says_armed=False, jitter_at=(), jitter=0.0):
     """A synthetic flight at 50 Hz: 2 s on the ground, climb to 3 m at 1 m/s, 3 s hold, descend
     at ``land_speed`` to ``end_height`` above the ground, 2 s at rest, disarm (or not)."""
     veh = M.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -32,7 +32,7 @@ def write_flight(path, *, land_speed=0.5, disarm=True, ess=True, end_height=0.0,
             for i in range(int(round(dur / dt))):
                 t += dt
                 h += vz * dt
-                v = 0.4 if (k == 4 and i in jitter_at) else vz  # an estimator's noisy sample at rest
+                v = jitter if (k == 4 and i in jitter_at) else vz  # the estimator's vz on the ground (up +)
                 send(veh, veh.local_position_ned_encode(int(t * 1000), 1.0, 2.0, -(ground + h), 0.0, 0.0, -v), t)
                 if int(t / dt) % 50 == 0:
                     send(veh, veh.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4,
@@ -80,13 +80,17 @@ def test_a_hard_landing_fails(tmp_path):
     assert check_flight(tmp_path / "f.tlog", max_touchdown_speed=4.0).ok
 
 
-def test_a_noisy_sample_at_rest_is_not_motion_and_does_not_hide_a_hard_landing(tmp_path):
-    write_flight(tmp_path / "a.tlog", jitter_at=(30, 99))  # 0.6 s after touchdown, and the last sample
+def test_a_noisy_sample_or_an_estimator_drifting_up_on_the_ground_is_not_a_descent(tmp_path):
+    write_flight(tmp_path / "a.tlog", jitter_at=(30, 99), jitter=-0.4)  # 0.6 s after touchdown, the last sample
     f = check_flight(tmp_path / "a.tlog")
     assert f.ok and f.at_rest and f.touchdown_speed_mps == pytest.approx(0.5), f.problems
-    write_flight(tmp_path / "b.tlog", land_speed=3.0, jitter_at=(30,))
+    write_flight(tmp_path / "b.tlog", land_speed=3.0, jitter_at=(30,), jitter=-0.4)
     f = check_flight(tmp_path / "b.tlog")
     assert f.touchdown_speed_mps == pytest.approx(3.0) and not f.ok
+    # PX4 SIH: the EKF climbs at 0.3 m/s on the ground after the landing, the land detector says ON_GROUND
+    write_flight(tmp_path / "c.tlog", jitter_at=range(40, 100), jitter=0.3)
+    f = check_flight(tmp_path / "c.tlog")
+    assert f.ok and not f.at_rest and f.touchdown_speed_mps == pytest.approx(0.5), f.problems
 
 
 def test_still_armed_fails_even_if_another_component_says_otherwise(tmp_path):
