@@ -11,7 +11,7 @@ import json
 import platform
 import sys
 
-GROUPS = ("core", "sim", "vehicle", "bridge", "replay", "hil")
+GROUPS = ("core", "sim", "vehicle", "bridge", "replay", "hil", "autopilots")
 
 
 def register(sub) -> None:
