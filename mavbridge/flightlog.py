@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FlightLog", "COLUMNS"]
+__all__ = ["FlightLog", "COLUMNS", "write_csv"]
 
 COLUMNS = (["t", "phase", "step_time", "new_meas", "meas_x", "meas_y", "meas_z", "meas_psi", "meas_time",
             "ref_x", "ref_y", "ref_z", "ref_psi", "u1", "u2", "u3", "u4", "sector", "switches",
@@ -44,8 +44,13 @@ class FlightLog:
         return np.array([r[i] for r in self.rows], dtype=object if name == "phase" else float)
 
     def write_csv(self, path: str | Path) -> None:
-        with Path(path).open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(COLUMNS)
-            for r in self.rows:
-                w.writerow([v if isinstance(v, str) else repr(float(v)) for v in r])
+        write_csv(path, COLUMNS, self.rows)
+
+
+def write_csv(path: str | Path, columns, rows) -> None:
+    """A header and rows of strings and numbers (numbers as ``repr(float)``, exact round trip)."""
+    with Path(path).open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(columns)
+        for r in rows:
+            w.writerow([v if isinstance(v, str) else repr(float(v)) for v in r])

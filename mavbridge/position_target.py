@@ -41,7 +41,6 @@ meas_*, meas_time, ref_*``) plus velocities, the mode and the arming state, so t
 """
 from __future__ import annotations
 
-import csv
 import math
 import time
 from dataclasses import dataclass, field
@@ -53,6 +52,7 @@ from gs_core.reference import FlatSample, Trajectory, flight_plan
 
 from . import frames
 from .flightlog import COLUMNS as BRIDGE_COLUMNS
+from .flightlog import write_csv
 from .link import Link, mavlink
 from .modes import ARDUCOPTER, arducopter_mode_name, px4_mode, px4_mode_name
 from .profiles import Handshake, HandshakeError, make_handshake
@@ -213,11 +213,7 @@ class FlightRecord:
     events: dict = field(default_factory=dict)
 
     def write_csv(self, path: str | Path) -> None:
-        with Path(path).open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(CSV_COLUMNS)
-            for r in self.rows:
-                w.writerow([v if isinstance(v, str) else repr(float(v)) for v in r])
+        write_csv(path, CSV_COLUMNS, self.rows)
 
 
 class PositionTargetFlight:

@@ -204,14 +204,10 @@ class Autopilot:
     def stop(self, timeout: float = 10.0) -> int | None:
         """SIGTERM, SIGKILL after ``timeout`` s; then end what is left of its process group
         (it was started in a session of its own) and remove the scratch directory."""
+        from tools.procs import stop_process
+
         proc = self.proc
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout)
+        stop_process(proc, timeout)
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(proc.pid, signal.SIGKILL)  # helpers it started (px4-* clients), by group id
         if not self.keep_scratch:

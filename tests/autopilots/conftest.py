@@ -140,3 +140,28 @@ class AttitudeFlight:
 @pytest.fixture
 def attitude_flight():
     return AttitudeFlight
+
+
+def fly_bridge(ap, base, *args: str, timeout: float = 240.0):
+    """Run the current bridge, ``gsq fly --profile P --connect C --timing event --log BASE ARGS``,
+    as a user would; returns (exit code, its metrics JSON, its stdout, the facts checked from
+    BASE.tlog / BASE.csv with a 0.5 m RMSE bound)."""
+    import json
+    import subprocess
+
+    from mavbridge.outcome_check import check_flight
+    from tools.procs import gsq_command
+
+    cmd = gsq_command("fly", "--profile", ap.profile, "--connect", ap.connect, "--timing", "event",
+                      "--log", str(base), "--json", f"{base}.json", *args)
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    with open(f"{base}.json") as fh:
+        m = json.load(fh)
+    facts = check_flight(f"{base}.tlog", f"{base}.csv", rmse_bound=0.5)
+    print(p.stdout[-1500:], facts.summary(), sep="\n")
+    return p.returncode, m, p.stdout, facts
+
+
+@pytest.fixture
+def gsq_fly():
+    return fly_bridge

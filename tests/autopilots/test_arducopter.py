@@ -2,15 +2,11 @@
 its own position controller, its failsafes, and the bridge (``gsq fly``) as it is today."""
 from __future__ import annotations
 
-import json
-import subprocess
-
 import pytest
 
 from gs_core.reference import make_scenario
 from mavbridge.outcome_check import check_flight
 from mavbridge.position_target import fly_and_check
-from tools.procs import gsq_command
 
 pytestmark = pytest.mark.integration
 
@@ -62,18 +58,13 @@ def test_position_target_stream_loss_holds_position_then_land_disarms(arducopter
     assert rec.outcome == "landed" and facts.ok, facts.summary()
 
 
-@pytest.mark.xfail(reason="issue 10: the current bridge oscillates on ArduCopter (the attitude reaches "
-                          "its setpoint 0.28-0.32 s late, beyond the loop's delay margin) and lands hard",
-                   strict=False)
-def test_gsq_fly_hover_with_the_current_bridge(start_stack, tmp_path):
+@pytest.mark.xfail(reason="issue 10: with --timing event the current bridge steps about 70 times per second "
+                          "of ArduCopter's time instead of 100 (it waits for the next message before each "
+                          "step) and the hover oscillates and lands hard (1.4 m RMSE, 7.8 m/s); with the "
+                          "default --timing rate it hovers (0.16 m) but ArduCopter's land detector never "
+                          "confirms its landing, so it stays armed", strict=False)
+def test_gsq_fly_hover_with_the_current_bridge(start_stack, gsq_fly, tmp_path):
     ap = start_stack("arducopter", speedup=1.0)  # real time: what a user runs
-    base = tmp_path / "bridge-hover"
-    cmd = gsq_command("fly", "--profile", "ardupilot", "--connect", ap.connect, "--timing", "event",
-                      "--scenario", "hover", "--set", "duration=5", "--hover-thrust", str(HOVER_THRUST),
-                      "--log", str(base),
-                      "--json", f"{base}.json")
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
-    m = json.loads(open(f"{base}.json").read())
-    facts = check_flight(f"{base}.tlog", f"{base}.csv", rmse_bound=0.5)
-    print(p.stdout[-1500:], facts.summary(), sep="\n")
-    assert facts.ok, (p.returncode, m.get("outcome"), m.get("rmse_pos_m"), facts.summary())
+    rc, m, out, facts = gsq_fly(ap, tmp_path / "bridge-hover", "--scenario", "hover", "--set", "duration=5",
+                                "--hover-thrust", str(HOVER_THRUST))
+    assert facts.ok, (rc, m.get("outcome"), m.get("rmse_pos_m"), facts.summary())

@@ -2,15 +2,11 @@
 controller, its offboard-loss failsafe, and the bridge (``gsq fly``) as it is today."""
 from __future__ import annotations
 
-import json
-import subprocess
-
 import pytest
 
 from gs_core.reference import make_scenario
 from mavbridge.outcome_check import check_flight
 from mavbridge.position_target import fly_and_check
-from tools.procs import gsq_command
 
 pytestmark = pytest.mark.integration
 
@@ -69,14 +65,8 @@ def test_position_target_stream_loss_is_px4s_failsafe_then_land_disarms(px4, tmp
                           "landing leg by cutting the thrust where its plan puts the ground; when PX4's EKF "
                           "height is off by 0.5-1 m the vehicle drops (2.8 m/s in one of two runs)",
                    strict=False)
-def test_gsq_fly_hover_with_the_current_bridge(start_stack, tmp_path):
+def test_gsq_fly_hover_with_the_current_bridge(start_stack, gsq_fly, tmp_path):
     ap = start_stack("px4", speedup=1.0)  # real time: what a user runs
-    base = tmp_path / "bridge-hover"
-    cmd = gsq_command("fly", "--profile", "px4", "--connect", ap.connect, "--timing", "event",
-                      "--scenario", "hover", "--set", "duration=5", "--hover-thrust", str(HOVER_THRUST),
-                      "--log", str(base), "--json", f"{base}.json")
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
-    m = json.loads(open(f"{base}.json").read())
-    facts = check_flight(f"{base}.tlog", f"{base}.csv", rmse_bound=0.5)
-    print(p.stdout[-1500:], facts.summary(), sep="\n")
-    assert facts.ok, (p.returncode, m.get("outcome"), m.get("rmse_pos_m"), facts.summary())
+    rc, m, out, facts = gsq_fly(ap, tmp_path / "bridge-hover", "--scenario", "hover", "--set", "duration=5",
+                                "--hover-thrust", str(HOVER_THRUST))
+    assert facts.ok, (rc, m.get("outcome"), m.get("rmse_pos_m"), facts.summary())
