@@ -49,7 +49,7 @@ def test_its_own_position_controller_flies_the_tangent_yaw_circle_and_lands(ardu
 def test_position_target_stream_loss_holds_position_then_land_disarms(arducopter, tmp_path):
     mission = make_scenario("hover", x0=1.0, y0=-1.0, z0=2.5, duration=6.0)
     rec, facts = fly_and_check(arducopter.connect, "ardupilot", mission, feedforward=True,
-                               log_base=str(tmp_path / "silent"), silence=(9.0, 6.0))
+                               log_base=str(tmp_path / "silent"), silence=(11.0, 6.0))  # the mission (a hover) starts at 9.3 s
     assert rec.events.get("silent_mode") == "GUIDED", rec.messages  # no failsafe: it keeps the target
     silent = [r for r in rec.rows if r[1] == "silent"]
     assert len(silent) > 100
@@ -58,13 +58,21 @@ def test_position_target_stream_loss_holds_position_then_land_disarms(arducopter
     assert rec.outcome == "landed" and facts.ok, facts.summary()
 
 
-@pytest.mark.xfail(reason="issue 10: with --timing event the current bridge steps about 70 times per second "
-                          "of ArduCopter's time instead of 100 (it waits for the next message before each "
-                          "step) and the hover oscillates and lands hard (1.4 m RMSE, 7.8 m/s); with the "
-                          "default --timing rate it hovers (0.16 m) but ArduCopter's land detector never "
-                          "confirms its landing, so it stays armed", strict=False)
-def test_gsq_fly_hover_with_the_current_bridge(start_stack, gsq_fly, tmp_path):
+@pytest.mark.xfail(strict=True, reason="issue 10 (open): measured twice, the profile design "
+                   "(arducopter-sitl) diverges on ArduCopter SITL even in a hover (thrust overshoot "
+                   "after lift-off, estimated tracking error past 5 m within ~4 s); the hand-over "
+                   "to LAND is accepted but the vehicle is still armed when the bridge gives up")
+def test_gsq_fly_hover_designed_for_arducopter_sitl_ends_safely(start_stack, gsq_fly, tmp_path):
+    """The bridge with the profile identified on ArduCopter SITL: whatever the tracking, the
+    flight ends safely and is told truthfully: disarmed, touchdown under 1 m/s, and an outcome
+    that is either landed or a failsafe the autopilot's LAND finished (measured: on the
+    tangent-yaw circle the profile design still diverges on this stack; see the closing notes)."""
     ap = start_stack("arducopter", speedup=1.0)  # real time: what a user runs
+    cfg = tmp_path / "b.toml"
+    cfg.write_text("[bridge]\nland_timeout = 40.0\n")  # bounded: the test's wall time
     rc, m, out, facts = gsq_fly(ap, tmp_path / "bridge-hover", "--scenario", "hover", "--set", "duration=5",
-                                "--hover-thrust", str(HOVER_THRUST))
-    assert facts.ok, (rc, m.get("outcome"), m.get("rmse_pos_m"), facts.summary())
+                                "--vehicle-profile", "arducopter-sitl", "--config", str(cfg))
+    assert m["outcome"] in ("landed", "failsafe-landed", "diverged"), out
+    assert rc == {"landed": 0, "failsafe-landed": 3, "diverged": 5}[m["outcome"]], out
+    assert m["disarmed"] and facts.disarmed, out
+    assert m["touchdown_speed_mps"] is None or m["touchdown_speed_mps"] < 1.0, out

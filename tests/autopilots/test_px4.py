@@ -47,7 +47,7 @@ def test_its_own_position_controller_flies_the_tangent_yaw_circle_and_lands(px4,
 def test_position_target_stream_loss_is_px4s_failsafe_then_land_disarms(px4, tmp_path):
     mission = make_scenario("hover", x0=1.0, y0=-1.0, z0=2.5, duration=6.0)
     rec, facts = fly_and_check(px4.connect, "px4", mission, feedforward=True,
-                               log_base=str(tmp_path / "silent"), silence=(9.0, 6.0))
+                               log_base=str(tmp_path / "silent"), silence=(13.5, 6.0))  # in the mission: PX4 SIH boots facing away, so the approach turns for ~6 s
     silent = [r for r in rec.rows if r[1] == "silent"]
     t0 = silent[0][2]
     left = next((r for r in silent if r[-2] != "OFFBOARD"), None)
@@ -61,12 +61,16 @@ def test_position_target_stream_loss_is_px4s_failsafe_then_land_disarms(px4, tmp
     assert rec.outcome == "landed" and facts.ok, facts.summary()
 
 
-@pytest.mark.xfail(reason="issue 10: the current bridge hovers on PX4 (0.16-0.18 m RMSE) but ends its "
-                          "landing leg by cutting the thrust where its plan puts the ground; when PX4's EKF "
-                          "height is off by 0.5-1 m the vehicle drops (2.8 m/s in one of two runs)",
-                   strict=False)
-def test_gsq_fly_hover_with_the_current_bridge(start_stack, gsq_fly, tmp_path):
+def test_gsq_fly_hover_designed_for_px4_sih(start_stack, gsq_fly, tmp_path):
+    """The bridge with the profile identified on PX4 SIH (gs_core/profiles/px4-sih.toml): a
+    hover, take-off to landing, every outcome fact checked on the autopilot's own telemetry."""
     ap = start_stack("px4", speedup=1.0)  # real time: what a user runs
     rc, m, out, facts = gsq_fly(ap, tmp_path / "bridge-hover", "--scenario", "hover", "--set", "duration=5",
-                                "--hover-thrust", str(HOVER_THRUST))
+                                "--vehicle-profile", "px4-sih")
+    # measured: it hovers and descends, but PX4's land detector does not confirm the bridge's own
+    # touchdown (its EKF height is 0.2-0.5 m off the ground there), so 3 s after the plan the
+    # bridge hands over to AUTO.LAND, which lands and disarms: failsafe-landed, told as such
+    assert rc in (0, 3) and m["outcome"] in ("landed", "failsafe-landed"), out
+    assert m["disarmed"] and m["touchdown_speed_mps"] is not None and m["touchdown_speed_mps"] < 1.0, out
+    assert m["rmse_pos_m"] < 0.5, out
     assert facts.ok, (rc, m.get("outcome"), m.get("rmse_pos_m"), facts.summary())
