@@ -351,7 +351,10 @@ class Bridge:
         while True:
             # ---- wait for the next tick, taking telemetry as it comes -------------------
             if event:
-                wait = keepalive - (self.clock() - last_send)
+                # the vehicle's clock may have passed more than one slot (SITL sends ATTITUDE and
+                # LOCAL_POSITION_NED at 50 Hz, the core steps at 100): catch up at once, one tick
+                # per pass, instead of waiting for the next message (which lost 30 % of the steps)
+                wait = 0.0 if loop.due(telem.vehicle_time) else keepalive - (self.clock() - last_send)
             else:
                 nt = loop.next_t
                 wait = 0.0 if math.isnan(nt) else (nt + 0.5 * dt) - self.clock() - SPIN_S
