@@ -4,15 +4,16 @@ PX4 SIH, flown
 
 - by the autopilot's own position controller (:mod:`mavbridge.position_target`): position and
   yaw targets only, and with velocity, acceleration and yaw-rate feed-forward;
-- by the bridge, ``gsq fly --profile ardupilot|px4 --timing event --feedforward`` (the core on
-  the autopilot's attitude path), as it is today.
+- by the bridge, ``gsq fly --profile ardupilot|px4 --feedforward`` (the core on the
+  autopilot's attitude path) as it is today, with its default ``--timing rate`` and with
+  ``--timing event``.
 
 Every flight gets a fresh stack (:mod:`tools.autopilots`) and is checked from its own tlog and
 CSV (:mod:`mavbridge.outcome_check`): RMSE of the mission leg against the LOCAL_POSITION_NED
 telemetry the flight used (the same metric for every column), disarmed per HEARTBEAT, touchdown
 speed, landed per the vehicle's land detector. ArduCopter's own controller flies at
 ``--speedup 5`` (its tracking was unchanged within 0.3 % from 1 to 5, README); the bridge and
-everything on PX4 fly in real time. ``--quick``: the circle only. Takes about 15 minutes.
+everything on PX4 fly in real time. ``--quick``: the circle only. Takes about 27 minutes.
 The flights' tlogs and CSVs are kept in ``$GSQ_BENCH_LOGS`` if that is set (``gsq autopilot
 check`` reads them), else removed.
 """
@@ -72,16 +73,16 @@ def own_controller(kind: str, scenario: str, over: dict, feedforward: bool, tmp:
             "skipped_steps": rec.skipped, "wall_s": round(time.monotonic() - t0, 1)}
 
 
-def bridge(kind: str, scenario: str, over: dict, tmp: Path) -> dict:
+def bridge(kind: str, scenario: str, over: dict, tmp: Path, timing: str) -> dict:
     from mavbridge.outcome_check import check_flight
     from tools import autopilots
     from tools.procs import gsq_command
 
-    base = tmp / f"{kind}-{scenario}-bridge"
+    base = tmp / f"{kind}-{scenario}-bridge-{timing}"
     sets = [a for k, v in over.items() for a in ("--set", f"{k}={json.dumps(v)}")]
     t0 = time.monotonic()
     with autopilots.running(kind, speedup=1.0) as ap:
-        cmd = gsq_command("fly", "--profile", ap.profile, "--connect", ap.connect, "--timing", "event",
+        cmd = gsq_command("fly", "--profile", ap.profile, "--connect", ap.connect, "--timing", timing,
                           "--feedforward", "--scenario", scenario, *sets, "--hover-thrust", str(HOVER_THRUST[kind]),
                           "--log", str(base), "--json", f"{base}.json")
         try:
@@ -122,20 +123,23 @@ def run(args) -> list[dict]:
                 row = {"stack": kind, "trajectory": name, "scenario": scenario, "overrides": over,
                        "own_pos_yaw": own_controller(kind, scenario, over, False, tmp),
                        "own_feedforward": own_controller(kind, scenario, over, True, tmp),
-                       "bridge": bridge(kind, scenario, over, tmp),
+                       "bridge_rate": bridge(kind, scenario, over, tmp, "rate"),
+                       "bridge_event": bridge(kind, scenario, over, tmp, "event"),
                        "readme": README_RMSE.get((kind, scenario))}
                 rows.append(row)
                 print(f"  {kind} {name}: " + ", ".join(
                     f"{k} {_f(row[k]['rmse_pos_m'])} m ({row[k]['outcome']})"
-                    for k in ("own_pos_yaw", "own_feedforward", "bridge")), flush=True)
+                    for k in ("own_pos_yaw", "own_feedforward", "bridge_rate", "bridge_event")), flush=True)
     print("\nRMSE of the mission leg vs LOCAL_POSITION_NED, m (outcome checked from each flight's tlog):")
     print("| stack | trajectory | own position controller, position + yaw | own, + velocity/acceleration "
-          "feed-forward | README (pos+yaw / ff) | gsq bridge (`gsq fly --feedforward`) | gsq fly said |")
-    print("|---|---|---|---|---|---|---|")
+          "feed-forward | README (pos+yaw / ff) | gsq fly --feedforward (--timing rate) | "
+          "gsq fly --feedforward --timing event | gsq fly said (rate; event) |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        o, f, b = r["own_pos_yaw"], r["own_feedforward"], r["bridge"]
+        o, f, b, e = r["own_pos_yaw"], r["own_feedforward"], r["bridge_rate"], r["bridge_event"]
         readme = " / ".join(r["readme"]) if r["readme"] else "-"
         print(f"| {r['stack']} | {r['trajectory']} | {_f(o['rmse_pos_m'])} ({o['outcome']}) | "
               f"{_f(f['rmse_pos_m'])} ({f['outcome']}) | {readme} | {_f(b['rmse_pos_m'])} ({b['outcome']}) | "
-              f"{b.get('gsq_fly_said') or '-'}, exit {b.get('exit_code')} |")
+              f"{_f(e['rmse_pos_m'])} ({e['outcome']}) | {b.get('gsq_fly_said') or '-'}, exit "
+              f"{b.get('exit_code')}; {e.get('gsq_fly_said') or '-'}, exit {e.get('exit_code')} |")
     return rows
