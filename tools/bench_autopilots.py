@@ -13,7 +13,7 @@ CSV (:mod:`mavbridge.outcome_check`): RMSE of the mission leg against the LOCAL_
 telemetry the flight used (the same metric for every column), disarmed per HEARTBEAT, touchdown
 speed, landed per the vehicle's land detector. ArduCopter's own controller flies at
 ``--speedup 5`` (its tracking was unchanged within 0.3 % from 1 to 5, README); the bridge and
-everything on PX4 fly in real time. ``--quick``: the circle only. Takes about 27 minutes.
+everything on PX4 fly in real time. ``--quick``: the circle only. Takes about 30 minutes.
 The flights' tlogs and CSVs are kept in ``$GSQ_BENCH_LOGS`` if that is set (``gsq autopilot
 check`` reads them), else removed.
 """

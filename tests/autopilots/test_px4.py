@@ -61,9 +61,9 @@ def test_position_target_stream_loss_is_px4s_failsafe_then_land_disarms(px4, tmp
     assert rec.outcome == "landed" and facts.ok, facts.summary()
 
 
-@pytest.mark.xfail(reason="issue 10: the current bridge hovers on PX4 (0.16-0.18 m RMSE) but ends its "
+@pytest.mark.xfail(reason="issue 10: the current bridge hovers on PX4 (0.15-0.18 m RMSE) but ends its "
                           "landing leg by cutting the thrust where its plan puts the ground; when PX4's EKF "
-                          "height is off by 0.5-1 m the vehicle drops (2.8 m/s in one of two runs)",
+                          "height has drifted the vehicle drops (2.6-2.8 m/s; 3 of 5 hovers measured)",
                    strict=False)
 def test_gsq_fly_hover_with_the_current_bridge(start_stack, gsq_fly, tmp_path):
     ap = start_stack("px4", speedup=1.0)  # real time: what a user runs
