@@ -12,6 +12,9 @@ Tables and their defaults (the thesis' values where the thesis gives one)::
     wpsi = 10.0
     w_rest = 1.0        # the ones of (5.1)
     wu = [0.001, 0.001, 0.001, 0.001]   # R = diag(wu)                         (5.1)
+    wu_profile = [0.001, 1.0, 1.0, 1.0]  # R of the profile model (thrust, theta_sp, phi_sp,
+                                        # psi_sp): cheap attitude setpoints amplify the
+                                        # measurement noise (docs/design.md)
     w_sigma = 1.0       # Q_sigma = w_sigma I4                                 (5.4)
     psi_tol = 0.5235987755982988        # sector width / switch tolerance, rad (pi/6)
     [observer]
@@ -29,6 +32,11 @@ Tables and their defaults (the thesis' values where the thesis gives one)::
     u1_min = 0.0        # thrust / mass, m/s^2
     u1_max = 19.6       # 2 g
     u_ang_max = [20.0, 20.0, 10.0]        # |u2|, |u3|, |u4|, rad/s^2
+    max_tilt = 0.6108652381980153         # rad (35 deg): thesis model, |theta|, |phi| of the
+                                          # estimate kept within it by braking u2, u3; profile
+                                          # model, |(theta_sp, phi_sp)| <= max_tilt;
+                                          # inf: no tilt limit (gsq report, the thesis)
+    max_yaw_offset = 0.5                  # profile model: |psi_sp - psi_ref| <= this, rad
     [schedule]
     scheduler = "sector"   # fixed | switch | sector | interp | exact
     switch_resolution = 0.017453292519943295   # grid of the "switch" table, rad (1 deg)
@@ -82,6 +90,7 @@ class DesignConfig:
     wpsi: float = 10.0
     w_rest: float = 1.0
     wu: tuple[float, float, float, float] = (0.001, 0.001, 0.001, 0.001)
+    wu_profile: tuple[float, float, float, float] = (0.001, 1.0, 1.0, 1.0)
     w_sigma: float = 1.0
     psi_tol: float = math.pi / 6
 
@@ -91,6 +100,8 @@ class DesignConfig:
         for name in ("dt", "wx", "wy", "wz", "wpsi", "w_rest", "w_sigma", "psi_tol"):
             object.__setattr__(self, name, _num(f"design.{name}", getattr(self, name), positive=True))
         object.__setattr__(self, "wu", _vec("design.wu", self.wu, 4, positive=True))
+        object.__setattr__(self, "wu_profile",
+                           _vec("design.wu_profile", self.wu_profile, 4, positive=True))
         if self.psi_tol > 2 * math.pi:
             raise ValueError(f"design.psi_tol must be <= 2 pi, got {self.psi_tol}")
 
@@ -124,16 +135,27 @@ class ObserverConfig:
 
 @dataclass(frozen=True)
 class Limits:
-    """Input saturation: u1_min <= u1 <= u1_max, |u_i| <= u_ang_max[i-2] (6.4)."""
+    """Input saturation: u1_min <= u1 <= u1_max, |u_i| <= u_ang_max[i-2] (6.4), and the tilt
+    limit (module docstring; docs/design.md, "Tilt limit")."""
 
     u1_min: float = 0.0
     u1_max: float = 19.6
     u_ang_max: tuple[float, float, float] = (20.0, 20.0, 10.0)
+    max_tilt: float = math.radians(35.0)
+    max_yaw_offset: float = 0.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "u1_min", _num("limits.u1_min", self.u1_min, nonneg=True))
         object.__setattr__(self, "u1_max", _num("limits.u1_max", self.u1_max, positive=True))
         object.__setattr__(self, "u_ang_max", _vec("limits.u_ang_max", self.u_ang_max, 3, positive=True))
+        t = self.max_tilt
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or math.isnan(t) \
+                or not (0 < t < math.pi / 2 or t == math.inf):
+            raise ValueError(f"limits.max_tilt must be in (0, pi/2) rad, or inf for no tilt limit "
+                             f"(the thesis' model as printed), got {t!r}")
+        object.__setattr__(self, "max_tilt", float(t))
+        object.__setattr__(self, "max_yaw_offset",
+                           _num("limits.max_yaw_offset", self.max_yaw_offset, positive=True))
         if self.u1_min >= self.u1_max:
             raise ValueError(f"limits.u1_min ({self.u1_min}) must be below limits.u1_max ({self.u1_max})")
 

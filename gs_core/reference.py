@@ -1,4 +1,5 @@
-"""Reference trajectories r(t) of the thesis' scenarios (chapter 5) and the flatness feedforward.
+"""Reference trajectories r(t) of the thesis' scenarios (chapter 5); their feedforward comes from
+the flatness map of :mod:`gs_core.flatness`.
 
 Frame and units (DESIGN.md): world ENU (x east, y north, z up), SI units, radians. The yaw psi
 is unwrapped (continuous; the helix turns 0 -> 12 pi).
@@ -40,175 +41,19 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .flatness import _ZERO3, FlatSample, full_reference  # FlatSample, full_reference re-exported
 from .params import Params
 
 __all__ = [
     "FlatSample", "Trajectory", "SetpointTrajectory", "CircleTrajectory", "LissajousTrajectory",
     "CsvTrajectory", "SCENARIOS", "make_scenario", "scenario_defaults", "full_reference",
-    "TransferTrajectory", "YawShifted", "FlightPlan", "flight_plan",
+    "TransferTrajectory", "YawShifted", "FlightPlan", "flight_plan", "MAX_CSV_BYTES",
+    "MAX_CSV_ROWS",
 ]
-
-#: Smallest specific thrust |a_req| (m/s^2) the feedforward accepts; below it the reference
-#: commands free fall and the attitude is undefined.
-MIN_THRUST = 1e-6
-
-_ZERO3 = np.zeros(3)
-_ZERO3.setflags(write=False)
-
-
-def _vec3(v, name: str) -> np.ndarray:
-    a = np.array(v, dtype=float)  # a copy, made read-only below
-    if a.shape != (3,):
-        raise ValueError(f"FlatSample.{name} must have shape (3,), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"FlatSample.{name} holds non-finite values: {a.tolist()}")
-    a.setflags(write=False)
-    return a
-
-
-@dataclass(frozen=True, eq=False)
-class FlatSample:
-    """The flat outputs (x, y, z, psi) of the quadrotor and their derivatives at one time.
-
-    Attributes
-    ----------
-    p, v, a : ndarray, shape (3,)
-        Position (m), velocity (m/s) and acceleration (m/s^2), world ENU.
-    psi, psi_dot, psi_ddot : float
-        Yaw (rad, unwrapped, counter-clockwise from east) and its first two derivatives
-        (rad/s, rad/s^2).
-    jerk, snap : ndarray, shape (3,), optional
-        Third and fourth derivatives of the position (m/s^3, m/s^4), world ENU, needed for the
-        attitude rates and angular accelerations of the feedforward. Default zero (a sample
-        built without them is treated as having constant acceleration).
-
-    Raises
-    ------
-    ValueError
-        A vector not of shape (3,), or a non-finite value.
-    """
-
-    p: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    psi: float
-    psi_dot: float
-    psi_ddot: float
-    jerk: np.ndarray = (0.0, 0.0, 0.0)  # converted to a read-only ndarray in __post_init__
-    snap: np.ndarray = (0.0, 0.0, 0.0)
-
-    def __post_init__(self) -> None:
-        for name in ("p", "v", "a", "jerk", "snap"):
-            object.__setattr__(self, name, _vec3(getattr(self, name), name))
-        for name in ("psi", "psi_dot", "psi_ddot"):
-            x = float(getattr(self, name))
-            if not math.isfinite(x):
-                raise ValueError(f"FlatSample.{name} must be finite, got {x!r}")
-            object.__setattr__(self, name, x)
-
-
-def _yaw_frame(c: float, s: float, w) -> tuple[float, float, float]:
-    """Rz(-psi) w: a world ENU vector expressed in the yaw frame (c, s = cos psi, sin psi)."""
-    return c * w[0] + s * w[1], -s * w[0] + c * w[1], w[2]
-
-
-def _perp(w) -> tuple[float, float, float]:
-    """J w with J = d Rz(-psi)/d psi Rz(psi) = [[0, 1, 0], [-1, 0, 0], [0, 0, 0]]."""
-    return w[1], -w[0], 0.0
-
-
-def full_reference(s: FlatSample, p: Params) -> np.ndarray:
-    """Flatness map: the state and input (x_ref, u_ref) that realise the flat sample s exactly.
-
-    The quadrotor (4.4) is differentially flat in (x, y, z, psi). With D = diag(d1, d2, d3)
-    the translational drag of ``p.drag``, the required specific thrust vector (world ENU) is
-
-        f = a + D v + (0, 0, g),        u1 = |f|,
-
-    and in the yaw frame b = Rz(-psi) f = u1 (sin(theta) cos(phi), -sin(phi),
-    cos(theta) cos(phi)) (the rows of (4.4) for xdd, ydd, zdd), so
-
-        theta = atan2(b_x, b_z),        phi = asin(-b_y / u1) = atan2(-b_y, hypot(b_x, b_z)).
-
-    The attitude rates and angular accelerations are analytic, from the derivatives
-    f' = jerk + D a, f'' = snap + D jerk and
-
-        b' = Rz(-psi) f' + psi' J b,
-        b'' = Rz(-psi) f'' + psi' J Rz(-psi) f' + psi'' J b + psi' J b',
-
-    differentiating the two atan2 expressions twice (J of :func:`_perp`). The angular rows of
-    (4.4) then give u2 = theta'' + d4 theta', u3 = phi'' + d5 phi', u4 = psi'' + d6 psi'.
-    At a hover sample (v = a = jerk = snap = 0, psi' = psi'' = 0) the result is
-    (C^T r, u_ss) of (4.7) exactly.
-
-    Parameters
-    ----------
-    s : FlatSample
-        Flat outputs and derivatives (world ENU, SI, rad).
-    p : Params
-        Physical parameters (g and the drag coefficients are used).
-
-    Returns
-    -------
-    ndarray, shape (16,)
-        (x_ref (12,), u_ref (4,)): x_ref = (x, y, z, theta, phi, psi, xd, yd, zd, thetad, phid,
-        psid) with psi unwrapped as in s, theta in (-pi, pi], phi in [-pi/2, pi/2];
-        u_ref = (u1 m/s^2, u2, u3, u4 rad/s^2).
-
-    Raises
-    ------
-    ValueError
-        If |f| < MIN_THRUST (free fall commanded: no attitude realises it), or if the thrust
-        lies along the body y axis (b_x = b_z = 0, pitch undefined).
-    """
-    d1, d2, d3, d4, d5, d6 = p.drag
-    v, a, j, sn = s.v.tolist(), s.a.tolist(), s.jerk.tolist(), s.snap.tolist()
-    f0 = (a[0] + d1 * v[0], a[1] + d2 * v[1], a[2] + d3 * v[2] + p.g)
-    f1 = (j[0] + d1 * a[0], j[1] + d2 * a[1], j[2] + d3 * a[2])
-    f2 = (sn[0] + d1 * j[0], sn[1] + d2 * j[1], sn[2] + d3 * j[2])
-    u1 = math.sqrt(f0[0] ** 2 + f0[1] ** 2 + f0[2] ** 2)
-    if not u1 >= MIN_THRUST:
-        raise ValueError(f"the reference commands free fall (|a + D v + g e3| = {u1:.3g} m/s^2 "
-                         f"< {MIN_THRUST:g}): no attitude realises it")
-    c, si = math.cos(s.psi), math.sin(s.psi)
-    wd, wdd = s.psi_dot, s.psi_ddot
-    b0 = _yaw_frame(c, si, f0)
-    g1 = _yaw_frame(c, si, f1)
-    g2 = _yaw_frame(c, si, f2)
-    b1 = [g + wd * q for g, q in zip(g1, _perp(b0))]
-    b2 = [g + wd * q1 + wdd * q0 + wd * qq
-          for g, q1, q0, qq in zip(g2, _perp(g1), _perp(b0), _perp(b1))]
-    (bx, by, bz), (bx1, by1, bz1), (bx2, by2, bz2) = b0, b1, b2
-
-    # pitch theta = atan2(bx, bz)
-    q = bx * bx + bz * bz
-    if q <= (1e-12 * u1) ** 2:
-        raise ValueError("the reference thrust lies along the body y axis: pitch is undefined")
-    theta = math.atan2(bx, bz)
-    m = bx * bx1 + bz * bz1  # q' / 2
-    theta_d = (bz * bx1 - bx * bz1) / q
-    theta_dd = (bz * bx2 - bx * bz2) / q - 2.0 * theta_d * m / q
-    # roll phi = atan2(w, rho), w = -by, rho = hypot(bx, bz); rho^2 + w^2 = u1^2
-    rho = math.sqrt(q)
-    w, w1, w2 = -by, -by1, -by2
-    rho1 = m / rho
-    rho2 = (bx1 * bx1 + bx * bx2 + bz1 * bz1 + bz * bz2 - rho1 * rho1) / rho
-    uu = u1 * u1
-    phi = math.atan2(w, rho)
-    phi_d = (rho * w1 - w * rho1) / uu
-    phi_dd = (rho * w2 - w * rho2) / uu - 2.0 * phi_d * (rho * rho1 + w * w1) / uu
-
-    px, py, pz = s.p.tolist()
-    return np.array([
-        px, py, pz, theta, phi, s.psi, v[0], v[1], v[2], theta_d, phi_d, wd,
-        u1, theta_dd + d4 * theta_d, phi_dd + d5 * phi_d, wdd + d6 * wd,
-    ])
-
 
 class Trajectory:
     """Base class of the reference trajectories.
@@ -463,6 +308,14 @@ class LissajousTrajectory(Trajectory):
                           snap=(x[4], y[4], 0.0), psi=psi, psi_dot=psi_d, psi_ddot=psi_dd)
 
 
+#: Largest CSV reference file, bytes (checked before reading): 128 MiB, about 1.3 million rows
+#: of five 17-digit numbers.
+MAX_CSV_BYTES = 128 * 2**20
+#: Most data rows of a CSV reference: 1,000,000, i.e. 2.8 hours at 100 Hz (longer than any
+#: battery), and about 150 MB for the interpolation table (n x 18 float64).
+MAX_CSV_ROWS = 1_000_000
+
+
 class CsvTrajectory(Trajectory):
     """A user reference from a CSV file with columns t, x, y, z, psi.
 
@@ -479,8 +332,9 @@ class CsvTrajectory(Trajectory):
     ------
     ValueError
         Unreadable or missing file, wrong column count, a non-number or non-finite value, t
-        not strictly increasing (message with the line number), fewer than 2 rows, or a last
-        t <= 0.
+        not strictly increasing (message with the line number), fewer than 2 rows, a last
+        t <= 0, or a file beyond the limits :data:`MAX_CSV_BYTES` (128 MiB) or
+        :data:`MAX_CSV_ROWS` (1,000,000 data rows).
 
     Notes
     -----
@@ -496,11 +350,10 @@ class CsvTrajectory(Trajectory):
 
     def __init__(self, path) -> None:
         self.path = Path(path)
-        t, rows = self._read(self.path)
-        super().__init__("csv", t[-1],
-                         {"path": str(self.path), "rows": len(t), "t_first": t[0], "t_last": t[-1]})
-        tk = np.array(t)
-        data = np.array(rows)  # (n, 4): x, y, z, psi
+        tk, data = self._read(self.path)  # (n,), (n, 4): x, y, z, psi
+        super().__init__("csv", float(tk[-1]),
+                         {"path": str(self.path), "rows": len(tk), "t_first": float(tk[0]),
+                          "t_last": float(tk[-1])})
         data[:, 3] = np.unwrap(data[:, 3])
         derivs = [data]
         for _ in range(4):  # v, a, jerk, snap (psi_dot, psi_ddot from the first two)
@@ -511,42 +364,81 @@ class CsvTrajectory(Trajectory):
         self._table = np.column_stack([P, V, A, J, S, psi, psi_d, psi_dd])  # (n, 18)
 
     @classmethod
-    def _read(cls, path: Path) -> tuple[list[float], list[list[float]]]:
+    def _read(cls, path: Path) -> tuple[np.ndarray, np.ndarray]:
+        """(t (n,), rows (n, 4)) of a CSV reference, checked (see the class docstring).
+
+        Bounded and vectorised: the size is checked before reading (:data:`MAX_CSV_BYTES`),
+        the row count before parsing (:data:`MAX_CSV_ROWS`); numpy parses the numbers and
+        checks finiteness and monotonic t on whole columns. Only a file numpy cannot parse
+        (a non-number, a changing column count) is read again line by line, to name the
+        first bad line exactly.
+        """
         try:
-            with path.open(newline="", encoding="utf-8-sig") as fh:
-                lines = list(csv.reader(fh))
-        except (OSError, UnicodeDecodeError, csv.Error) as e:
+            size = path.stat().st_size
+            if size > MAX_CSV_BYTES:
+                raise ValueError(f"{path}: {size / 2**20:.1f} MiB is larger than the "
+                                 f"{MAX_CSV_BYTES // 2**20} MiB a CSV reference may have "
+                                 f"(MAX_CSV_BYTES; thin the samples, e.g. to 100 Hz)")
+            text = path.read_bytes().decode("utf-8-sig")
+        except (OSError, UnicodeDecodeError) as e:
             raise ValueError(f"cannot read CSV reference {str(path)!r}: {e}") from None
-        t: list[float] = []
-        rows: list[list[float]] = []
-        first = True
-        for lineno, fields in enumerate(lines, start=1):
-            if not fields or all(not f.strip() for f in fields):
-                continue
-            where = f"{path}:{lineno}"
+        lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+        kept = [i for i, ln in enumerate(lines) if ln.replace(",", "").strip()]  # not blank
+        if kept:
+            head = next(csv.reader([lines[kept[0]]]))
+            if len(head) != cls._NCOL:
+                raise ValueError(f"{path}:{kept[0] + 1}: expected {cls._NCOL} columns "
+                                 f"(t, x, y, z, psi), got {len(head)}")
+            try:
+                [float(f) for f in head]
+            except ValueError:
+                kept = kept[1:]  # a header line
+        if len(kept) > MAX_CSV_ROWS:
+            raise ValueError(f"{path}: {len(kept)} data rows, more than the {MAX_CSV_ROWS} a CSV "
+                             f"reference may have (MAX_CSV_ROWS; thin the samples, e.g. to 100 Hz)")
+        if len(kept) < 2:
+            raise ValueError(f"{path}: a CSV reference needs at least 2 data rows, got {len(kept)}")
+        try:
+            arr = np.loadtxt([lines[i] for i in kept], delimiter=",", dtype=np.float64, ndmin=2,
+                             quotechar='"')
+        except ValueError:
+            arr = cls._read_lines(path, lines, kept)  # raises naming the first bad line
+        if arr.shape[1] != cls._NCOL:
+            raise ValueError(f"{path}:{kept[0] + 1}: expected {cls._NCOL} columns "
+                             f"(t, x, y, z, psi), got {arr.shape[1]}")
+        t = arr[:, 0]
+        nonfinite = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+        backwards = np.flatnonzero(~(np.diff(t) > 0.0)) + 1
+        first_nf = int(nonfinite[0]) if nonfinite.size else len(t)
+        first_bw = int(backwards[0]) if backwards.size else len(t)
+        if first_nf < len(t) and first_nf <= first_bw:
+            ln = kept[first_nf]
+            raise ValueError(f"{path}:{ln + 1}: non-finite value in "
+                             f"{next(csv.reader([lines[ln]]))!r}")
+        if first_bw < len(t):
+            raise ValueError(f"{path}:{kept[first_bw] + 1}: t = {float(t[first_bw])!r} is not "
+                             f"greater than the previous t = {float(t[first_bw - 1])!r} "
+                             f"(t must be strictly increasing)")
+        if not t[-1] > 0.0:
+            raise ValueError(f"{path}: the last t must be > 0 (it is the duration), got "
+                             f"{float(t[-1])!r}")
+        return np.ascontiguousarray(t), np.ascontiguousarray(arr[:, 1:])
+
+    @classmethod
+    def _read_lines(cls, path: Path, lines: list, kept: list) -> np.ndarray:
+        """The slow path for what numpy cannot parse: each kept line with Python's csv and
+        float; raises for the first line with the wrong column count or a non-number."""
+        out = np.empty((len(kept), cls._NCOL))
+        for k, i in enumerate(kept):
+            fields = next(csv.reader([lines[i]]))
             if len(fields) != cls._NCOL:
-                raise ValueError(f"{where}: expected {cls._NCOL} columns (t, x, y, z, psi), "
+                raise ValueError(f"{path}:{i + 1}: expected {cls._NCOL} columns (t, x, y, z, psi), "
                                  f"got {len(fields)}")
             try:
-                vals = [float(f) for f in fields]
+                out[k] = [float(f) for f in fields]
             except ValueError:
-                if first:  # a header line
-                    first = False
-                    continue
-                raise ValueError(f"{where}: not a number in {fields!r}") from None
-            first = False
-            if not all(math.isfinite(x) for x in vals):
-                raise ValueError(f"{where}: non-finite value in {fields!r}")
-            if t and not vals[0] > t[-1]:
-                raise ValueError(f"{where}: t = {vals[0]!r} is not greater than the previous "
-                                 f"t = {t[-1]!r} (t must be strictly increasing)")
-            t.append(vals[0])
-            rows.append(vals[1:])
-        if len(t) < 2:
-            raise ValueError(f"{path}: a CSV reference needs at least 2 data rows, got {len(t)}")
-        if not t[-1] > 0.0:
-            raise ValueError(f"{path}: the last t must be > 0 (it is the duration), got {t[-1]!r}")
-        return t, rows
+                raise ValueError(f"{path}:{i + 1}: not a number in {fields!r}") from None
+        return out
 
     def _flat(self, t: float) -> FlatSample:
         tk = self._tk
@@ -775,12 +667,20 @@ class FlightPlan(Trajectory):
         return self.legs[i][1].flat(t - self.starts[i])
 
 
+#: the take-off leg climbs at least this high before it moves sideways, m
+TAKEOFF_MIN_HEIGHT = 1.0
+
+
 def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: float = 1.0,
-                descent_rate: float = 0.5, hold: float = 2.0) -> FlightPlan:
+                descent_rate: float = 0.5, hold: float = 2.0, spool: float = 0.0) -> FlightPlan:
     """Take off from ``start``, fly ``mission``, land below its end point.
 
-    Legs: ``takeoff`` (a smooth transfer from the ground position ``start`` and yaw ``psi_start``
-    to the mission's first point and yaw, at about ``climb_rate``), ``hold`` (``hold`` seconds at
+    Legs: ``spool`` (``spool`` seconds on the ground at ``start``, left out when 0: the motors of
+    a real autopilot spool up before the reference climbs; ArduCopter lifts off 1.5-2 s after
+    its first command), ``takeoff`` (straight up from the ground position ``start`` at yaw ``psi_start`` to the
+    height of the mission's first point, at least ``TAKEOFF_MIN_HEIGHT`` above the ground, at about
+    ``climb_rate``), ``approach`` (a smooth transfer from there to the mission's first point and
+    yaw, yaw at most 0.5 rad/s on average; left out when there is nothing to approach), ``hold`` (``hold`` seconds at
     rest there), ``mission``, ``settle`` (a smooth transfer from the mission's last point to rest
     above it, ``hold`` seconds; the mission may end moving), ``land`` (down to the ground
     height of ``start`` at about ``descent_rate``).
@@ -803,6 +703,8 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
     for name, v in (("climb_rate", climb_rate), ("descent_rate", descent_rate), ("hold", hold)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"flight plan: {name} must be > 0, got {v!r}")
+    if not (math.isfinite(spool) and spool >= 0):
+        raise ValueError(f"flight plan: spool must be >= 0, got {spool!r}")
     start = np.array(start, dtype=float)
     first = mission.flat(0.0)
     k = round((psi_start - first.psi) / (2.0 * math.pi))
@@ -810,12 +712,19 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
         mission = YawShifted(mission, 2.0 * math.pi * k)
         first = mission.flat(0.0)
     last = mission.flat(mission.duration)
-    dist_up = float(np.linalg.norm(first.p - start))
-    t_up = max(2.0, 1.875 * dist_up / climb_rate)  # 1.875: peak/average speed of the transfer
+    # take off vertically (a vehicle on the ground cannot follow a horizontal reference: it would
+    # be dragged along it, and its autopilot's spool-up makes it lift off late), then approach
+    up = np.array([start[0], start[1], max(float(first.p[2]), float(start[2]) + TAKEOFF_MIN_HEIGHT)])
+    t_up = max(2.0, 1.875 * float(up[2] - start[2]) / climb_rate)  # 1.875: peak/average speed
+    dist = float(np.linalg.norm(first.p - up))
+    legs = [("spool", TransferTrajectory(start, psi_start, start, psi_start, spool, "spool"))] if spool else []
+    legs.append(("takeoff", TransferTrajectory(start, psi_start, up, psi_start, t_up, "takeoff")))
+    if dist > 0.05 or abs(first.psi - psi_start) > 0.05:
+        t_ap = max(2.0, 1.875 * dist / climb_rate, 1.875 * abs(first.psi - psi_start) / 0.5)
+        legs.append(("approach", TransferTrajectory(up, psi_start, first.p, first.psi, t_ap, "approach")))
     ground = np.array([last.p[0], last.p[1], start[2]])
     t_down = max(2.0, 1.875 * float(last.p[2] - start[2]) / descent_rate)
-    return FlightPlan([
-        ("takeoff", TransferTrajectory(start, psi_start, first.p, first.psi, t_up, "takeoff")),
+    return FlightPlan(legs + [
         ("hold", TransferTrajectory(first.p, first.psi, first.p, first.psi, hold, "hold")),
         ("mission", mission),
         ("settle", TransferTrajectory(last.p, last.psi, last.p, last.psi, hold, "settle")),

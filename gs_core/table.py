@@ -37,8 +37,9 @@ class GainTable:
         Sector centres (k - 1/2) sector_width, rad.
     K : ndarray, shape (n, 4, nx)
         Discrete-time LQR gains per sector; nx = 12 (P) or 16 (PI, [K1 K2]).
-    L : ndarray, shape (n, 12, 4)
-        Observer gains per sector (current-estimator form: x^ += L (y - C x^)).
+    L : ndarray, shape (n, 12, ny)
+        Observer gains per sector (current-estimator form: x^ += L (y - C x^)); ny = 4 for
+        the thesis model (4.12), 6 for the profile model (:mod:`gs_core.profile_model`).
     K_fixed, L_fixed : ndarray
         The design at psi* = ``meta["psi_fixed"]`` (0 by default).
     meta : dict
@@ -83,14 +84,43 @@ class GainTable:
     @property
     def limits(self) -> Limits:
         d = self.meta["limits"]
-        return Limits(d["u1_min"], d["u1_max"], tuple(d["u_ang_max"]))
+        extra = {k: d[k] for k in ("max_tilt", "max_yaw_offset") if k in d}
+        return Limits(d["u1_min"], d["u1_max"], tuple(d["u_ang_max"]), **extra)
+
+    @property
+    def model_kind(self) -> str:
+        """``"thesis"`` (4.4) or ``"profile"`` (a vehicle flown through attitude setpoints)."""
+        return self.meta.get("model", {}).get("kind", "thesis")
+
+    @property
+    def profile(self):
+        """The :class:`gs_core.vehicle_profile.VehicleProfile` of a profile table, else None."""
+        if self.model_kind != "profile":
+            return None
+        from .vehicle_profile import VehicleProfile
+
+        return VehicleProfile.from_dict(self.meta["model"]["profile"])
+
+    @property
+    def model(self):
+        """The design model: :class:`gs_core.model.ThesisModel` or
+        :class:`gs_core.profile_model.ProfileModel` (built anew on each access)."""
+        if self.model_kind == "profile":
+            from .profile_model import ProfileModel
+
+            return ProfileModel(self.params, self.profile, self.dt)
+        from .model import ThesisModel
+
+        return ThesisModel(self.params)
 
     @property
     def config(self) -> Config:
         m = self.meta
         return Config(
             params=self.params,
-            design=DesignConfig(**{**m["design"], "wu": tuple(m["design"]["wu"])}),
+            design=DesignConfig(**{**m["design"], "wu": tuple(m["design"]["wu"]),
+                                    **({"wu_profile": tuple(m["design"]["wu_profile"])}
+                                       if "wu_profile" in m["design"] else {})}),
             observer=ObserverConfig(**{k: tuple(v) if isinstance(v, list) else v
                                        for k, v in m["observer"].items()}),
             limits=self.limits,
@@ -104,14 +134,7 @@ class GainTable:
 
     @property
     def content_hash(self) -> str:
-        h = hashlib.sha256()
-        for name in _ARRAYS:
-            a = getattr(self, name)
-            h.update(name.encode())
-            h.update(str(a.shape).encode())
-            h.update(a.astype("<f8", copy=False).tobytes())
-        h.update(json.dumps(self.meta, sort_keys=True, separators=(",", ":")).encode())
-        return h.hexdigest()
+        return content_hash({n: getattr(self, n) for n in _ARRAYS}, self.meta)
 
     # -- validation --------------------------------------------------------------
     def _validate(self) -> None:
@@ -121,11 +144,19 @@ class GainTable:
         nx = self.K.shape[2] if self.K.ndim == 3 else -1
         if self.K.shape != (n, NU, nx) or nx not in (NX, NX + NY):
             raise ValueError(f"gain table: K must have shape ({n}, 4, 12|16), got {self.K.shape}")
-        if self.L.shape != (n, NX, NY):
-            raise ValueError(f"gain table: L must have shape ({n}, 12, 4), got {self.L.shape}")
-        if self.K_fixed.shape != (NU, nx) or self.L_fixed.shape != (NX, NY):
+        kind = self.meta.get("model", {}).get("kind", "thesis") if isinstance(self.meta, dict) \
+            else "thesis"
+        if kind not in ("thesis", "profile"):
+            raise ValueError(f"gain table: unknown model kind {kind!r} (thesis or profile)")
+        if kind == "profile" and "profile" not in self.meta["model"]:
+            raise ValueError("gain table: a profile table's metadata lacks model.profile")
+        ny = NY if kind == "thesis" else 6
+        if self.L.shape != (n, NX, ny):
+            raise ValueError(f"gain table: L must have shape ({n}, 12, {ny}) for the {kind} "
+                             f"model, got {self.L.shape}")
+        if self.K_fixed.shape != (NU, nx) or self.L_fixed.shape != (NX, ny):
             raise ValueError(
-                f"gain table: K_fixed/L_fixed must have shapes (4, {nx}) and (12, 4), "
+                f"gain table: K_fixed/L_fixed must have shapes (4, {nx}) and (12, {ny}), "
                 f"got {self.K_fixed.shape} and {self.L_fixed.shape}")
         for name in _ARRAYS:
             if not np.all(np.isfinite(getattr(self, name))):
@@ -137,10 +168,37 @@ class GainTable:
         for key in ("params", "design", "observer", "limits", "delta_crit"):
             if key not in self.meta:
                 raise ValueError(f"gain table: metadata lacks {key!r}")
+        self._validate_meta()
         if self.meta["design"].get("control") != self.control:
             raise ValueError(
                 f"gain table: metadata says control={self.meta['design'].get('control')!r} "
                 f"but K has {nx} columns ({self.control})")
+
+    def _validate_meta(self) -> None:
+        """Every metadata value a command reads, checked once here (dt finite > 0, params,
+        limits, observer and schedule settings through the config dataclasses' own checks,
+        delta_crit finite >= 0, psi_fixed finite), so that every command that loads a table
+        gives the same one-line error instead of failing later (e.g. dividing by dt = 0)."""
+        try:
+            for key in ("params", "design", "observer", "limits"):
+                if not isinstance(self.meta[key], dict):
+                    raise ValueError(f"{key!r} must be an object")
+            self.config  # noqa: B018  (builds and validates Params, DesignConfig, Limits, ...)
+            dc = self.meta["delta_crit"]
+            if not isinstance(dc, dict) or not {"state", "output"} <= set(dc):
+                raise ValueError("'delta_crit' must hold 'state' and 'output'")
+            for k in ("state", "output"):
+                v = dc[k]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) \
+                        or not math.isfinite(v) or v < 0:
+                    raise ValueError(f"delta_crit.{k} must be a finite number >= 0, got {v!r}")
+            psi_fixed = self.meta.get("psi_fixed", 0.0)
+            if isinstance(psi_fixed, bool) or not isinstance(psi_fixed, (int, float)) \
+                    or not math.isfinite(psi_fixed):
+                raise ValueError(f"psi_fixed must be a finite number, got {psi_fixed!r}")
+        except (TypeError, ValueError, KeyError, AttributeError) as e:
+            msg = f"missing {e}" if isinstance(e, KeyError) else str(e)
+            raise ValueError(f"gain table: bad metadata: {msg}") from None
 
     # -- file I/O ----------------------------------------------------------------
     def save(self, path: str | Path) -> str:
@@ -197,3 +255,17 @@ class GainTable:
         """Index k - 1 of the sector (6.1) containing psi (taken mod 2 pi)."""
         k = int((psi % (2.0 * math.pi)) // self.sector_width)
         return min(k, self.n_sectors - 1)
+
+
+def content_hash(arrays: dict, meta: dict) -> str:
+    """SHA-256 over the arrays ``_ARRAYS`` (name, shape, little-endian float64 bytes) and the
+    canonical JSON of ``meta``: what :meth:`GainTable.save` stores and :meth:`GainTable.load`
+    checks."""
+    h = hashlib.sha256()
+    for name in _ARRAYS:
+        a = np.asarray(arrays[name], dtype=np.float64)
+        h.update(name.encode())
+        h.update(str(a.shape).encode())
+        h.update(a.astype("<f8", copy=False).tobytes())
+    h.update(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
+    return h.hexdigest()

@@ -17,16 +17,26 @@ from dataclasses import dataclass
 
 from pymavlink import mavutil
 
+from .modes import NOT_VEHICLE_TYPES
 from .setpoint import AttitudeSetpoint
 from .tlog import TlogWriter
 
-__all__ = ["Link", "Received", "mavlink"]
+__all__ = ["Link", "Received", "mavlink", "reset_parser"]
 
 mavlink = mavutil.mavlink
 
-#: HEARTBEAT types that are not vehicles
-_NOT_VEHICLES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-                 mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA}
+#: setpoint messages: another source sending them to our vehicle is a second controller
+_SETPOINTS = {"SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"}
+
+
+def reset_parser(mav) -> int:
+    """Discard the bytes a pymavlink parser holds (an incomplete packet), so that the next
+    input starts afresh; returns how many there were. For datagram links, where a packet
+    never spans two datagrams (the bridge's :class:`Link` and the simulated vehicle)."""
+    n = mav.buf_len()
+    mav.buf, mav.buf_index, mav.have_prefix_error = bytearray(), 0, False
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    return n
 
 
 @dataclass
@@ -52,7 +62,9 @@ class Link:
         32-byte MAVLink 2 signing key: our messages are signed and unsigned or badly signed
         incoming messages are rejected (counted as ``bad_signature``).
     tlog : str, optional
-        Write every packet sent and received to this ``.tlog``.
+        Write every packet sent and every complete, parsed packet received to this ``.tlog``
+        (junk, packets with a bad CRC or signature and message ids outside the common dialect,
+        whose CRC cannot be checked, are counted, not logged).
     """
 
     def __init__(self, connect: str, *, source_system: int = 1, source_component: int = 191,
@@ -135,28 +147,63 @@ class Link:
         except (OSError, ValueError):
             time.sleep(min(timeout, 0.001))
 
-    def poll(self, limit: int = 1000) -> list[Received]:
-        """Every message waiting now (at most ``limit``), filtered to the vehicle."""
-        out = []
+    def _messages(self, limit: int):
+        """Yield (message, arrival time) for what is waiting now.
+
+        On UDP every datagram is parsed on its own: a MAVLink packet never spans datagrams,
+        so the bytes of an incomplete packet left by one datagram (junk, a truncated packet)
+        are dropped (``rx_truncated``) instead of swallowing the packets of the next datagram,
+        and a datagram without a complete packet does not end the poll while real ones are
+        still queued (at most ``limit`` datagrams). Other transports: pymavlink's
+        ``recv_msg`` (at most ``limit`` messages).
+        """
+        conn = self.conn
+        datagrams = isinstance(conn, mavutil.mavudp)
         for _ in range(limit):
             try:
-                msg = self.conn.recv_msg()
+                if not datagrams:
+                    msg = conn.recv_msg()
+                    if msg is None:
+                        return
+                    yield msg, time.monotonic()
+                    continue
+                data = conn.recv()
             except (ConnectionError, OSError) as e:  # e.g. ICMP port unreachable on udpout
                 self.stats["rx_socket_error"] += 1
                 self.last_socket_error = str(e)
-                break
-            if msg is None:
-                break
+                return
+            if not data:
+                return
             t = time.monotonic()
-            if self.tlog is not None:
-                buf = msg.get_msgbuf()
-                if buf:
-                    self.tlog.write(bytes(buf))
+            if conn.first_byte:
+                conn.auto_mavlink_version(data)
+            mav = conn.mav
+            msgs = mav.parse_buffer(data) or []
+            if reset_parser(mav):
+                self.stats["rx_truncated"] += 1
+            for msg in msgs:
+                conn.post_message(msg)
+                yield msg, t
+
+    def poll(self, limit: int = 1000) -> list[Received]:
+        """Every message waiting now (at most ``limit`` datagrams or messages), filtered to
+        the vehicle."""
+        out = []
+        for msg, t in self._messages(limit):
             typ = msg.get_type()
-            if typ == "BAD_DATA":
+            if typ == "BAD_DATA":  # junk, bad CRC or signature: never into the tlog, whose
+                # reader would lose its framing on it and drop the good records after it
                 reason = str(getattr(msg, "reason", ""))
                 self.stats["rx_bad_signature" if "signature" in reason.lower() else "rx_bad_data"] += 1
                 continue
+            if typ.startswith("UNKNOWN_"):  # an id outside the dialect: pymavlink cannot
+                # check its CRC (no CRC_EXTRA), so it is as likely junk as a packet
+                self.stats["rx_unknown_id"] += 1
+                continue
+            if self.tlog is not None:  # a complete packet whose CRC checked (any system id)
+                buf = msg.get_msgbuf()
+                if buf:
+                    self.tlog.write(bytes(buf))
             if not self._accept(msg):
                 continue
             self.stats["rx_ok"] += 1
@@ -168,7 +215,7 @@ class Link:
     def _accept(self, msg) -> bool:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         if not self.locked:
-            if msg.get_type() != "HEARTBEAT" or msg.type in _NOT_VEHICLES \
+            if msg.get_type() != "HEARTBEAT" or msg.type in NOT_VEHICLE_TYPES \
                     or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
                 self.stats["rx_before_lock"] += 1
                 return False
@@ -183,6 +230,8 @@ class Link:
             return True
         if sysid != self.target_system or compid != self.target_component:
             self.stats["rx_other_system"] += 1
+            if msg.get_type() in _SETPOINTS and getattr(msg, "target_system", None) == self.target_system:
+                self.stats["rx_foreign_setpoint"] += 1  # another controller commands our vehicle
             return False
         tgt = getattr(msg, "target_system", None)
         if tgt not in (None, 0, self.mav.srcSystem):

@@ -11,7 +11,7 @@ import json
 import platform
 import sys
 
-GROUPS = ("core", "sim", "vehicle", "bridge", "replay", "hil", "autopilots")
+GROUPS = ("core", "sim", "vehicle", "bridge", "latency", "replay", "hil", "faults", "autopilots")
 
 
 def register(sub) -> None:

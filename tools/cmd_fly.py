@@ -1,10 +1,15 @@
 """``gsq fly``: fly the gain-scheduled core on a MAVLink vehicle (default: the built-in
 simulated vehicle on UDP 127.0.0.1:14540).
 
-The flight: connect, take control (profile px4 / ardupilot / none), take off to the scenario's
-first point, fly it, land below its last point, disarm. Ctrl-C or SIGTERM lands before exit.
-Exit codes: 0 landed as planned, 3 landed after a failsafe, 2 a user error or the vehicle
-refused control, 1 anything else.
+The flight: connect, check the plan, take control (profile px4 / ardupilot / none), take off to
+the scenario's first point, fly it, land below its last point, disarm. On a failsafe, and on
+Ctrl-C or SIGTERM, the bridge hands the vehicle to the autopilot's own landing mode and watches
+it land; a second Ctrl-C exits at once. The metrics JSON is written on every path.
+
+Exit codes (mavbridge.outcome): 0 landed (disarm confirmed, touchdown under 1 m/s), 3 failsafe,
+the autopilot landed it, 4 aborted (stopped by the user), 5 diverged, 6 disarm refused (still
+armed), 7 link lost, 8 hard landing, 2 a user error (bad option or reference, the vehicle refused
+control before take-off), 1 an internal error.
 """
 from __future__ import annotations
 
@@ -41,12 +46,13 @@ def bridge_config_from_args(args):
 
 
 def register(sub) -> None:
-    from tools.cmd_simulate import add_controller_options, add_scenario_options
+    from tools.cmd_simulate import add_controller_options, add_profile_options, add_scenario_options
 
     p = sub.add_parser("fly", help="fly a scenario on a MAVLink vehicle", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scenario_options(p)
     add_controller_options(p, feedback=False)
+    add_profile_options(p)
     add_bridge_options(p)
     g = p.add_argument_group("output")
     g.add_argument("--log", metavar="BASE", help="write BASE.tlog (MAVLink both ways) and BASE.csv "
@@ -62,17 +68,34 @@ def run(args) -> int:
 
     from mavbridge.bridge import Bridge, BridgeError
     from mavbridge.link import Link
+    from mavbridge.outcome import exit_code
     from tools.cli import UserError
     from tools.procs import on_stop_signals
-    from tools.cmd_simulate import table_and_config, trajectory_from_args
+    from tools.cmd_simulate import profile_from_args, table_and_config, trajectory_from_args
     from tools.flight_report import flight_metrics, print_summary, write_outputs
 
     cfg = bridge_config_from_args(args)
     if not args.table and cfg.table:
         args.table = cfg.table
     mission = trajectory_from_args(args)
-    table, scheduler, switch_tol, force = table_and_config(args)
-    ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force)
+    table, scheduler, switch_tol, force = table_and_config(args, profile_ok=True)
+    profile = table.profile if table.model_kind == "profile" else profile_from_args(args)
+    if profile is not None and args.hover_thrust is None:
+        cfg = cfg.with_overrides(hover_thrust=profile.hover_thrust)  # the vehicle's, identified
+    import dataclasses
+    import math
+
+    lim = table.limits
+    if table.model_kind == "profile":  # never zero throttle in the air
+        limits = dataclasses.replace(lim, u1_min=max(lim.u1_min, cfg.air_u1_min * table.params.g))
+    else:
+        # the thesis model through an autopilot: the tilt is limited where it is sent (the
+        # setpoint's max_tilt_deg; the autopilot tracks the attitude); the core's braking on its
+        # own integrated attitude (for motors and offline runs) only fights the autopilot's lag
+        # (PX4 SIH, tangent-yaw circle with feed-forward: 2.49 m RMSE with it, 0.71 m without)
+        limits = dataclasses.replace(lim, max_tilt=math.inf)
+    ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force,
+                     preview=table.model_kind == "profile", limits=limits)
     if ctl.schedule_warning:
         print(f"gsq fly: warning: {ctl.schedule_warning}", file=sys.stderr)
     key = None
@@ -86,22 +109,30 @@ def run(args) -> int:
 
     def plan(start, psi):
         return flight_plan(mission, start, psi, climb_rate=cfg.climb_rate,
-                           descent_rate=cfg.descent_rate)
+                           descent_rate=cfg.descent_rate, spool=cfg.spool_s)
 
     bridge = Bridge(cfg, link, ctl, plan, feedforward=args.feedforward,
                     echo=lambda s: print(s, flush=True))
 
+    error = None
     try:
         with on_stop_signals(lambda name: bridge.request_stop(f"{name} received")):
-            result = bridge.run()
+            bridge.run()
     except BridgeError as e:
-        raise UserError(str(e)) from None
+        error = UserError(str(e))
+    except Exception as e:  # an internal error: still tell what happened, then re-raise
+        bridge.result.outcome = "error"
+        bridge.result.messages.append(f"internal error: {e!r}")
+        error = e
     finally:
         link.close()
-    m = flight_metrics(bridge, result, mission, scheduler=scheduler, feedforward=args.feedforward)
-    print_summary(m, result)
-    write_outputs(bridge, result, m, json_path=args.json, plot_path=args.plot,
-                  csv_path=f"{args.log}.csv" if args.log else None)
-    if result.outcome == "landed":
-        return 0
-    return 3 if result.outcome == "failsafe-landed" else 1
+        result = bridge.result
+        m = flight_metrics(bridge, result, mission, scheduler=scheduler, feedforward=args.feedforward)
+        if error is not None:
+            m["error"] = str(error)
+        print_summary(m, result)
+        write_outputs(bridge, result, m, json_path=args.json, plot_path=args.plot,
+                      csv_path=f"{args.log}.csv" if args.log else None)
+    if error is not None:
+        raise error
+    return exit_code(result.outcome)

@@ -57,7 +57,7 @@ from .config import STREAM_NAMES, VehicleConfig
 from .core import Vehicle
 from .faults import Faults
 from .link import Link
-from .streams import STATE_GROUP, StreamScheduler
+from .streams import MIN_INTERVAL_US, STATE_GROUP, StreamScheduler
 
 __all__ = ["VehicleServer", "run"]
 
@@ -75,6 +75,15 @@ def _p(v) -> float:
         return float(v)
     except (TypeError, ValueError):
         return float("nan")
+
+
+def _int_param(v: float, lo: int, hi: int) -> int | None:
+    """A command parameter that carries an integer (message id, mode number) in the float
+    field: the integer if it is finite, integral and in [lo, hi], else None (the command is
+    then DENIED: NaN, inf, 1e30 or 0.5 are not message ids)."""
+    if not math.isfinite(v) or v != int(v) or not lo <= v <= hi:
+        return None
+    return int(v)
 
 
 class VehicleServer:
@@ -129,8 +138,11 @@ class VehicleServer:
         except BaseException:
             self.close()
             raise
+        min_us = MIN_INTERVAL_US["px4" if self.personality.autopilot == M.MAV_AUTOPILOT_PX4
+                                 else "ardupilot"]
         self.sched = {id(l): StreamScheduler(self.personality.default_rates, cfg.plant_rate,
-                                             cfg.rates) for l in self.links}
+                                             cfg.rates, min_interval_us=min_us)
+                      for l in self.links}
         self._next_hb = {id(l): 0.0 for l in self.links}
         self.period_steps = cfg.period_steps
         self.stop_requested = False
@@ -143,6 +155,8 @@ class VehicleServer:
         self._next_stats = time.monotonic() + cfg.stats_interval
         self._stats_version = 0
         self.ticks = 0
+        self._rx_more = False
+        self._lat_fds = None   # the link sockets (wire latency: input waiting?)
 
     # -- clocks ------------------------------------------------------------------
     def _wall(self) -> float:
@@ -164,6 +178,10 @@ class VehicleServer:
     def _emit_due(self, now: float, *, tick: bool = False) -> None:
         v = self.vehicle
         step = v.steps
+        # wire latency: when this instant's LOCAL_POSITION_NED is handed to the kernel (just
+        # before the send: a client woken inside our sendto may answer before it returns)
+        pos_t = None
+        pending = False
         for l in self.links:
             names = self.sched[id(l)].due(step)
             if tick and (not names or names[-1] != "ATTITUDE"):
@@ -171,9 +189,37 @@ class VehicleServer:
             if not names:
                 continue
             snap = v.snapshot()
+            pos_here = False
             for n in names:   # the state group travels together, status messages alone
-                l.send(self.telemetry.build(n, snap), now, group=n in STATE_GROUP)
+                msg = self.telemetry.build(n, snap)
+                if n == "LOCAL_POSITION_NED" and pos_t is None:
+                    pos_here = True
+                    if not l.bundle:
+                        pending, pos_t = self._input_waiting(), time.monotonic()
+                l.send(msg, now, group=n in STATE_GROUP)
+            if pos_here and pos_t is None:   # bundled: it leaves with the flush
+                pending, pos_t = self._input_waiting(), time.monotonic()
             l.flush()
+        if pos_t is not None:
+            if v.commander.armed:
+                self.stats.latency.sent(pos_t, ambiguous=pending)
+            else:
+                self.stats.latency.cancel()
+
+    def _input_waiting(self) -> bool:
+        """Input already waits (read and not yet handled, or on a socket): a sample sent now
+        is ambiguous for the wire latency."""
+        if self._rx_more:
+            return True
+        fds = self._lat_fds
+        if fds is None:
+            fds = [fd for fd in (l.fileno() for l in self.links) if fd is not None]
+            if all(l.udp for l in self.links):   # a TCP link's socket changes on reconnect
+                self._lat_fds = fds
+        try:
+            return bool(fds) and bool(select.select(fds, [], [], 0)[0])
+        except (OSError, ValueError):
+            return False
 
     def _flush_commander(self, now: float) -> None:
         c = self.vehicle.commander
@@ -297,7 +343,10 @@ class VehicleServer:
         if self.motor_reader is not None:
             self._receive_motors()
         for l in self.links:
-            for msg in l.poll(now):
+            msgs = l.poll(now)
+            last = len(msgs) - 1
+            for i, msg in enumerate(msgs):
+                self._rx_more = i < last   # read, not yet handled (wire latency)
                 try:
                     tick = self._handle(msg, l, now)
                 except Exception as e:  # never let one message stop the vehicle
@@ -310,6 +359,7 @@ class VehicleServer:
                 if tick and self.lockstep:
                     self._free_run = False
                     self._lockstep_tick(now)
+            self._rx_more = False
             self._flush_commander(now)
 
     def _handle(self, msg, link: Link, now: float) -> bool:
@@ -360,13 +410,14 @@ class VehicleServer:
         if not c.px4 and c.mode.behaviour != "setpoint":
             self.stats.ignore("setpoint_not_guided")
             return True
+        self.stats.latency.answered(time.monotonic())
         c.on_setpoint(tgt, v.t, v.link_t())
         v.refresh()
         return True
 
-    def _ack(self, link, msg, command: int, result: int, now: float) -> None:
+    def _ack(self, link, msg, command: int, result: int, now: float, result_param2: int = 0) -> None:
         link.send(self.telemetry.command_ack(command, result, msg.get_srcSystem(),
-                                             msg.get_srcComponent()), now)
+                                             msg.get_srcComponent(), result_param2), now)
 
     def _on_command_long(self, msg, link, now) -> bool:
         ps = [_p(getattr(msg, f"param{i}")) for i in range(1, 8)]
@@ -381,6 +432,7 @@ class VehicleServer:
 
     def _command(self, msg, link, now, cmd: int, p: list[float]) -> None:
         follow: list = []
+        self._result_param2 = 0
         try:
             res = self._command_result(link, now, cmd, p, follow)
         except Exception as e:  # still acknowledged: the sender must not wait forever
@@ -390,7 +442,7 @@ class VehicleServer:
                 print(f"gsq vehicle: internal error in command {cmd}: {e!r}", file=sys.stderr,
                       flush=True)
             res, follow = M.MAV_RESULT_FAILED, []
-        self._ack(link, msg, cmd, res, now)
+        self._ack(link, msg, cmd, res, now, self._result_param2)
         for m in follow:
             link.send(m, now)
         self.vehicle.refresh()
@@ -408,7 +460,11 @@ class VehicleServer:
             else:
                 res = M.MAV_RESULT_DENIED
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            mode = self.personality.mode_from_do_set_mode(p[0], p[1], p[2])
+            # base mode a uint8, custom (sub) modes uint32 values carried in floats; NaN is
+            # MAVLink's "unused" (0); inf, 1e30, -1 or 0.5 are no mode: DENIED
+            ints = [0 if v != v else _int_param(v, 0, hi)
+                    for v, hi in zip(p[:3], (255, 2 ** 32 - 1, 2 ** 32 - 1))]
+            mode = None if None in ints else self.personality.mode_from_do_set_mode(*ints)
             res = M.MAV_RESULT_DENIED if mode is None else c.set_mode(mode, af._x, v.t, v.link_t())
         elif cmd == M.MAV_CMD_NAV_LAND:
             res = c.set_mode(self.personality.mode(self.personality.land_mode), af._x, v.t,
@@ -417,27 +473,37 @@ class VehicleServer:
             rtl = "AUTO.RTL" if c.px4 else "RTL"
             res = c.set_mode(self.personality.mode(rtl), af._x, v.t, v.link_t())
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = _STREAM_IDS.get(int(p[0]) if math.isfinite(p[0]) else -1)
+            mid = _int_param(p[0], 0, 2 ** 24 - 1)
+            name = None if mid is None else _STREAM_IDS.get(mid)
             s = self.sched[id(link)]
+            applied = s.applied_us(p[1])
             ok = name is not None and s.set_interval_us(name, p[1], v.steps)
             if ok and name == "HEARTBEAT":
                 self._next_hb[id(link)] = now
             res = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED
+            if ok and applied not in (-1, 0) and applied != p[1]:  # clamped: say so
+                self._result_param2 = int(applied)
+                self.stats.ignore("message_interval_clamped")
+                follow.append(self.telemetry.statustext(
+                    M.MAV_SEVERITY_INFO, f"{name} interval {p[1]:.6g} us clamped to {applied:.0f} us"))
         elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0]) if math.isfinite(p[0]) else -1
-            name = _STREAM_IDS.get(mid)
-            iv = 0 if name is None else self.sched[id(link)].interval_us(name)
-            res = M.MAV_RESULT_ACCEPTED
-            follow.append(self.telemetry.message_interval(max(mid, 0), iv))
+            mid = _int_param(p[0], 0, 2 ** 16 - 1)  # MESSAGE_INTERVAL.message_id is a uint16
+            if mid is None:
+                res = M.MAV_RESULT_DENIED
+            else:
+                name = _STREAM_IDS.get(mid)
+                iv = 0 if name is None else self.sched[id(link)].interval_us(name)
+                res = M.MAV_RESULT_ACCEPTED
+                follow.append(self.telemetry.message_interval(mid, iv))
         elif cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                      M.MAV_CMD_GET_HOME_POSITION):
             mid = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                    M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(
-                cmd, int(p[0]) if math.isfinite(p[0]) else -1)
-            m = self._requested(mid)
+                cmd, _int_param(p[0], 0, 2 ** 24 - 1))
+            m = None if mid is None else self._requested(mid)
             if m is None:
                 res = M.MAV_RESULT_DENIED
-                self.stats.ignore(f"request_message_{mid}")
+                self.stats.ignore(f"request_message_{mid if mid is not None else 'invalid'}")
             else:
                 res = M.MAV_RESULT_ACCEPTED
                 follow.append(m)
@@ -615,8 +681,21 @@ class VehicleServer:
                           f"timeouts {self.vehicle.motor.timeouts}")
             print(f"gsq vehicle: stats: {self.stats.line()}; sim {self.vehicle.t:.3f} s, "
                   f"ticks {self.ticks}, slips {self.slips}{motors}", file=self.out, flush=True)
+            if cfg.stats_file:
+                self._write_stats_file(cfg.stats_file)
             self.close()
         return 0
+
+    def _write_stats_file(self, path: str) -> None:
+        d = self.stats.as_dict()
+        d.update(sim_s=self.vehicle.t, ticks=self.ticks, slips=self.slips, errors=self.errors)
+        p = Path(path)
+        try:
+            tmp = p.with_name(p.name + ".tmp")
+            tmp.write_text(json.dumps(d, indent=1) + "\n")
+            os.replace(tmp, p)
+        except OSError as e:
+            print(f"gsq vehicle: cannot write stats file {path}: {e}", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self.can_bus is not None:

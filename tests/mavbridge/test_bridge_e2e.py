@@ -38,11 +38,17 @@ def vehicle(tmp_path):
         log.close()
 
 
-def fly(tmp_path, port, *args, timeout=240):
-    """Run ``gsq fly`` to the end; returns (exit code, metrics dict, stdout)."""
+def fly(tmp_path, port, *args, timeout=240, profile="auto"):
+    """Run ``gsq fly`` to the end; returns (exit code, metrics dict, stdout). ``profile``: the
+    vehicle profile the bridge designs for ("auto": the one identified on ``gsq vehicle`` with
+    the handshake's autopilot, as the vehicle's default inner loop is that autopilot's; None:
+    the thesis model)."""
     out = tmp_path / f"fly-{port}.json"
+    if profile == "auto":
+        profile = "gsq-vehicle-ardupilot" if "ardupilot" in args else "gsq-vehicle-px4"
     cmd = gsq_command("fly", "--connect", f"udpout:127.0.0.1:{port}", "--timing", "event",
-                      "--json", str(out), "--log", str(tmp_path / f"flight-{port}"), *args)
+                      "--json", str(out), "--log", str(tmp_path / f"flight-{port}"), *args,
+                      *(["--vehicle-profile", profile] if profile else []))
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     m = json.loads(out.read_text()) if out.exists() else {}
     return p.returncode, m, p.stdout + p.stderr
@@ -110,108 +116,56 @@ def test_noise_loss_and_latency_stay_within_bounds(tmp_path, vehicle):
 
 
 def test_repeatable_in_lockstep(tmp_path, vehicle):
-    """Lockstep makes a closed-loop flight over UDP repeatable."""
+    """Lockstep makes a closed-loop flight over UDP repeatable: the same outcome and the same
+    tracking. Not row for row: the handshake's length on the ground depends on wall-clock
+    HEARTBEATs, and with it the phase of the vehicle's 50 Hz position stream against the first
+    control tick (which ticks get a new sample), a difference that decays in flight."""
     runs = []
     for _ in range(2):
         port = vehicle()
         rc, m, out = fly(tmp_path, port, "--scenario", "step", "--set", "duration=4")
         assert rc == 0, out
-        runs.append(np.loadtxt(tmp_path / f"flight-{port}.csv", delimiter=",", skiprows=1,
-                               usecols=range(3, 41)))
-    assert runs[0].shape == runs[1].shape
-    a, b = runs
-    # the same flight twice: the handshake's length on the ground differs by a few ticks (it
-    # waits for wall-clock HEARTBEATs), which leaves float32-telemetry-sized differences
-    assert np.max(np.abs(a[:, 10:14] - b[:, 10:14])) < 1e-4  # u1..u4
-    assert np.max(np.abs(a[:, 1:4] - b[:, 1:4])) < 1e-4      # measured position, m
+        runs.append((m, np.loadtxt(tmp_path / f"flight-{port}.csv", delimiter=",", skiprows=1,
+                                   usecols=range(3, 41))))
+    (ma, a), (mb, b) = runs
+    assert ma["outcome"] == mb["outcome"] == "landed"
+    assert abs(ma["rmse_pos_m"] - mb["rmse_pos_m"]) < 1e-2, (ma["rmse_pos_m"], mb["rmse_pos_m"])
+    assert abs(ma["max_pos_err_m"] - mb["max_pos_err_m"]) < 2e-2
+    assert a.shape == b.shape
+    # the last second (at rest on the ground): the same to float32-telemetry precision
+    assert np.max(np.abs(a[-100:, 1:4] - b[-100:, 1:4])) < 1e-3
 
 
-class _Proxy:
-    """A UDP relay bridge <-> vehicle on 127.0.0.1 that can stop forwarding the vehicle's
-    position telemetry, and remembers the vehicle's last HEARTBEAT and landed state."""
+def test_telemetry_lost_mid_flight_hands_over_to_the_autopilot_which_lands(tmp_path, vehicle):
+    from tools.faultproxy import FaultProxy
 
-    def __init__(self, vehicle_port: int) -> None:
-        import socket
-        import threading
-
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.front.bind(("127.0.0.1", 0))
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.bind(("127.0.0.1", 0))
-        self.port = self.front.getsockname()[1]
-        self.vehicle = ("127.0.0.1", vehicle_port)
-        self.client = None
-        self.drop_position = False
-        self.drop_above = None  # start dropping once the vehicle is higher than this (m)
-        self.dropped = 0
-        self.last_base_mode = None
-        self.landed_state = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    @staticmethod
-    def _msgid(pkt: bytes) -> int:
-        if pkt[:1] == b"\xfd" and len(pkt) >= 10:
-            return pkt[7] | pkt[8] << 8 | pkt[9] << 16
-        if pkt[:1] == b"\xfe" and len(pkt) >= 6:
-            return pkt[5]
-        return -1
-
-    def _run(self) -> None:
-        import select
-        import time
-
-        t_end = time.monotonic() + 300  # bounded
-        while not self._stop.is_set() and time.monotonic() < t_end:
-            r, _, _ = select.select([self.front, self.back], [], [], 0.05)
-            for s in r:
-                pkt, addr = s.recvfrom(65535)
-                if s is self.front:
-                    self.client = addr
-                    self.back.sendto(pkt, self.vehicle)
-                elif self.client is not None:
-                    mid = self._msgid(pkt)
-                    if mid == 0 and len(pkt) > 16:  # HEARTBEAT payload: base_mode at offset 6
-                        self.last_base_mode = pkt[10 + 6]
-                    if mid == 245 and len(pkt) > 11:  # EXTENDED_SYS_STATE: landed_state at 1
-                        self.landed_state = pkt[11] if len(pkt) > 11 else None
-                    if mid == 32 and self.drop_above is not None and pkt[:1] == b"\xfd":
-                        import struct
-
-                        payload = pkt[10:-2] + bytes(28)  # MAVLink 2 trims trailing zeros
-                        z_ned = struct.unpack_from("<f", payload, 12)[0]
-                        if -z_ned > self.drop_above:
-                            self.drop_position = True
-                    if self.drop_position and mid in (32, 331):  # LOCAL_POSITION_NED, ODOMETRY
-                        self.dropped += 1
-                        continue
-                    self.front.sendto(pkt, self.client)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2)
-        self.front.close()
-        self.back.close()
-
-
-def test_telemetry_lost_mid_flight_lands_and_disarms(tmp_path, vehicle):
     vport = vehicle()
-    proxy = _Proxy(vport)
-    proxy.drop_above = 1.5  # position telemetry stops during the climb to 2 m
+    dropped = [0]
+    cut = [False]
+
+    def to_bridge(pkt, msg):  # position telemetry stops for good during the climb to 2 m
+        cut[0] = cut[0] or proxy.altitude > 1.5
+        if cut[0] and msg is not None and msg.get_type() in ("LOCAL_POSITION_NED", "ODOMETRY"):
+            dropped[0] += 1
+            return None
+        return pkt
+
+    proxy = FaultProxy(vport, to_bridge=to_bridge)
     try:
         rc, m, out = fly(tmp_path, proxy.port, "--scenario", "hover", "--set", "duration=30")
     finally:
         proxy.close()
-    assert proxy.dropped > 0
+    assert dropped[0] > 0
     assert rc == 3, out
     assert m["outcome"] == "failsafe-landed" and "stale" in m["failsafe_reason"]
+    assert m["failsafe_kind"] == "stale" and m["handover_stage"] == "landing"
     assert m["disarmed"]
+    assert m["touchdown_speed_mps"] is None  # no position telemetry: the touchdown is not observed
+    assert "handing the vehicle to the autopilot" in out
     assert m["duration_s"] < 10  # it did not fly the 30 s hover
     from pymavlink import mavutil
 
-    assert proxy.last_base_mode is not None
-    assert not proxy.last_base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # disarmed
+    assert proxy.armed is False  # the vehicle's own HEARTBEAT
     assert proxy.landed_state == mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND
 
 
@@ -264,7 +218,7 @@ def test_signed_flight_ignores_a_third_partys_unsigned_setpoints(tmp_path):
 
 def test_ardupilot_profile_refuses_without_guid_options_bit_3(tmp_path, vehicle):
     port = vehicle("--autopilot", "ardupilot")
-    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot", "--hover-thrust", "0.39",
+    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot",
                      "--scenario", "hover", "--set", "duration=2", timeout=60)
     assert rc == 2 and "GUID_OPTIONS" in out and "bit 3" in out, out
 
@@ -273,8 +227,10 @@ def test_ardupilot_profile_flies_guided_nogps(tmp_path, vehicle):
     cfg = tmp_path / "ap.toml"
     cfg.write_text("[vehicle]\nguid_options = 8\n")
     port = vehicle("--autopilot", "ardupilot", "--config", str(cfg))
-    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot", "--hover-thrust", "0.39",
-                     "--scenario", "step", "--set", "duration=6")
+    # 8 s: ArduCopter's inner loop (input shaping, 0.3 s to a step) settles the yaw step of
+    # t = 5 s more slowly than the ideal one did in 6 s
+    rc, m, out = fly(tmp_path, port, "--profile", "ardupilot",
+                     "--scenario", "step", "--set", "duration=8")
     assert rc == 0, out
     assert m["outcome"] == "landed" and m["disarmed"]
     assert m["final_pos_err_m"] < 0.3 and m["rmse_pos_m"] < 1.0
@@ -289,9 +245,9 @@ def test_replay_of_a_bridge_flight_reproduces_its_setpoints(tmp_path, vehicle):
     from mavbridge.logs import read_log
     from mavbridge.replay import replay
 
-    port = vehicle()
+    port = vehicle("--inner-loop", "ideal")  # replay steps thesis-model tables (y = x, y, z, psi)
     rc, m, out = fly(tmp_path, port, "--scenario", "circle-tangent", "--set", "duration=6",
-                     "--scheduler", "sector")
+                     "--scheduler", "sector", profile=None)
     assert rc == 0, out
     log = np.genfromtxt(tmp_path / f"flight-{port}.csv", delimiter=",", names=True, dtype=None,
                         encoding="utf-8")
@@ -383,7 +339,7 @@ def test_flies_over_a_serial_link(tmp_path):
     assert m["outcome"] == "landed" and m["max_pos_err_m"] < 0.5
 
 
-def test_sigterm_mid_flight_lands_before_exit(tmp_path, vehicle):
+def test_sigterm_mid_flight_hands_over_to_the_autopilot_before_exit(tmp_path, vehicle):
     import signal
     import time
 
@@ -405,10 +361,11 @@ def test_sigterm_mid_flight_lands_before_exit(tmp_path, vehicle):
     finally:
         stop_process(proc)
     text = "".join(lines) + rest
-    assert proc.returncode == 0, text
-    assert "SIGTERM received: landing" in text
+    assert proc.returncode == 4, text  # aborted by the user, landed by the autopilot
+    assert "SIGTERM received: handing the vehicle to the autopilot" in text
     m = json.loads(out.read_text())
-    assert m["outcome"] == "landed" and m["disarmed"]
+    assert m["outcome"] == "aborted" and m["disarmed"] and m["failsafe_kind"] == "stop"
+    assert m["touchdown_speed_mps"] < 1.0
     assert m["duration_s"] < 300  # it did not fly the 600 s hover
 
 
