@@ -8,7 +8,8 @@ value:
 
 - a height below ``ground_z + min_height`` after the take-off leg (``t_from`` .. ``t_to``),
   and anywhere below ``ground_z - 0.05`` m (the take-off and landing legs start and end on the
-  ground, never under it);
+  ground, never under it), except in the ``pressing`` interval (a flight plan's touchdown leg,
+  which presses the vehicle onto the ground), where ``PRESS_DEPTH`` below it is the limit;
 - a speed above ``max_speed`` (m/s), an acceleration above ``max_accel`` (m/s^2), or the tilt
   the acceleration needs, ``atan(|a_h| / (g + a_z))``, above ``max_tilt`` (rad; and any
   reference that needs a_z <= -g, a free fall);
@@ -23,7 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ReferenceLimits", "check_reference"]
+__all__ = ["ReferenceLimits", "check_reference", "PRESS_DEPTH"]
+
+#: how far below the ground a pressing (touchdown) reference may go, m
+PRESS_DEPTH = 1.0
 
 
 @dataclass(frozen=True)
@@ -59,7 +63,7 @@ class ReferenceLimits:
 
 def check_reference(ref, *, dt: float, ground_z: float, g: float = 9.8,
                     limits: ReferenceLimits | None = None, airborne: tuple[float, float] | None = None,
-                    max_samples: int = 2_000_000) -> None:
+                    pressing: tuple[float, float] | None = None, max_samples: int = 2_000_000) -> None:
     """Raise ``ValueError`` (first offending time) if ``ref`` asks for more than ``limits``.
 
     Parameters
@@ -76,6 +80,8 @@ def check_reference(ref, *, dt: float, ground_z: float, g: float = 9.8,
     airborne : (t_from, t_to), optional
         The interval in which the vehicle must be at least ``min_height`` above the ground
         (default: the whole reference).
+    pressing : (t_from, t_to), optional
+        The interval in which the reference may go down to ``PRESS_DEPTH`` below the ground.
     max_samples : int
         Refuse references longer than this many samples (a bound on the check's work).
     """
@@ -99,6 +105,9 @@ def check_reference(ref, *, dt: float, ground_z: float, g: float = 9.8,
         raise ValueError(f"reference is not finite at t = {t[i]:.2f} s")
     z = P[:, 2] - ground_z
     under = z < -0.05
+    if pressing is not None:
+        p0, p1 = pressing
+        under &= ~((t >= p0) & (t <= p1) & (z >= -PRESS_DEPTH))
     if airborne is not None:
         a0, a1 = airborne
         inside = (t >= a0) & (t <= a1)
@@ -106,7 +115,8 @@ def check_reference(ref, *, dt: float, ground_z: float, g: float = 9.8,
     if under.any():
         i = int(np.argmax(under))
         raise ValueError(f"reference goes to {z[i]:.2f} m above the take-off ground at t = {t[i]:.2f} s "
-                         f"(at least {lim.min_height:g} m while airborne, never below the ground)")
+                         f"(at least {lim.min_height:g} m while airborne, never below the ground but to "
+                         f"press the vehicle onto it in the touchdown leg)")
     speed = np.linalg.norm(V, axis=1)
     if (speed > lim.max_speed).any():
         i = int(np.argmax(speed > lim.max_speed))

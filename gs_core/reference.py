@@ -51,7 +51,7 @@ from .params import Params
 __all__ = [
     "FlatSample", "Trajectory", "SetpointTrajectory", "CircleTrajectory", "LissajousTrajectory",
     "CsvTrajectory", "SCENARIOS", "make_scenario", "scenario_defaults", "full_reference",
-    "TransferTrajectory", "YawShifted", "FlightPlan", "flight_plan", "MAX_CSV_BYTES",
+    "TransferTrajectory", "DescentTrajectory", "YawShifted", "FlightPlan", "flight_plan", "MAX_CSV_BYTES",
     "MAX_CSV_ROWS",
 ]
 
@@ -613,6 +613,56 @@ class TransferTrajectory(Trajectory):
                           snap=(s4 / T ** 4) * dp)
 
 
+class DescentTrajectory(Trajectory):
+    """A vertical descent at constant ``rate`` from rest at ``p0``, its speed ramped up smoothly
+    over ``ramp`` seconds (velocity 0 -> rate by the 7th-order smoothstep, so acceleration, jerk
+    and snap are continuous): the touchdown leg of a flight plan, which goes on below the ground
+    to press the vehicle onto it.
+
+    Parameters
+    ----------
+    p0 : sequence of 3 floats
+        Start position (at rest), m, world ENU.
+    psi : float
+        Yaw held, rad.
+    rate : float
+        Descent speed after the ramp, m/s (> 0).
+    ramp : float
+        s (> 0, at most ``duration``).
+    duration : float
+        s (> 0).
+    name : str
+    """
+
+    def __init__(self, p0, psi: float, rate: float, ramp: float, duration: float,
+                 name: str = "descent") -> None:
+        p0 = np.array(p0, dtype=float)
+        if p0.shape != (3,) or not np.isfinite(p0).all() or not math.isfinite(psi):
+            raise ValueError(f"{name}: p0 must be 3 finite numbers and psi finite")
+        for key, v in (("rate", rate), ("ramp", ramp), ("duration", duration)):
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: {key} must be > 0, got {v!r}")
+        if ramp > duration:
+            raise ValueError(f"{name}: ramp ({ramp:g} s) longer than the leg ({duration:g} s)")
+        super().__init__(name, duration, {"p0": p0.tolist(), "psi": float(psi), "rate": float(rate),
+                                          "ramp": float(ramp)})
+        self._p0, self._psi, self._rate, self._ramp = p0, float(psi), float(rate), float(ramp)
+
+    def _flat(self, t: float) -> FlatSample:
+        T, w = self._ramp, -self._rate
+        if t < T:
+            tau = t / T
+            s, s1, s2, s3, _ = _smoothstep7(tau)
+            t4 = tau ** 4
+            dist = T * t4 * tau * (7.0 - 14.0 * tau + 10.0 * tau * tau - 2.5 * tau ** 3)  # T * int_0^tau s
+            dz, vz, az, jz, sz = w * dist, w * s, w * s1 / T, w * s2 / T ** 2, w * s3 / T ** 3
+        else:
+            dz, vz, az, jz, sz = w * (0.5 * T + (t - T)), w, 0.0, 0.0, 0.0
+        e = np.array([0.0, 0.0, 1.0])
+        return FlatSample(p=self._p0 + dz * e, v=vz * e, a=az * e, psi=self._psi, psi_dot=0.0,
+                          psi_ddot=0.0, jerk=jz * e, snap=sz * e)
+
+
 class YawShifted(Trajectory):
     """A trajectory with its yaw shifted by a constant (e.g. 2 pi k, to start next to the
     vehicle's current unwrapped yaw)."""
@@ -669,6 +719,15 @@ class FlightPlan(Trajectory):
 
 #: the take-off leg climbs at least this high before it moves sideways, m
 TAKEOFF_MIN_HEIGHT = 1.0
+#: the landing leg ends at rest this high above the take-off ground, m; the touchdown leg
+#: descends from there at TOUCHDOWN_RATE (after a TOUCHDOWN_RAMP s ramp) to TOUCHDOWN_DEPTH m
+#: below the ground: the vehicle meets the ground at that speed, whatever its height estimate
+#: says, and the reference keeps pressing it down until the land detector sees it (a reference
+#: that stops at the ground leaves the vehicle hovering at the estimate's error above it)
+FLARE_HEIGHT = 0.5
+TOUCHDOWN_RATE = 0.3
+TOUCHDOWN_RAMP = 1.0
+TOUCHDOWN_DEPTH = 0.5
 
 
 def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: float = 1.0,
@@ -682,8 +741,11 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
     ``climb_rate``), ``approach`` (a smooth transfer from there to the mission's first point and
     yaw, yaw at most 0.5 rad/s on average; left out when there is nothing to approach), ``hold`` (``hold`` seconds at
     rest there), ``mission``, ``settle`` (a smooth transfer from the mission's last point to rest
-    above it, ``hold`` seconds; the mission may end moving), ``land`` (down to the ground
-    height of ``start`` at about ``descent_rate``).
+    above it, ``hold`` seconds; the mission may end moving), ``land`` (down to
+    ``FLARE_HEIGHT`` above the ground height of ``start`` at about ``descent_rate``, at rest
+    there), ``touchdown`` (:class:`DescentTrajectory` at ``TOUCHDOWN_RATE`` m/s down to
+    ``TOUCHDOWN_DEPTH`` below the ground: it meets the ground about
+    ``FLARE_HEIGHT / TOUCHDOWN_RATE + TOUCHDOWN_RAMP / 2`` s into the leg and then presses).
 
     The mission's yaw is shifted by the multiple of 2 pi nearest to ``psi_start`` so the
     take-off never turns more than half a turn.
@@ -722,11 +784,13 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
     if dist > 0.05 or abs(first.psi - psi_start) > 0.05:
         t_ap = max(2.0, 1.875 * dist / climb_rate, 1.875 * abs(first.psi - psi_start) / 0.5)
         legs.append(("approach", TransferTrajectory(up, psi_start, first.p, first.psi, t_ap, "approach")))
-    ground = np.array([last.p[0], last.p[1], start[2]])
-    t_down = max(2.0, 1.875 * float(last.p[2] - start[2]) / descent_rate)
+    flare = np.array([last.p[0], last.p[1], start[2] + FLARE_HEIGHT])
+    t_down = max(2.0, 1.875 * float(last.p[2] - flare[2]) / descent_rate)
+    t_touch = TOUCHDOWN_RAMP + (FLARE_HEIGHT + TOUCHDOWN_DEPTH - 0.5 * TOUCHDOWN_RATE * TOUCHDOWN_RAMP) / TOUCHDOWN_RATE
     return FlightPlan(legs + [
         ("hold", TransferTrajectory(first.p, first.psi, first.p, first.psi, hold, "hold")),
         ("mission", mission),
         ("settle", TransferTrajectory(last.p, last.psi, last.p, last.psi, hold, "settle")),
-        ("land", TransferTrajectory(last.p, last.psi, ground, last.psi, t_down, "land")),
+        ("land", TransferTrajectory(last.p, last.psi, flare, last.psi, t_down, "land")),
+        ("touchdown", DescentTrajectory(flare, last.psi, TOUCHDOWN_RATE, TOUCHDOWN_RAMP, t_touch, "touchdown")),
     ])

@@ -48,6 +48,7 @@ from .flightlog import FlightLog
 from .handover import Handover
 from .link import Link, mavlink
 from .outcome import judge
+from .outcome_check import touchdown_speed
 from .profiles import HandshakeError, make_handshake
 from .setpoint import AttitudeSetpoint, SetpointMapping, attitude_setpoint, profile_setpoint
 from .telemetry import Telemetry, acquire
@@ -61,6 +62,14 @@ MAX_WAIT_S = 0.05
 #: event timing: repeat the last setpoint when the vehicle's clock did not move for this long
 #: (starts a lockstep vehicle, recovers a lost packet, keeps PX4's offboard stream above 2 Hz)
 KEEPALIVE_S = 0.25
+#: on the ground: still (|vz| below this, m/s) for GROUND_STILL_S s, less than GROUND_HEIGHT_M
+#: above the take-off ground or with the reference PRESS_MARGIN_M below the vehicle
+GROUND_STILL_MPS = 0.15
+GROUND_STILL_S = 0.5
+GROUND_HEIGHT_M = 0.15
+PRESS_MARGIN_M = 0.2
+#: position samples kept for judging the touchdown (10 min at 50 Hz)
+TRACK_SAMPLES = 30000
 
 
 class BridgeError(RuntimeError):
@@ -80,7 +89,7 @@ class FlightResult:
     failsafe_kind: str = ""       # stale | implausible | refused | diverged | second-controller |
                                   # airborne-at-end | stop
     touchdown: str = ""
-    touchdown_speed: float | None = None  # descent speed just before touchdown, m/s (Bridge._watch_touchdown)
+    touchdown_speed: float | None = None  # largest descent speed at the end of the last descent, m/s (Bridge._judge_touchdown)
     took_off: bool = False
     disarmed: bool = False
     disarm_refused: bool = False
@@ -148,8 +157,10 @@ class Bridge:
         self._stops = 0
         self.plan: FlightPlan | None = None
         self._ground_z = 0.0
-        self._landing = False  # watch for the touchdown (its speed)
-        self._td_hist: deque = deque()
+        # (vehicle time s, height above the ground m, vertical speed m/s up) of every position
+        # sample from the take-off on: the touchdown is judged from it (_judge_touchdown)
+        self._track: deque = deque(maxlen=TRACK_SAMPLES)
+        self._still_since: float | None = None  # _on_ground: standing still since (monotonic s)
         self._target_seen = 0
 
     # -- helpers -----------------------------------------------------------------
@@ -177,23 +188,20 @@ class Bridge:
             kind = telem.update(rx)
             if kind == "position":
                 positions.append((rx.t_mono, telem.pos_time))
-                if self._landing:
-                    self._watch_touchdown(rx.t_mono)
+                if self.result.took_off:
+                    self._track.append((telem.pos_time, float(telem.pos[2]) - self._ground_z,
+                                        float(telem.vel[2])))
         self.link.heartbeat(self.clock(), period=0.5)  # 2 Hz: 1 Hz with margin on the wire
         return positions
 
-    def _watch_touchdown(self, t: float) -> None:
-        """The touchdown speed: the largest descent speed in the 0.3 s before the vehicle first
-        stops (vz above -0.1 m/s) less than 1 m above the take-off ground while landing."""
-        if self.result.touchdown_speed is not None:
+    def _judge_touchdown(self) -> None:
+        """The touchdown speed, by the rule the outcome checker applies to the tlog
+        (:func:`mavbridge.outcome_check.touchdown_speed`: the largest descent speed in the last
+        half second of the last descent), from the telemetry the bridge received."""
+        if not self._track:
             return
-        vz = float(self.telem.vel[2])
-        hist = self._td_hist
-        hist.append((t, -vz))
-        while hist and t - hist[0][0] > 0.3:
-            hist.popleft()
-        if vz > -0.1 and self.telem.pos[2] - self._ground_z < 1.0:
-            self.result.touchdown_speed = max(0.0, max(v for _, v in hist))
+        t, h, vz = (np.array(c, dtype=float) for c in zip(*self._track))
+        self.result.touchdown_speed = touchdown_speed(t, h, vz)[0]
 
     def _measure(self) -> np.ndarray:
         """The controller's measurement from the latest telemetry."""
@@ -226,11 +234,24 @@ class Bridge:
         self.crosscheck.sent(now, sp.q, sp.thrust)
         self.result.steps += 1
 
-    def _on_ground(self) -> bool:
+    def _on_ground(self, now: float | None = None, pressing: bool = False) -> bool:
+        """The vehicle's land detector says ON_GROUND, or the vehicle has stood still (vertical
+        speed below GROUND_STILL_MPS) for GROUND_STILL_S, near the take-off ground or while the
+        reference presses it down (``pressing``: then its height estimate may be off). Without
+        ``now``: the instant check, for telling where a vehicle disarmed itself."""
         t = self.telem
         if t.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
             return True
-        return t.pos[2] - self._ground_z < 0.15 and abs(float(t.vel[2])) < 0.2
+        still = abs(float(t.vel[2])) < GROUND_STILL_MPS and (
+            pressing or t.pos[2] - self._ground_z < GROUND_HEIGHT_M)
+        if now is None:
+            return still
+        if not still:
+            self._still_since = None
+            return False
+        if self._still_since is None:
+            self._still_since = now
+        return now - self._still_since >= GROUND_STILL_S
 
     # -- phases --------------------------------------------------------------------
     def connect(self) -> None:
@@ -263,7 +284,8 @@ class Bridge:
                               max_accel=cfg.max_accel, max_tilt=math.radians(cfg.max_tilt_deg))
         try:
             check_reference(plan, dt=max(cfg.dt, 0.02), ground_z=self._ground_z, g=self.ctl.params.g, limits=lim,
-                            airborne=(plan.leg_start("hold"), plan.leg_start("land")))
+                            airborne=(plan.leg_start("hold"), plan.leg_start("land")),
+                            pressing=(plan.leg_start("touchdown"), plan.duration))
         except ValueError as e:
             raise BridgeError(f"flight plan refused before take-off: {e}") from None
         self.plan = plan
@@ -291,6 +313,7 @@ class Bridge:
             res.wall_s = self.clock() - t_start
             res.ticks = dict(self.loop.counts)
         if res.outcome == "not started":
+            self._judge_touchdown()
             res.outcome = judge(res)
         return res
 
@@ -415,7 +438,6 @@ class Bridge:
             if not event:
                 res.period_jitter_us.append((mono - slot) * 1e6)
             phase = plan.phase(tp) if t <= plan.duration else "ground"
-            self._landing = phase in ("land", "ground")
             res.log.append(t=t, phase=phase, new_meas=new,
                            step_time=slot if event else telem.vehicle_time,
                            meas=telem.measurement(), meas_time=telem.pos_time,
@@ -424,13 +446,17 @@ class Bridge:
                            x_hat=self.ctl.x_hat, sp=sp, latency_us=lat)
             # the next slot's references now, off the path from a sample to its setpoint
             r_next = (loop.next_t, *self._references(plan, min(loop.next_t - t0, plan.duration)))
+            # the touchdown leg presses the vehicle onto the ground (gs_core.reference.flight_plan):
+            # look for the ground once its reference is below it
+            if phase in ("touchdown", "ground") and r[2] < self._ground_z:
+                if self._on_ground(mono, pressing=r[2] < telem.pos[2] - PRESS_MARGIN_M):
+                    res.touchdown = ("plan complete, on the ground" if t >= plan.duration
+                                     else "on the ground")
+                    self._touchdown(hs)
+                    return
             if t >= plan.duration:
                 if ended_at is None:
                     ended_at = t
-                if self._on_ground():
-                    res.touchdown = "plan complete, on the ground"
-                    self._touchdown(hs)
-                    return
                 if t - ended_at > 3.0:
                     self._handover("the plan ended but the vehicle is not on the ground",
                                    "airborne-at-end")
@@ -491,7 +517,6 @@ class Bridge:
         level = mavlink.MAV_SEVERITY_INFO if kind == "stop" else mavlink.MAV_SEVERITY_CRITICAL
         self._say(f"{'FAILSAFE: ' if kind != 'stop' else ''}{why}: handing the vehicle to the "
                   f"autopilot ({cfg.failsafe_action})", level)
-        self._landing = True
         stops0 = self._stops
         ho = Handover(self.link, telem, action=cfg.failsafe_action, hold_s=cfg.hold_s,
                       now=self.clock())

@@ -12,9 +12,9 @@ aborted           4     stopped before take-off, or a stop request (SIGINT/SIGTE
 lost-link         7     the vehicle's HEARTBEAT stopped during the hand-over: the bridge exited,
                         relying on the autopilot's own offboard-loss failsafe
 disarm-refused    6     the vehicle was still armed when the bridge gave up
-hard-landing      8     disarmed, but the touchdown was not gentle (the largest descent speed in
-                        the 0.3 s before the vehicle stopped less than 1 m above the take-off
-                        ground >= ``GENTLE_MPS``), or, after a normal flight, was not observed
+hard-landing      8     disarmed, but the touchdown was not gentle (the largest descent speed of
+                        the last 0.5 s of the last descent, :func:`mavbridge.outcome_check.touchdown_speed`,
+                        >= ``GENTLE_MPS``), or, after a normal flight, was not observed
                         (after a failsafe without position telemetry it cannot be: the JSON's
                         ``touchdown_speed_mps`` is then null)
 diverged          5     the estimate left the loop's bounds (tracking error, tilt) or the core

@@ -7,12 +7,14 @@ telemetry the loop used, columns of :mod:`mavbridge.flightlog`), and returns
 :class:`FlightFacts`:
 
 - ``disarmed``: the vehicle's last HEARTBEAT shows it disarmed, after one showed it armed;
-- ``touchdown_speed_mps``: the largest descent speed (LOCAL_POSITION_NED ``vz``) of the final
-  approach: the last metre above the ground and the last second before the end of the last
-  descent (the last sample whose running median of the descent speed over 0.22 s exceeds
-  0.2 m/s): the speed it hit the ground with, or more. Taken from the vertical speed,
-  not the height, because an EKF's height can be off by a metre at touchdown, and only descents
-  count because it may drift upwards on the ground (PX4 SIH: 0.3 m/s after a landing);
+- ``touchdown_speed_mps``: the largest descent speed (LOCAL_POSITION_NED ``vz``) in the last
+  half second before the end of the last descent (the last sample whose running median of the
+  descent speed over 0.22 s exceeds 0.2 m/s): the speed it hit the ground with. Taken from the
+  vertical speed, not the height, because an EKF's height can be off by half a metre at
+  touchdown; only descents count because it may drift upwards on the ground (PX4 SIH: 0.3 m/s
+  after a landing); and only the last one, because a descent may pause above the ground and go
+  on. The half second keeps a planned flare (the bridge's landing leg slows to zero at the
+  ground) from being judged by its speed higher up;
 - ``landed``: the vehicle's own land detector (the last EXTENDED_SYS_STATE) says ON_GROUND, or,
   without that message, the last height is within 0.5 m of the ground (the median height of the
   samples before the first armed HEARTBEAT);
@@ -34,11 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FlightFacts", "check_flight", "read_vehicle_track", "rmse_from_csv", "MAX_TOUCHDOWN_SPEED"]
+__all__ = ["FlightFacts", "check_flight", "touchdown_speed", "read_vehicle_track", "rmse_from_csv", "MAX_TOUCHDOWN_SPEED"]
 
 #: touchdown vertical speed above which a landing is a crash, m/s
 MAX_TOUCHDOWN_SPEED = 1.0
-#: a flight went higher than this above the ground, m; the final approach starts this high
+#: a flight went higher than this above the ground, m
 FLEW_HEIGHT = 1.0
 #: without EXTENDED_SYS_STATE, a vehicle whose last sample is within this of the ground has landed, m
 LANDED_HEIGHT = 0.5
@@ -46,8 +48,8 @@ LANDED_HEIGHT = 0.5
 REST_SPEED = 0.2
 #: ... as the running median over this many samples (0.22 s at 50 Hz)
 SMOOTH_SAMPLES = 11
-#: the final approach: at least this long before the end of the last descent, s
-TOUCHDOWN_WINDOW = 1.0
+#: the touchdown: this long before the end of the last descent, s
+TOUCHDOWN_WINDOW = 0.5
 
 
 @dataclass
@@ -158,6 +160,45 @@ def read_vehicle_track(tlog: str | Path) -> dict:
             "vz_up": np.array(vz), "index": np.array(idx, dtype=int)}
 
 
+def touchdown_speed(t, h, vz_up) -> tuple[float | None, float | None]:
+    """The touchdown of a flight: its speed and time (the module docstring's rule).
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times, s, increasing.
+    h : array_like, shape (n,)
+        Height above the take-off ground, m (up positive); checked for shape only (the rule
+        reads the vertical speed: an estimator's height may be off at the ground).
+    vz_up : array_like, shape (n,)
+        Vertical speed, m/s (up positive).
+
+    Returns
+    -------
+    speed : float or None
+        The largest descent speed (m/s, >= 0) in the last ``TOUCHDOWN_WINDOW`` seconds before
+        the end of the last descent (the last sample whose running median of the descent speed
+        over ``SMOOTH_SAMPLES`` samples exceeds ``REST_SPEED``); None without any descent.
+    time : float or None
+        The end of the last descent, s.
+
+    The bridge (:class:`mavbridge.bridge.Bridge`) and :func:`check_flight` both judge a landing
+    by this function, one from the live telemetry, one from the tlog.
+    """
+    t, h, vz = (np.asarray(a, dtype=float) for a in (t, h, vz_up))
+    if not (t.ndim == 1 and t.shape == h.shape == vz.shape):
+        raise ValueError(f"t, h and vz_up must be 1-D arrays of one length; got shapes {t.shape}, "
+                         f"{h.shape}, {vz.shape}")
+    if t.size == 0:
+        return None, None
+    descending = _running_median(-vz, SMOOTH_SAMPLES) > REST_SPEED  # one noisy sample is not motion
+    if not descending.any():
+        return None, None
+    i = int(np.flatnonzero(descending)[-1])
+    window = (t >= t[i] - TOUCHDOWN_WINDOW) & (t <= t[i] + 0.1)
+    return float(max(-vz[window].min(), 0.0)), float(t[i])
+
+
 def rmse_from_csv(path: str | Path, phase: str = "mission") -> dict:
     """Tracking metrics of the ``phase`` rows with a new measurement of a flight CSV (the bridge's
     or the position-target loop's: columns phase, new_meas, meas_x..meas_psi, ref_x..ref_psi)."""
@@ -202,20 +243,14 @@ def check_flight(tlog: str | Path, csv_path: str | Path | None = None, *, rmse_b
         h = z - f.ground_z_m
         f.max_height_m = float(h.max())
         f.final_height_m = float(h[-1])
-        descending = _running_median(-vz, SMOOTH_SAMPLES) > REST_SPEED  # one noisy sample is not motion
         f.at_rest = bool(_running_median(np.abs(vz), SMOOTH_SAMPLES)[-1] < REST_SPEED)
         if f.max_height_m <= FLEW_HEIGHT:
             f.problems.append(f"never higher than {FLEW_HEIGHT:g} m above the ground")
-        elif not descending.any():
-            f.problems.append("no descent at all")
         else:
-            i = int(np.flatnonzero(descending)[-1])  # the end of the last descent: touchdown
-            f.touchdown_time_s = float(t[i])
-            high = np.flatnonzero((h > FLEW_HEIGHT) & (t <= t[i]))
-            t_from = min(t[i] - TOUCHDOWN_WINDOW, t[high[-1]] if high.size else t[i])
-            window = (t >= t_from) & (t <= t[i] + 0.1)
-            f.touchdown_speed_mps = float(max(-vz[window].min(), 0.0))
-            if f.touchdown_speed_mps >= max_touchdown_speed:
+            f.touchdown_speed_mps, f.touchdown_time_s = touchdown_speed(t, h, vz)
+            if f.touchdown_speed_mps is None:
+                f.problems.append("no descent at all")
+            elif f.touchdown_speed_mps >= max_touchdown_speed:
                 f.problems.append(f"touchdown at {f.touchdown_speed_mps:.2f} m/s "
                                   f"(>= {max_touchdown_speed:g} m/s)")
         if tr["landed_states"]:

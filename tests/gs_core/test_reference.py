@@ -404,3 +404,24 @@ def test_csv_errors_name_the_first_bad_line_in_file_order(tmp_path):
     lines[10] = "10,0,0,1"        # and a short line before both
     with pytest.raises(ValueError, match=r":11: expected 5 columns"):
         CsvTrajectory(_write(tmp_path / "c.csv", lines))
+
+
+def test_the_descent_ramps_smoothly_to_its_rate_and_its_derivatives_are_consistent():
+    from gs_core.reference import DescentTrajectory
+
+    d = DescentTrajectory([1.0, 2.0, 0.5], 0.3, rate=0.3, ramp=1.0, duration=4.0)
+    s0, s1, s4 = d.flat(0.0), d.flat(1.0), d.flat(4.0)
+    assert np.allclose(s0.v, 0) and np.allclose(s0.a, 0) and np.allclose(s0.p, [1.0, 2.0, 0.5])
+    assert s1.v[2] == pytest.approx(-0.3) and abs(s1.a[2]) < 1e-12 and abs(s1.jerk[2]) < 1e-12
+    assert abs(s1.snap[2]) < 1e-9 and s1.p[2] == pytest.approx(0.5 - 0.15)
+    assert s4.p[2] == pytest.approx(0.5 - 0.15 - 0.9) and s4.psi == 0.3
+    h = 1e-5  # each derivative is the numerical derivative of the one before
+    for t in (0.2, 0.5, 0.9, 2.0):
+        a, b = d.flat(t - h), d.flat(t + h)
+        for lo, hi, mid in (("p", "p", "v"), ("v", "v", "a"), ("a", "a", "jerk"), ("jerk", "jerk", "snap")):
+            num = (getattr(b, hi)[2] - getattr(a, lo)[2]) / (2 * h)
+            assert num == pytest.approx(getattr(d.flat(t), mid)[2], abs=1e-4), (t, mid)
+    with pytest.raises(ValueError, match="ramp"):
+        DescentTrajectory([0, 0, 1], 0.0, rate=0.3, ramp=5.0, duration=4.0)
+    with pytest.raises(ValueError, match="rate must be > 0"):
+        DescentTrajectory([0, 0, 1], 0.0, rate=0.0, ramp=1.0, duration=4.0)

@@ -8,7 +8,7 @@ import pytest
 from pymavlink import mavutil
 
 from mavbridge.flightlog import COLUMNS
-from mavbridge.outcome_check import check_flight, rmse_from_csv
+from mavbridge.outcome_check import SMOOTH_SAMPLES, check_flight, rmse_from_csv, touchdown_speed
 from mavbridge.tlog import TlogWriter
 
 M = mavutil.mavlink
@@ -135,3 +135,20 @@ def test_nothing_flown(tmp_path):
     assert not f.ok
     assert "no HEARTBEAT from an autopilot in the tlog" in f.problems
     assert "no LOCAL_POSITION_NED from the vehicle" in f.problems
+
+
+def test_touchdown_is_the_end_of_the_last_descent_not_the_first_stop_near_the_ground():
+    # PX4 SIH, CI of December 2026: the descent paused 0.6 m above the take-off ground (the EKF's
+    # height 0.5 m off), then went on and hit the ground at 2.15 m/s; the first stop is not it
+    dt = 0.02
+    vz = np.concatenate([np.full(100, -0.5), np.zeros(50), np.full(30, -2.15), np.zeros(100)])
+    h = 2.6 + np.cumsum(vz) * dt
+    t = np.arange(vz.size) * dt
+    speed, t_td = touchdown_speed(t, h, vz)
+    assert speed == pytest.approx(2.15) and t_td == pytest.approx(t[179 + SMOOTH_SAMPLES // 2], abs=0.2)
+    speed, _ = touchdown_speed(t[:150], h[:150], vz[:150])  # had it ended at the pause: gentle
+    assert speed == pytest.approx(0.5)
+    assert touchdown_speed(t, h, np.zeros_like(vz)) == (None, None)
+    assert touchdown_speed([], [], []) == (None, None)
+    with pytest.raises(ValueError, match="shapes"):
+        touchdown_speed(t, h[:-1], vz)
