@@ -43,7 +43,10 @@ Tables and their defaults (the thesis' values where the thesis gives one)::
     hysteresis = 0.03      # "sector": keep a sector until psi is this far (rad) past its edge
     force = false          # allow a schedule whose worst yaw deviation exceeds delta_crit
 
-Unknown keys and wrong types are refused with a ``ValueError`` naming the key.
+Unknown keys and wrong types are refused with a ``ValueError`` naming the file, the table and
+the key. :func:`load_toml` and :func:`from_table` are the one TOML loader and table check of
+every configuration (this one, ``mavbridge.config``, ``sim.vehicle.config``,
+``gs_core.vehicle_profile``); each keeps its own schema (its dataclass).
 """
 from __future__ import annotations
 
@@ -57,7 +60,7 @@ from typing import Any
 from .params import Params
 
 __all__ = ["DesignConfig", "ObserverConfig", "Limits", "ScheduleConfig", "Config", "SCHEDULERS",
-           "load_toml"]
+           "load_toml", "check_table", "build", "from_table"]
 
 SCHEDULERS = ("fixed", "switch", "sector", "interp", "exact")
 
@@ -190,7 +193,8 @@ class ScheduleConfig:
 
 
 def load_toml(path: str | Path) -> dict:
-    """Read a TOML file; a missing file or a syntax error is a ``ValueError`` naming it."""
+    """Read a TOML file; a missing or unreadable file or a syntax error is a ``ValueError``
+    naming it. The one TOML reader of every configuration (core, bridge, vehicle, profile)."""
     path = Path(path)
     try:
         with path.open("rb") as fh:
@@ -199,6 +203,63 @@ def load_toml(path: str | Path) -> dict:
         raise ValueError(f"config file not found: {path}") from None
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"config file {path} is not valid TOML: {e}") from None
+    except OSError as e:
+        raise ValueError(f"cannot read config file {path}: {e}") from None
+
+
+def _where(source: str | Path | None) -> str:
+    return "" if source is None else f"{source}: "
+
+
+def check_table(sec: Any, klass: type, table: str, *, source: str | Path | None = None) -> dict:
+    """Check one TOML table against a config dataclass' fields.
+
+    Parameters
+    ----------
+    sec : Any
+        The table as read (must be a dict).
+    klass : type
+        The dataclass whose fields are the table's keys (its schema).
+    table : str
+        Dotted table name for messages, e.g. ``"bridge"`` or ``"vehicle.limits"``.
+    source : str or Path, optional
+        The file it came from; named in every message.
+
+    Returns
+    -------
+    dict
+        ``sec`` itself.
+
+    Raises
+    ------
+    ValueError
+        If ``sec`` is not a table or holds a key that is not a field of ``klass``; the message
+        names the file, the table and the keys.
+    """
+    if not isinstance(sec, dict):
+        raise ValueError(f"{_where(source)}[{table}] must be a table")
+    known = {f.name for f in fields(klass)}
+    bad = sorted(set(sec) - known)
+    if bad:
+        raise ValueError(f"{_where(source)}unknown key(s) {bad} in [{table}]; known: {sorted(known)}")
+    return sec
+
+
+def build(klass: type, kw: dict, *, source: str | Path | None = None):
+    """``klass(**kw)``; the dataclass' own checks (wrong types and values, naming
+    ``table.key``) become a ``ValueError`` that also names the file."""
+    try:
+        return klass(**kw)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{_where(source)}{e}") from None
+
+
+def from_table(klass: type, sec: Any, table: str, *, source: str | Path | None = None,
+               base: dict | None = None):
+    """A config dataclass from one TOML table: :func:`check_table`, then :func:`build` with the
+    table's keys over ``base`` (default: the dataclass' own defaults)."""
+    check_table(sec, klass, table, source=source)
+    return build(klass, {**(base or {}), **sec}, source=source)
 
 
 _SECTIONS = {
@@ -221,31 +282,23 @@ class Config:
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
 
     @classmethod
-    def from_dict(cls, d: dict, *, ignore: tuple[str, ...] = ()) -> "Config":
+    def from_dict(cls, d: dict, *, ignore: tuple[str, ...] = (),
+                  source: str | Path | None = None) -> "Config":
         """Build from a dict of TOML tables. Tables named in ``ignore`` belong to other
-        tools (e.g. ``[vehicle]``, ``[bridge]``) and are skipped."""
+        tools (e.g. ``[vehicle]``, ``[bridge]``) and are skipped; ``source`` (the file) is
+        named in error messages."""
         unknown = sorted(set(d) - set(_SECTIONS) - set(ignore))
         if unknown:
-            raise ValueError(f"unknown config table(s) {unknown}; known: {sorted(_SECTIONS)}")
-        kw = {}
-        for name, klass in _SECTIONS.items():
-            sec = d.get(name, {})
-            if not isinstance(sec, dict):
-                raise ValueError(f"[{name}] must be a table")
-            known = {f.name for f in fields(klass)}
-            bad = sorted(set(sec) - known)
-            if bad:
-                raise ValueError(f"unknown key(s) {bad} in [{name}]; known: {sorted(known)}")
-            try:
-                kw[name] = klass(**sec)
-            except TypeError as e:  # pragma: no cover - guarded by the key check above
-                raise ValueError(f"[{name}]: {e}") from None
-        return cls(**kw)
+            raise ValueError(f"{_where(source)}unknown config table(s) {unknown}; "
+                             f"known: {sorted(_SECTIONS)}")
+        return cls(**{name: from_table(klass, d.get(name, {}), name, source=source)
+                      for name, klass in _SECTIONS.items()})
 
     @classmethod
     def from_toml(cls, path: str | Path, *, ignore: tuple[str, ...] = ()) -> "Config":
-        """Load a TOML file; a missing file or a syntax error is a clear ``ValueError``."""
-        return cls.from_dict(load_toml(path), ignore=ignore)
+        """Load a TOML file; a missing file, a syntax error, an unknown key or a bad value is a
+        clear ``ValueError`` naming the file."""
+        return cls.from_dict(load_toml(path), ignore=ignore, source=path)
 
     def replace(self, **sections: dict) -> "Config":
         """A copy with some fields of some tables replaced, e.g. ``replace(design={"dt": 0.02})``."""

@@ -44,7 +44,7 @@ import numpy as np
 
 from .angles import wrap_pi as _wrap
 from .config import Limits
-from .model import IPHI, IPSI, ITHETA, NU, NX, NY
+from .model import IPHI, IPHID, IPSI, ITHETA, ITHETAD, IX, IY, IZ, NU, NX, NY
 from .schedule import Scheduler, make_scheduler
 from .table import GainTable
 
@@ -156,8 +156,8 @@ class Controller:
         # thesis model, output feedback: (theta, theta', phi, phi') the commanded angular
         # accelerations integrate to, from the initial estimate (the tilt limit's proxy of the
         # true attitude: the observer's attitude also moves with the position corrections)
-        self._att = None if x_hat0 is None else [x_hat0[ITHETA], x_hat0[ITHETA + 6],
-                                                 x_hat0[IPHI], x_hat0[IPHI + 6]]
+        self._att = None if x_hat0 is None else [x_hat0[ITHETA], x_hat0[ITHETAD],
+                                                 x_hat0[IPHI], x_hat0[IPHID]]
         if x_hat0 is not None:
             self._fill_buffer(x_hat0.tolist())
         self._saturated = [False] * NU
@@ -250,7 +250,7 @@ class Controller:
             else:
                 xl = self.x_hat.tolist()
                 if ny == NY:  # (x, y, z, psi)
-                    innov = np.array([yl[0] - xl[0], yl[1] - xl[1], yl[2] - xl[2],
+                    innov = np.array([yl[0] - xl[IX], yl[1] - xl[IY], yl[2] - xl[IZ],
                                       yl[3] - xl[IPSI]])
                 else:  # (x, y, z, theta, phi, psi): the first six states
                     innov = np.array([a - b for a, b in zip(yl, xl[:6])])
@@ -259,15 +259,15 @@ class Controller:
         else:
             x_hat = self.x_hat
             xl = x_hat.tolist()
-            y_out = [xl[0], xl[1], xl[2], xl[IPSI]]
+            y_out = [xl[IX], xl[IY], xl[IZ], xl[IPSI]]
         ubuf = self._ubuf
         att = self._att
         if att is None:
-            att = [float(x_hat[ITHETA]), float(x_hat[ITHETA + 6]),
-                   float(x_hat[IPHI]), float(x_hat[IPHI + 6])]
+            att = [float(x_hat[ITHETA]), float(x_hat[ITHETAD]),
+                   float(x_hat[IPHI]), float(x_hat[IPHID])]
         if ny == NX:  # state feedback: the measured attitude
-            att = [float(x_hat[ITHETA]), float(x_hat[ITHETA + 6]),
-                   float(x_hat[IPHI]), float(x_hat[IPHI + 6])]
+            att = [float(x_hat[ITHETA]), float(x_hat[ITHETAD]),
+                   float(x_hat[IPHI]), float(x_hat[IPHID])]
         if self.profile_model and not ubuf:
             ubuf = [[self.params.g, float(x_hat[ITHETA]), float(x_hat[IPHI]), float(x_hat[IPSI])]
                     for _ in range(self.n_delay + 1)]
@@ -298,9 +298,9 @@ class Controller:
             r_out = rl
             u_ref = model.u_ss(rl[3])
             np.copyto(xi[:NX], x_ctl)
-            xi[0] -= rl[0]
-            xi[1] -= rl[1]
-            xi[2] -= rl[2]
+            xi[IX] -= rl[0]
+            xi[IY] -= rl[1]
+            xi[IZ] -= rl[2]
             xi[IPSI] = _wrap(psi_c - rl[3])  # shortest-way yaw error, any number of turns
         else:
             r_out = [rl[0], rl[1], rl[2], rl[IPSI]]
@@ -366,9 +366,9 @@ class Controller:
             att = [att[0] + dt * (att[1] + 0.5 * dt * a_th), att[1] + dt * a_th,
                    att[2] + dt * (att[3] + 0.5 * dt * a_ph), att[3] + dt * a_ph]
             att[0] += k * (xn[ITHETA] - att[0])
-            att[1] += k * (xn[ITHETA + 6] - att[1])
+            att[1] += k * (xn[ITHETAD] - att[1])
             att[2] += k * (xn[IPHI] - att[2])
-            att[3] += k * (xn[IPHI + 6] - att[3])
+            att[3] += k * (xn[IPHID] - att[3])
         if not all(map(math.isfinite, x_next.tolist())):
             sched.restore(snap)
             raise ValueError("observer prediction is non-finite (diverged); state unchanged")

@@ -39,13 +39,12 @@ import json
 
 from .model import C_OUT, NU, NX, NY, T_yaw, ThesisModel, augment_pi
 from .profile_model import ProfileModel
-from .schedule import Scheduler
 from .table import GainTable
 from .vehicle_profile import VehicleProfile
 
 __all__ = [
     "discretise", "PointDesign", "design_point", "closed_loop", "spectral_radius",
-    "structural_checks", "critical_yaw_deviation", "build_table", "OnlineSwitchScheduler",
+    "structural_checks", "critical_yaw_deviation", "build_table",
     "SectorReport", "design_model", "delay_margin",
 ]
 
@@ -503,27 +502,3 @@ def build_table(cfg: Config, sector_width: float | None = None, *, psi_fixed: fl
     table = GainTable(psi_star=centres, K=np.array(Ks), L=np.array(Ls),
                       K_fixed=fixed.K, L_fixed=fixed.L, meta=meta)
     return table, reports
-
-
-class OnlineSwitchScheduler(Scheduler):
-    """The thesis' switching rule exactly as it ran: at every switch, solve the Riccati
-    equation at the current yaw (``switch`` with ``online``). For comparison and benchmarks;
-    it needs scipy/python-control at run time."""
-
-    name = "switch-online"
-
-    def __init__(self, table: GainTable, psi_tol: float | None = None) -> None:
-        self.cfg = table.config
-        self.psi_tol = float(self.cfg.design.psi_tol if psi_tol is None else psi_tol)
-        self.worst_deviation = self.psi_tol
-        super().__init__(table)
-
-    def update(self, psi: float) -> None:
-        if self.sector >= 0 and abs(psi - self.psi_star) <= self.psi_tol:
-            return
-        if self.sector >= 0:
-            self.switches += 1
-        pd = design_point(psi, self.cfg)
-        self.K, self.L = pd.K, pd.L
-        self.sector = self.table.sector_of(psi)
-        self.psi_star = float(psi)

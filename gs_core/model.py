@@ -20,12 +20,18 @@ from .params import Params
 
 __all__ = [
     "NX", "NU", "NY", "IX", "IY", "IZ", "ITHETA", "IPHI", "IPSI",
+    "IVX", "IVY", "IVZ", "ITHETAD", "IPHID", "IPSID", "IPOS", "IVEL",
     "f", "rk4_step", "jacobians", "linearise_hover", "C_OUT", "hover_equilibrium", "T_yaw",
     "augment_pi", "rk4_lists", "ThesisModel",
 ]
 
 NX, NU, NY = 12, 4, 4
+#: State indices by name, in the order of (4.4) (module docstring; docs/design.md, "Model"):
+#: position, ZYX Euler angles (pitch theta, roll phi, yaw psi), their rates.
 IX, IY, IZ, ITHETA, IPHI, IPSI = range(6)
+IVX, IVY, IVZ, ITHETAD, IPHID, IPSID = range(6, 12)
+#: Slices of the position (x, y, z) and the velocity (xd, yd, zd).
+IPOS, IVEL = slice(IX, IZ + 1), slice(IVX, IVZ + 1)
 
 #: Output matrix C of (4.12): y = (x, y, z, psi).
 C_OUT = np.zeros((NY, NX))

@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from .model import IPSI, NX, jacobians, rk4_lists
+from .model import IPSI, ITHETA, ITHETAD, NX, jacobians, rk4_lists
 from .params import Params
 from .vehicle_profile import VehicleProfile
 
@@ -155,7 +155,7 @@ class ProfileModel:
         c = self.coef
         out = [u_ref[0]]
         for i in range(3):
-            a, ad = x_ref[3 + i], x_ref[9 + i]
+            a, ad = x_ref[ITHETA + i], x_ref[ITHETAD + i]  # theta, phi, psi and their rates
             add = u_ref[1 + i] - d[3 + i] * ad
             out.append(a + (c[2 * i + 1] * ad + add) / c[2 * i])
         return out

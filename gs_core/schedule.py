@@ -28,7 +28,7 @@ import numpy as np
 from .table import GainTable
 
 __all__ = ["Scheduler", "FixedScheduler", "SwitchScheduler", "SectorScheduler",
-           "InterpScheduler", "ExactScheduler", "make_scheduler", "TWO_PI"]
+           "InterpScheduler", "ExactScheduler", "OnlineSwitchScheduler", "make_scheduler", "TWO_PI"]
 
 TWO_PI = 2.0 * math.pi
 
@@ -269,6 +269,33 @@ class ExactScheduler(_ContinuousScheduler):
         self.K, self.L = K, L
         self.sector = self.table.sector_of(psi)  # for display; the schedule is continuous
         self.psi_star = psi
+
+
+class OnlineSwitchScheduler(Scheduler):
+    """The thesis' switching rule exactly as it ran: at every switch, solve the Riccati
+    equation at the current yaw (``switch`` with ``online``). For comparison and benchmarks;
+    it needs scipy/python-control at run time (the design module, imported on first use, so
+    this module stays numpy-only for the other schedulers)."""
+
+    name = "switch-online"
+
+    def __init__(self, table: GainTable, psi_tol: float | None = None) -> None:
+        self.cfg = table.config
+        self.psi_tol = float(self.cfg.design.psi_tol if psi_tol is None else psi_tol)
+        self.worst_deviation = self.psi_tol
+        super().__init__(table)
+
+    def update(self, psi: float) -> None:
+        if self.sector >= 0 and abs(psi - self.psi_star) <= self.psi_tol:
+            return
+        if self.sector >= 0:
+            self.switches += 1
+        from .design import design_point  # offline design: scipy, python-control
+
+        pd = design_point(psi, self.cfg)
+        self.K, self.L = pd.K, pd.L
+        self.sector = self.table.sector_of(psi)
+        self.psi_star = float(psi)
 
 
 _SCHEDULERS = {c.name: c for c in (FixedScheduler, SwitchScheduler, SectorScheduler,

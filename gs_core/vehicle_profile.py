@@ -32,7 +32,7 @@ Pure data: no I/O but :meth:`VehicleProfile.from_toml` (stdlib ``tomllib``).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -144,12 +144,9 @@ class VehicleProfile:
     @classmethod
     def from_dict(cls, d: dict) -> "VehicleProfile":
         """From the ``[profile]`` table (a dict); unknown keys are a ``ValueError``."""
-        if not isinstance(d, dict):
-            raise ValueError("[profile] must be a table")
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"unknown key(s) {bad} in [profile]; known: {sorted(known)}")
+        from .config import check_table
+
+        check_table(d, cls, "profile")
         missing = sorted({"name", "hover_thrust", *_AXES} - set(d))
         if missing:
             raise ValueError(f"[profile] lacks {missing}")

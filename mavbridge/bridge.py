@@ -40,6 +40,7 @@ import numpy as np
 
 from gs_core.feasibility import ReferenceLimits, check_reference
 from gs_core.loop import ControlLoop, LoopBounds
+from gs_core.model import IPSI, NX
 from gs_core.reference import FlightPlan
 
 from .config import BridgeConfig
@@ -216,8 +217,8 @@ class Bridge:
         return attitude_setpoint(u, self.ctl.x_hat, self.mapping)
 
     def _idle(self) -> AttitudeSetpoint:
-        x = np.zeros(12)
-        x[5] = self.telem.euler[2]
+        x = np.zeros(NX)
+        x[IPSI] = self.telem.euler[2]
         return attitude_setpoint(np.zeros(4), x, self.mapping)
 
     def _send(self, sp: AttitudeSetpoint) -> None:

@@ -6,10 +6,10 @@ the command-line flags that override them. See docs/bridge.md for the meaning of
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from gs_core.config import load_toml
+from gs_core.config import from_table, load_toml
 
 __all__ = ["BridgeConfig", "PROFILES", "TIMING_MODES"]
 
@@ -168,16 +168,9 @@ class BridgeConfig:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "BridgeConfig":
-        """The ``[bridge]`` table of a TOML file (other tables are left to their owners)."""
-        d = load_toml(path)
-        sec = d.get("bridge", {})
-        if not isinstance(sec, dict):
-            raise ValueError("[bridge] must be a table")
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(sec) - known)
-        if bad:
-            raise ValueError(f"unknown key(s) {bad} in [bridge]; known: {sorted(known)}")
-        return cls(**sec)
+        """The ``[bridge]`` table of a TOML file (other tables are left to their owners); an
+        unknown key or a bad value is a ``ValueError`` naming the file (gs_core.config)."""
+        return from_table(cls, load_toml(path).get("bridge", {}), "bridge", source=path)
 
     def with_overrides(self, **kw) -> "BridgeConfig":
         """A copy with the given fields replaced (``None`` values are ignored)."""

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gs_core.model import IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD
+
 from . import frames
 
 __all__ = ["SetpointMapping", "AttitudeSetpoint", "attitude_setpoint", "profile_setpoint",
@@ -125,13 +127,13 @@ def attitude_setpoint(u: np.ndarray, x_next: np.ndarray, mapping: SetpointMappin
     if not (np.isfinite(u).all() and np.isfinite(x_next).all()):
         raise ValueError("non-finite command or prediction: no setpoint")
     tilt = mapping.max_tilt
-    theta = min(max(float(x_next[3]), -tilt), tilt)
-    phi = min(max(float(x_next[4]), -tilt), tilt)
-    psi = float(x_next[5])
+    theta = min(max(float(x_next[ITHETA]), -tilt), tilt)
+    phi = min(max(float(x_next[IPHI]), -tilt), tilt)
+    psi = float(x_next[IPSI])
     q = frames.quat_ned_frd_from_model(theta, phi, psi)
     if mapping.send_rates:
         p, qr, r = frames.body_rates_frd_from_model_euler_rates(
-            theta, phi, psi, float(x_next[9]), float(x_next[10]), float(x_next[11]))
+            theta, phi, psi, float(x_next[ITHETAD]), float(x_next[IPHID]), float(x_next[IPSID]))
         m = mapping.max_rate
         rates = tuple(min(max(float(v), -m), m) for v in (p, qr, r))
         mask = TYPE_MASK_ALL

@@ -27,7 +27,7 @@ from collections import deque
 import numpy as np
 
 from gs_core.angles import wrap_pi as wrap_angle
-from gs_core.model import IPHI, IPSI, ITHETA, NU, rk4_step
+from gs_core.model import IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, NU, rk4_step
 from gs_core.params import Params
 from gs_core.profile_model import effective_params
 from gs_core.vehicle_profile import VehicleProfile
@@ -158,9 +158,9 @@ class InnerLoopPlant(Plant):
                 xl = x.tolist()
                 (k0, k1), (k2, k3), (k4, k5) = self._coef
                 ua = [self._thrust,
-                      k0 * (cth[1] - xl[ITHETA]) - k1 * xl[9] + d[3] * xl[9],
-                      k2 * (cph[2] - xl[IPHI]) - k3 * xl[10] + d[4] * xl[10],
-                      k4 * wrap_angle(cps[3] - xl[IPSI]) - k5 * xl[11] + d[5] * xl[11]]
+                      k0 * (cth[1] - xl[ITHETA]) - k1 * xl[ITHETAD] + d[3] * xl[ITHETAD],
+                      k2 * (cph[2] - xl[IPHI]) - k3 * xl[IPHID] + d[4] * xl[IPHID],
+                      k4 * wrap_angle(cps[3] - xl[IPSI]) - k5 * xl[IPSID] + d[5] * xl[IPSID]]
                 self.u = self.apply_limits(ua)
                 x = rk4_step(x, self.u, p, h, w)
         except (ValueError, OverflowError):

@@ -38,7 +38,7 @@ import numpy as np
 
 from gs_core.angles import wrap_pi_array
 from gs_core.metrics import json_safe, tracking_metrics
-from gs_core.model import IPHI, IPSI, ITHETA
+from gs_core.model import IPHI, IPOS, IPSI, ITHETA, IX, IY, IZ
 
 __all__ = ["metrics", "json_safe", "dumps", "observer_error_at", "OBSERVER_T"]
 
@@ -86,7 +86,7 @@ def metrics(result, *, seed=None, scenario: str | None = None, **extra) -> dict:
         "schedule_warning": res.schedule_warning or None,
     }
     # the tracking errors and input peaks/jumps: one implementation with ``gsq fly``
-    d.update(tracking_metrics(res.x[:, :3], res.x[:, IPSI], res.r, res.u))
+    d.update(tracking_metrics(res.x[:, IPOS], res.x[:, IPSI], res.r, res.u))
     if n == 0:
         d.update(saturated_frac=[None] * 4, max_tilt_deg=None, observer_err_at_3s=None)
     else:
@@ -117,5 +117,5 @@ def observer_error_at(result, t: float) -> float | None:
         return None
     k = int(np.argmin(np.abs(res.t - t)))
     e = res.x_hat[k] - res.x[k]
-    v = np.array([e[0], e[1], e[2], wrap_pi_array(e[IPSI])])
+    v = np.array([e[IX], e[IY], e[IZ], wrap_pi_array(e[IPSI])])
     return float(np.linalg.norm(v))

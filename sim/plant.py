@@ -26,7 +26,7 @@ import numpy as np
 
 from gs_core.angles import wrap_pi as wrap_angle
 from gs_core.config import Limits
-from gs_core.model import IPSI, NU, NX, NY, rk4_step
+from gs_core.model import IPSI, IX, IY, IZ, NU, NX, NY, rk4_step
 from gs_core.params import Params
 
 __all__ = ["Plant"]
@@ -206,7 +206,7 @@ class Plant:
     def measure_output(self) -> np.ndarray:
         """y = (x, y, z, psi) (4,) plus noise; yaw wrapped to (-pi, pi] if ``wrap_yaw``."""
         x = self._x
-        y = np.array([x[0], x[1], x[2], x[IPSI]])
+        y = np.array([x[IX], x[IY], x[IZ], x[IPSI]])
         if np.any(self.output_noise):
             y += self.output_noise * self.rng.standard_normal(NY)
         if self.wrap_yaw and math.isfinite(y[3]):

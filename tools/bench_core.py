@@ -61,7 +61,7 @@ def bench_steps(tables: dict, reps: int, block: int) -> list[dict]:
 
 
 def bench_switch_cost(table_fine, n: int) -> dict:
-    from gs_core.design import OnlineSwitchScheduler
+    from gs_core.schedule import OnlineSwitchScheduler
     from gs_core.schedule import SwitchScheduler
 
     tol = math.pi / 6

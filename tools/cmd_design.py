@@ -7,7 +7,7 @@ import sys
 
 
 def add_design_options(p: argparse.ArgumentParser) -> None:
-    """Design options shared by ``gsq design`` and ``gsq simulate``."""
+    """The options of ``gsq design`` (read back by :func:`config_from_args`)."""
     g = p.add_argument_group("design (defaults: the thesis' values, or --config)")
     g.add_argument("--config", help="TOML config (tables params, design, observer, limits, schedule)")
     g.add_argument("--control", choices=("p", "pi"), help="P (5.2) or PI (5.3) control")
@@ -28,26 +28,11 @@ def add_design_options(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args):
-    """The Config of ``--config`` with the command-line overrides applied."""
-    from gs_core.config import Config
+    """The Config of ``--config`` with the command-line overrides applied
+    (:func:`tools.cmd_simulate.config_from_args`, the one implementation)."""
+    from tools.cmd_simulate import config_from_args as _config
 
-    cfg = Config.from_toml(args.config, ignore=("vehicle", "bridge", "sim")) if args.config else Config()
-    design = {k: v for k, v in {
-        "control": args.control, "psi_tol": args.psi_tol, "w_sigma": args.w_sigma, "dt": args.dt,
-        # --wu sets the R of the model being designed (wu_profile with --vehicle-profile)
-        ("wu_profile" if getattr(args, "vehicle_profile", None) else "wu"):
-            None if args.wu is None else (args.wu,) * 4}.items() if v is not None}
-    observer = {k: v for k, v in {"method": args.observer, "factor": args.observer_factor}.items()
-                if v is not None}
-    schedule = {k: v for k, v in {"scheduler": args.scheduler,
-                                  "force": True if args.force else None}.items() if v is not None}
-    return cfg.replace(design=design, observer=observer, schedule=schedule)
-
-
-def table_sector_width(cfg) -> float:
-    """Sector width of the table a scheduler needs: the fine grid for ``switch``."""
-    s = cfg.schedule
-    return s.switch_resolution if s.scheduler == "switch" else cfg.design.psi_tol
+    return _config(args, design_profile=bool(getattr(args, "vehicle_profile", None)))
 
 
 def profile_from_args(args):
@@ -81,6 +66,7 @@ def run(args) -> int:
     from gs_core.design import build_table
 
     from tools.cli import UserError
+    from tools.cmd_simulate import table_sector_width
 
     cfg = config_from_args(args)
     width = table_sector_width(cfg)

@@ -27,7 +27,7 @@ import math
 import sys
 
 __all__ = ["register", "run", "add_scenario_options", "add_controller_options",
-           "trajectory_from_args", "table_and_config"]
+           "trajectory_from_args", "table_and_config", "config_from_args", "table_sector_width"]
 
 _CONFIG_IGNORE = ("vehicle", "bridge", "hil", "sim")
 
@@ -176,6 +176,8 @@ def _floats(opt: str, text: str, sizes: tuple[int, ...]) -> list[float]:
 
 def _noise(text: str | None):
     """(output std (4,), state std (12,)) from --noise."""
+    from gs_core.model import IPSI, IX, IY, IZ
+
     from tools.cli import UserError
 
     if text is None:
@@ -184,7 +186,7 @@ def _noise(text: str | None):
     if min(v) < 0:
         raise UserError(f"--noise {text!r}: std must be >= 0")
     if len(v) == 12:
-        return [v[0], v[1], v[2], v[5]], v
+        return [v[IX], v[IY], v[IZ], v[IPSI]], v
     out = [v[0], v[0], v[0], v[1]] if len(v) == 2 else v
     state = [out[0], out[1], out[2], out[3], out[3], out[3]] + [0.0] * 6
     return out, state
@@ -260,13 +262,46 @@ def _trajectory(args):
     return make_scenario(name, **over)
 
 
+def config_from_args(args, *, design_profile: bool = False):
+    """The Config of ``--config`` with the command-line overrides applied: the one way every
+    command (``gsq design``, ``simulate``, ``fly``, ``hil``) turns its flags into a configuration.
+
+    Reads the flags the command has (``getattr``; a missing flag or ``None`` keeps the file's
+    value): --control, --psi-tol, --wu, --w-sigma, --dt, --observer, --observer-factor,
+    --scheduler, --force. ``--wu W`` sets R = W I4 of the model being designed: ``wu_profile``
+    when ``design_profile`` (a design for a vehicle profile), ``wu`` otherwise. Tables of other
+    tools (``_CONFIG_IGNORE``) are skipped.
+    """
+    from gs_core.config import Config
+
+    def flag(name):
+        return getattr(args, name, None)
+
+    cfg = Config.from_toml(args.config, ignore=_CONFIG_IGNORE) if flag("config") else Config()
+    wu = flag("wu")
+    over = {
+        "design": {"control": flag("control"), "psi_tol": flag("psi_tol"),
+                   "w_sigma": flag("w_sigma"), "dt": flag("dt"),
+                   ("wu_profile" if design_profile else "wu"): None if wu is None else (wu,) * 4},
+        "observer": {"method": flag("observer"), "factor": flag("observer_factor")},
+        "schedule": {"scheduler": flag("scheduler"), "force": True if flag("force") else None},
+    }
+    return cfg.replace(**{name: {k: v for k, v in kv.items() if v is not None}
+                          for name, kv in over.items()})
+
+
+def table_sector_width(cfg) -> float:
+    """Sector width of the table a scheduler needs: the fine grid for ``switch``."""
+    s = cfg.schedule
+    return s.switch_resolution if s.scheduler == "switch" else cfg.design.psi_tol
+
+
 def _table_and_config(args, *, profile_ok: bool = False):
     """(GainTable, scheduler name, switch psi_tol or None, force).
 
     A profile table (designed for a vehicle profile) is refused unless ``profile_ok`` (the
     bridge does not map its command yet); with --vehicle-profile (and --design-model profile,
     the default) the table is designed for the profile."""
-    from gs_core.config import Config
     from gs_core.table import GainTable
 
     from tools.cli import UserError
@@ -274,9 +309,9 @@ def _table_and_config(args, *, profile_ok: bool = False):
     profile = profile_from_args(args) if profile_ok else None
     design_profile = profile if getattr(args, "design_model", None) != "thesis" else None
 
-    cfg = Config.from_toml(args.config, ignore=_CONFIG_IGNORE) if args.config else Config()
-    scheduler = args.scheduler or cfg.schedule.scheduler
-    force = bool(args.force or cfg.schedule.force)
+    cfg = config_from_args(args, design_profile=design_profile is not None)
+    scheduler = cfg.schedule.scheduler
+    force = cfg.schedule.force
     if args.table:
         table = GainTable.load(args.table)
         for opt, val in (("--wu", args.wu), ("--w-sigma", args.w_sigma)):
@@ -303,18 +338,7 @@ def _table_and_config(args, *, profile_ok: bool = False):
 
     from gs_core.design import build_table
 
-    design: dict = {}
-    if args.control:
-        design["control"] = args.control
-    if args.psi_tol is not None:
-        design["psi_tol"] = args.psi_tol
-    if args.wu is not None:  # the R of the model being designed
-        design["wu" if design_profile is None else "wu_profile"] = (args.wu,) * 4
-    if args.w_sigma is not None:
-        design["w_sigma"] = args.w_sigma
-    if design:
-        cfg = cfg.replace(design=design)
-    width = cfg.schedule.switch_resolution if scheduler == "switch" else None
+    width = table_sector_width(cfg)
     if scheduler == "switch" and not force:
         # refuse before designing the fine (360-sector) table: delta_crit needs one design
         from gs_core.design import critical_yaw_deviation, design_point
@@ -386,6 +410,7 @@ def _summary(m: dict, res) -> list[str]:
 
 def run(args) -> int:
     from gs_core.controller import Controller
+    from gs_core.model import IPHI, ITHETA
     from sim.closed_loop import simulate
     from sim.metrics import dumps, metrics
     from sim.plant import Plant
@@ -428,7 +453,7 @@ def run(args) -> int:
 
         thesis = table.model_kind == "thesis"
         # measured roll and pitch: the noise of the attitude in --noise (as the state's)
-        att_noise = None if state_noise is None else [state_noise[3], state_noise[4]]
+        att_noise = None if state_noise is None else [state_noise[ITHETA], state_noise[IPHI]]
         plant = InnerLoopPlant(table.params, profile, measure_attitude=not thesis,
                                attitude_noise=att_noise,
                                setpoint_of=thesis_bridge_setpoint(controller) if thesis else None,

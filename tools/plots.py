@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from gs_core.angles import wrap_pi_array
+from gs_core.model import IPOS, IPSI
 
 __all__ = ["plot_result", "plot_flight", "plot_identification", "sector_colours"]
 
@@ -172,8 +173,8 @@ def _draw_main(fig, gs, result, *, state_name: str = "state", phases=None) -> No
             ax.set_title("inputs, coloured by sector", fontsize=10, loc="left")
 
     # position error and yaw error: what the metrics summarise
-    e = np.linalg.norm(result.x[:, :3] - result.r[:, :3], axis=1)
-    e_psi = wrap_pi_array(result.x[:, 5] - result.r[:, 3])
+    e = np.linalg.norm(result.x[:, IPOS] - result.r[:, :3], axis=1)
+    e_psi = wrap_pi_array(result.x[:, IPSI] - result.r[:, 3])
     ax = fig.add_subplot(gs[3, 0:2])
     _mark_phases(ax, phases, label=True)
     ax.plot(t, e, color=_STATE_COLOUR, lw=1.2)
@@ -293,7 +294,7 @@ def plot_flight(log, path, *, title: str | None = None, dpi: int = 90) -> Path:
     r = np.column_stack([col(c) for c in ("ref_x", "ref_y", "ref_z", "ref_psi")]) if n else \
         np.zeros((0, 4))
     if n:  # telemetry yaw is wrapped: draw it next to the (unwrapped) reference
-        x[:, 5] = r[:, 3] + wrap_pi_array(x[:, 5] - r[:, 3])
+        x[:, IPSI] = r[:, 3] + wrap_pi_array(x[:, IPSI] - r[:, 3])
     u = np.column_stack([col(c) for c in ("u1", "u2", "u3", "u4")]) if n else np.zeros((0, 4))
     sector = np.nan_to_num(col("sector"), nan=-1.0).astype(int) if n else np.zeros(0, int)
     sw = col("switches")

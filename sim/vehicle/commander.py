@@ -34,6 +34,8 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from gs_core.model import IPHI, IPSI, ITHETA, IZ
+
 from .attitude import AttitudeCommand
 from .guidance import Guidance
 from .params_store import Tunables
@@ -94,9 +96,9 @@ class Commander:
         if mode is not self.mode:
             self.changed = True
         self.mode = mode
-        self.z_hold = x[2]
-        self.psi_hold = x[5]
-        self.ref = [x[3], x[4], x[5]]
+        self.z_hold = x[IZ]
+        self.psi_hold = x[IPSI]
+        self.ref = [x[ITHETA], x[IPHI], x[IPSI]]
         if not self.px4 and mode.behaviour == "setpoint":
             self.guided_timeout = True
 
@@ -138,8 +140,8 @@ class Commander:
         self.armed_t = sim_t
         self.took_off = not on_ground
         self.ground_since = sim_t if on_ground else None
-        self.z_hold, self.psi_hold = x[2], x[5]
-        self.ref = [x[3], x[4], x[5]]
+        self.z_hold, self.psi_hold = x[IZ], x[IPSI]
+        self.ref = [x[ITHETA], x[IPHI], x[IPSI]]
         self.changed = True
         self._event(M.MAV_SEVERITY_INFO, "Armed by external command")
         return M.MAV_RESULT_ACCEPTED
@@ -208,7 +210,7 @@ class Commander:
                                 "Failsafe: offboard signal lost, holding level")
             elif not self.guided_timeout and link_t - self.last_sp_link > tun.guid_timeout:
                 self.guided_timeout = True
-                self.z_hold, self.psi_hold = x[2], x[5]
+                self.z_hold, self.psi_hold = x[IZ], x[IPSI]
                 self._event(M.MAV_SEVERITY_WARNING, "Guided: attitude target timeout, levelling")
         if self.failsafe == "hold" and sim_t - self.fs_t0 >= tun.failsafe_hold:
             self.failsafe = "land"
@@ -229,7 +231,7 @@ class Commander:
             tgt = self.target
             if self.px4:
                 if tgt is None:
-                    return guid.idle(x[5]) if on_ground else guid.level(x[5], g)
+                    return guid.idle(x[IPSI]) if on_ground else guid.level(x[IPSI], g)
                 self._integrate_ref(tgt, dt)
                 thrust = self.thrust_prev if self.thrust_prev is not None else tun.hover
                 r = tgt.euler_rates

@@ -72,18 +72,18 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     [vehicle.params]            # physical parameters (gs_core.params.Params); default: the
                                 # file's top-level [params] table, else the thesis' Appendix A
 
-Unknown keys and wrong types are refused with a ``ValueError`` naming the key.
+Unknown keys and wrong types are refused with a ``ValueError`` naming the file, the table and
+the key (the loader and table check of ``gs_core.config``).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gs_core.config import Limits
+from gs_core.config import Limits, build, check_table, from_table, load_toml
 from gs_core.params import Params
 
 __all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "STREAM_NAMES", "load_config",
@@ -302,34 +302,19 @@ class VehicleConfig:
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "VehicleConfig":
-        """From the ``[vehicle]`` table (a dict); sub-tables rates, limits, params."""
-        if not isinstance(d, dict):
-            raise ValueError("[vehicle] must be a table")
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"unknown key(s) {bad} in [vehicle]; known: {sorted(known)}")
-        kw = dict(d)
+    def from_dict(cls, d: dict, *, source: str | Path | None = None) -> "VehicleConfig":
+        """From the ``[vehicle]`` table (a dict); sub-tables rates, limits, params. ``source``
+        (the file) is named in error messages."""
+        kw = dict(check_table(d, cls, "vehicle", source=source))
         if "limits" in kw:
-            lim = kw["limits"]
-            if not isinstance(lim, dict):
-                raise ValueError("[vehicle.limits] must be a table")
-            base = dataclasses.asdict(vehicle_limits())
-            lk = {f.name for f in fields(Limits)}
-            if set(lim) - lk:
-                raise ValueError(f"unknown key(s) {sorted(set(lim) - lk)} in [vehicle.limits]; "
-                                 f"known: {sorted(lk)}")
-            base.update(lim)
-            kw["limits"] = Limits(**base)
+            kw["limits"] = from_table(Limits, kw["limits"], "vehicle.limits", source=source,
+                                      base=dataclasses.asdict(vehicle_limits()))
         if "params" in kw:
-            if not isinstance(kw["params"], dict):
-                raise ValueError("[vehicle.params] must be a table")
-            kw["params"] = Params.from_dict(kw["params"])
+            kw["params"] = from_table(Params, kw["params"], "vehicle.params", source=source)
         for k in ("home", "noise", "wind", "gcs_sysids"):
             if k in kw and isinstance(kw[k], list):
                 kw[k] = tuple(kw[k])
-        return cls(**kw)
+        return build(cls, kw, source=source)
 
 
 def load_config(path: str | Path | None) -> VehicleConfig:
@@ -337,17 +322,8 @@ def load_config(path: str | Path | None) -> VehicleConfig:
     top-level ``[params]`` gives the physical parameters unless ``[vehicle.params]`` does)."""
     if path is None:
         return VehicleConfig()
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            d = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ValueError(f"config file not found: {path}") from None
-    except OSError as e:
-        raise ValueError(f"cannot read config file {path}: {e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"config file {path} is not valid TOML: {e}") from None
-    veh = dict(d.get("vehicle", {}))
-    if "params" not in veh and isinstance(d.get("params"), dict):
-        veh["params"] = d["params"]
-    return VehicleConfig.from_dict(veh)
+    d = load_toml(path)
+    veh = d.get("vehicle", {})
+    if isinstance(veh, dict) and "params" not in veh and isinstance(d.get("params"), dict):
+        veh = {**veh, "params": d["params"]}
+    return VehicleConfig.from_dict(veh, source=path)

@@ -29,7 +29,8 @@ import math
 import numpy as np
 
 from gs_core.config import Limits
-from gs_core.model import NX, rk4_step
+from gs_core.model import (IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, IVEL, IVZ, IZ, NX,
+                           rk4_step)
 from gs_core.params import Params
 from sim.plant import Plant
 
@@ -93,14 +94,14 @@ class Airframe:
     def reset(self, x0=None) -> None:
         """State ``x0`` (default: on the ground at the origin), motors off, time 0."""
         x0 = np.zeros(NX) if x0 is None else np.array(x0, dtype=float)
-        if x0[2] < 0:
-            raise ValueError(f"initial altitude must be >= 0, got {x0[2]}")
+        if x0[IZ] < 0:
+            raise ValueError(f"initial altitude must be >= 0, got {x0[IZ]}")
         self.plant.reset(x0)
         self._x = self.plant.x.tolist()
         self.steps = 0
         self.u = [0.0, 0.0, 0.0, 0.0]      # actual (lagged) input
         self.u_cmd = [0.0, 0.0, 0.0, 0.0]  # commanded input after limits
-        self.on_ground = x0[2] <= 0.0 and not np.any(x0[6:9])
+        self.on_ground = x0[IZ] <= 0.0 and not np.any(x0[IVEL])
         if self.on_ground:
             self._settle()
         self.touchdown_speed = 0.0
@@ -125,8 +126,8 @@ class Airframe:
     def _settle(self) -> None:
         """Rest on the ground: z = 0, level, no motion (x, y, yaw kept)."""
         x = self._x
-        x[2] = 0.0
-        x[3] = x[4] = 0.0
+        x[IZ] = 0.0
+        x[ITHETA] = x[IPHI] = 0.0
         for i in range(6, 12):
             x[i] = 0.0
 
@@ -140,7 +141,7 @@ class Airframe:
             if off is not None:
                 off()
         else:
-            c1, c2, c3, c4 = self.loop(cmd, x[3], x[4], x[5], x[9], x[10], x[11])
+            c1, c2, c3, c4 = self.loop(cmd, x[ITHETA], x[IPHI], x[IPSI], x[ITHETAD], x[IPHID], x[IPSID])
             if self._lo is not None:  # unrolled: this runs at 1 kHz
                 lo, hi = self._lo, self._hi
                 c1 = lo[0] if c1 < lo[0] else hi[0] if c1 > hi[0] else c1
@@ -168,8 +169,8 @@ class Airframe:
             self.on_ground = True
             self._settle()
             return
-        if xn[2] < 0.0:
-            self.touchdown_speed = -xn[8]
+        if xn[IZ] < 0.0:
+            self.touchdown_speed = -xn[IVZ]
             self._x = xn
             self.on_ground = True
             self._settle()

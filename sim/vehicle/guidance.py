@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+from gs_core.model import IPHI, IPSI, ITHETA, IVX, IVY, IVZ
+
 from .attitude import AttitudeCommand
 
 __all__ = ["Guidance"]
@@ -35,14 +37,14 @@ class Guidance:
 
     def u1_for_climb(self, x, vz_ref: float) -> float:
         """Thrust / mass that drives the vertical speed to ``vz_ref`` (m/s, up)."""
-        c = math.cos(x[3]) * math.cos(x[4])
-        u1 = (self.g + self.kv * (vz_ref - x[8])) / max(c, 0.5)
+        c = math.cos(x[ITHETA]) * math.cos(x[IPHI])
+        u1 = (self.g + self.kv * (vz_ref - x[IVZ])) / max(c, 0.5)
         return min(max(u1, 0.0), 2.0 * self.g)
 
     def brake(self, x) -> tuple[float, float]:
         """(theta, phi) that bring the horizontal velocity to zero."""
-        ax, ay = -self.kh * x[6], -self.kh * x[7]
-        c, s = math.cos(x[5]), math.sin(x[5])
+        ax, ay = -self.kh * x[IVX], -self.kh * x[IVY]
+        c, s = math.cos(x[IPSI]), math.sin(x[IPSI])
         fwd, left = c * ax + s * ay, -s * ax + c * ay
         m = self.max_tilt
         th = min(max(math.atan2(fwd, self.g), -m), m)

@@ -30,6 +30,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from gs_core.model import IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, IVEL
 from mavbridge import frames
 
 __all__ = ["Snapshot", "Telemetry", "R_EARTH"]
@@ -65,7 +66,7 @@ class Snapshot:
         """MAVLink (roll, pitch, yaw)."""
         c = self._c.get("euler")
         if c is None:
-            r, p, y = frames.mavlink_euler_from_model(self.x[3], self.x[4], self.meas[3])
+            r, p, y = frames.mavlink_euler_from_model(self.x[ITHETA], self.x[IPHI], self.meas[3])
             c = self._c["euler"] = (float(r), float(p), float(y))
         return c
 
@@ -74,14 +75,15 @@ class Snapshot:
         c = self._c.get("rates")
         if c is None:
             x = self.x
-            p, q, r = frames.body_rates_frd_from_model_euler_rates(x[3], x[4], x[5], x[9], x[10], x[11])
+            p, q, r = frames.body_rates_frd_from_model_euler_rates(
+                x[ITHETA], x[IPHI], x[IPSI], x[ITHETAD], x[IPHID], x[IPSID])
             c = self._c["rates"] = (float(p), float(q), float(r))
         return c
 
     def quat(self) -> list[float]:
         c = self._c.get("q")
         if c is None:
-            c = self._c["q"] = frames.quat_ned_frd_from_model(self.x[3], self.x[4], self.meas[3]).tolist()
+            c = self._c["q"] = frames.quat_ned_frd_from_model(self.x[ITHETA], self.x[IPHI], self.meas[3]).tolist()
         return c
 
     def pos_ned(self) -> list[float]:
@@ -93,7 +95,7 @@ class Snapshot:
     def vel_ned(self) -> list[float]:
         c = self._c.get("vel")
         if c is None:
-            c = self._c["vel"] = frames.enu_to_ned(self.x[6:9]).tolist()
+            c = self._c["vel"] = frames.enu_to_ned(self.x[IVEL]).tolist()
         return c
 
     def vel_frd(self) -> list[float]:

@@ -84,3 +84,25 @@ def test_T_yaw_shapes():
     assert T_yaw(0.3, 16).shape == (16, 16)
     with pytest.raises(ValueError):
         T_yaw(0.3, 13)
+
+
+def test_named_state_indices_follow_the_model():
+    """IX ... IPSID name the state of (4.4): each rate index is the derivative of its
+    coordinate, the input u2, u3, u4 drives theta, phi, psi, and C_OUT picks (x, y, z, psi)."""
+    from gs_core.model import (C_OUT, IPHI, IPHID, IPOS, IPSI, IPSID, ITHETA, ITHETAD, IVEL, IVX,
+                               IVY, IVZ, IX, IY, IZ, NX, f)
+    from gs_core.params import Params
+
+    p = Params()
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=NX) * 0.1
+    xd = f(x, np.array([p.g, 0.0, 0.0, 0.0]), p)
+    for coord, rate in ((IX, IVX), (IY, IVY), (IZ, IVZ), (ITHETA, ITHETAD), (IPHI, IPHID),
+                        (IPSI, IPSID)):
+        assert xd[coord] == x[rate]
+    for j, idx in enumerate((ITHETAD, IPHID, IPSID), start=1):  # u2, u3, u4 -> pitch, roll, yaw
+        u = np.array([p.g, 0.0, 0.0, 0.0])
+        u[j] = 1.0
+        assert f(x, u, p)[idx] - xd[idx] == pytest.approx(1.0)
+    assert [int(np.argmax(row)) for row in C_OUT] == [IX, IY, IZ, IPSI]
+    assert list(range(NX)[IPOS]) == [IX, IY, IZ] and list(range(NX)[IVEL]) == [IVX, IVY, IVZ]

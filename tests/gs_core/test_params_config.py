@@ -77,3 +77,27 @@ def test_the_documented_example_config_is_the_default():
 
     example = Path(__file__).resolve().parents[2] / "docs" / "config.example.toml"
     assert Config.from_toml(example) == Config()
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[design]\nbogus = 1\n", r"unknown key\(s\) \['bogus'\] in \[design\]"),
+    ('[design]\nwx = "ten"\n', "design.wx must be a finite number"),
+    ("design = 3\n", r"\[design\] must be a table"),
+])
+def test_config_errors_name_the_file_table_and_key(tmp_path, text, key):
+    f = tmp_path / "named.toml"
+    f.write_text(text)
+    with pytest.raises(ValueError, match=f"named.toml: {key}"):
+        Config.from_toml(f)
+
+
+def test_from_table_is_the_one_table_check_every_config_uses():
+    from gs_core.config import Limits, from_table
+
+    lim = from_table(Limits, {"u1_max": 15.0}, "vehicle.limits", source="v.toml",
+                     base={"u_ang_max": (60.0, 60.0, 30.0)})
+    assert lim.u1_max == 15.0 and lim.u_ang_max == (60.0, 60.0, 30.0)
+    with pytest.raises(ValueError, match=r"v.toml: unknown key\(s\) \['x'\] in \[vehicle.limits\]"):
+        from_table(Limits, {"x": 1}, "vehicle.limits", source="v.toml")
+    with pytest.raises(ValueError, match="v.toml: limits.u1_max must be a finite number"):
+        from_table(Limits, {"u1_max": "a lot"}, "limits", source="v.toml")

@@ -5,9 +5,9 @@ import pytest
 
 from gs_core.config import Config
 from gs_core.controller import Controller
-from gs_core.design import OnlineSwitchScheduler, build_table, design_point
+from gs_core.design import build_table, design_point
 from gs_core.model import T_yaw
-from gs_core.schedule import make_scheduler
+from gs_core.schedule import OnlineSwitchScheduler, make_scheduler
 
 
 @pytest.fixture(scope="module")

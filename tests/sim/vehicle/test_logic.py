@@ -321,6 +321,13 @@ def test_config_toml(tmp_path):
     p.write_text("[vehicle]\nbogus = 1\n")
     with pytest.raises(ValueError, match="bogus"):
         load_config(p)
+    # the file, the table and the key are named (gs_core.config's one table check)
+    p.write_text("[vehicle.limits]\nu1_maxx = 1\n")
+    with pytest.raises(ValueError, match=rf"{p.name}: unknown key\(s\) \['u1_maxx'\] in \[vehicle.limits\]"):
+        load_config(p)
+    p.write_text("[vehicle]\nsysid = 1.5\n")
+    with pytest.raises(ValueError, match=f"{p.name}: vehicle.sysid must be an integer"):
+        load_config(p)
     with pytest.raises(ValueError, match="lockstep_period"):
         VehicleConfig(lockstep_period=0.0105)
     with pytest.raises(ValueError):
