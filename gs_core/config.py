@@ -1,10 +1,10 @@
-"""The one TOML configuration of everything a user tunes (DESIGN.md, "Conventions").
+"""The one TOML configuration of everything a user tunes (docs/design.md §Conventions).
 
 Tables and their defaults (the thesis' values where the thesis gives one)::
 
     [params]            # gs_core.params.Params, thesis Appendix A
     [design]
-    control = "pi"      # "p" (5.2) or "pi" (5.3, 5.5)
+    control = "pi"      # "p" (§5.2, §5.4) or "pi" (§5.3, §5.5)
     dt = 0.01           # fixed step of the core, s (100 Hz)
     wx = 10.0           # Q = diag(wx, wy, wz, 1, 1, wpsi, 1, 1, 1, 1, 1, 1)   (5.1)
     wy = 10.0
@@ -18,7 +18,7 @@ Tables and their defaults (the thesis' values where the thesis gives one)::
     w_sigma = 1.0       # Q_sigma = w_sigma I4                                 (5.4)
     psi_tol = 0.5235987755982988        # sector width / switch tolerance, rad (pi/6)
     [observer]
-    method = "place"    # "place" (pole placement, 2.4) or "kalman" (steady-state Kalman gain, 6.5)
+    method = "place"    # "place" (pole placement, (2.4)) or "kalman" (steady-state Kalman gain, §6.5)
     factor = 0.4        # "place": observer poles at this multiple of the P design's closed-loop
                         # poles (continuous-time equivalent); < 1 = slower than the controller,
                         # which avoids peaking (docs/design.md)
@@ -117,7 +117,7 @@ class DesignConfig:
 
 @dataclass(frozen=True)
 class ObserverConfig:
-    """Observer gain design: steady-state Kalman gain or pole placement (2.4, 6.5)."""
+    """Observer gain design: steady-state Kalman gain (§6.5) or pole placement (observer (2.4))."""
 
     method: str = "place"
     factor: float = 0.4
@@ -138,7 +138,7 @@ class ObserverConfig:
 
 @dataclass(frozen=True)
 class Limits:
-    """Input saturation: u1_min <= u1 <= u1_max, |u_i| <= u_ang_max[i-2] (6.4), and the tilt
+    """Input saturation: u1_min <= u1 <= u1_max, |u_i| <= u_ang_max[i-2] (§6.4), and the tilt
     limit (module docstring; docs/design.md, "Tilt limit")."""
 
     u1_min: float = 0.0
@@ -174,7 +174,7 @@ class Limits:
 
 @dataclass(frozen=True)
 class ScheduleConfig:
-    """Which scheduler the controller uses (DESIGN.md, "Schedulers to offer")."""
+    """Which scheduler the controller uses (docs/design.md §Schedulers)."""
 
     scheduler: str = "sector"
     switch_resolution: float = math.pi / 180

@@ -2,15 +2,15 @@
 
 Data flow of one step (k), all in the model frame (ENU/FLU, SI, rad)::
 
-    y (measurement, optional) --unwrap yaw--> correct x^ = x^- + L (y - C x^-)      (5.4)
+    y (measurement, optional) --unwrap yaw--> correct x^ = x^- + L (y - C x^-)  (2.4), §5.4
     psi = x^_psi --scheduler--> K, L (active sector)                                   (6.1)
     e = x^ - x_ref (shortest-way yaw error)
-    P : u = u_ref - K e                                                                (5.2)
-    PI: u = u_ref - K1 e - K2 sigma                                   (2.19) with + u_ss
+    P : u = u_ref - K e                                                          §5.1, §5.2
+    PI: u = u_ref - K1 e - K2 sigma               (2.18) with sigma_ss = 0; output fb (5.8)
     u_sat = clip(u, limits); sigma += dt (y - r) unless that drives a saturated input further
     x^- <- RK4 of f(x^, u_sat) over dt  (the observer predicts between measurements)
 
-The reference r is either (x, y, z, psi) (the thesis' x_ref = C^T r, u_ref = u_ss of 5.1) or a
+The reference r is either (x, y, z, psi) (the thesis' x_ref = C^T r, u_ref = u_ss of §5.1) or a
 full reference (16,) = (x_ref (12,), u_ref (4,)) such as the flatness feedforward of
 :mod:`gs_core.reference`.
 
@@ -63,7 +63,7 @@ class Controller:
         ``dt``, control mode (P/PI), params and default limits are used.
     feedback : {"output", "state"}
         ``"output"``: y = (x, y, z, psi) (4,) (profile model: (x, y, z, theta, phi, psi) (6,))
-        and the nonlinear observer of 5.4; ``"state"``: y is the full state (12,).
+        and the nonlinear observer of §5.4; ``"state"``: y is the full state (12,).
     scheduler : {"fixed", "switch", "sector", "interp", "exact"} or Scheduler
     limits : Limits, optional
         Input saturation; default: the table's.
@@ -238,7 +238,7 @@ class Controller:
         dt = self.dt
         iy = self._iy_psi
 
-        # 1. measurement: unwrap yaw; initialise, replace (state feedback) or correct (5.4)
+        # 1. measurement: unwrap yaw; initialise, replace (state feedback) or correct (2.4), §5.4
         if y is not None:
             if self.initialised:
                 psi_prev = float(self.x_hat[IPSI])
@@ -388,7 +388,7 @@ class Controller:
         return u_arr.copy()
 
     def _saturate(self, u_raw: list, u_ref: list, att: list) -> list:
-        """The input limits (module docstring): u1 and the box of (6.4); the tilt limit
+        """The input limits (module docstring): u1 and the box of §6.4; the tilt limit
         (thesis model: braking on ``att`` = (theta, theta', phi, phi'))."""
         lo, hi = self._lo_l, self._hi_l
         u1 = min(max(u_raw[0], lo[0]), hi[0])
@@ -401,7 +401,7 @@ class Controller:
             m = self.limits.max_yaw_offset
             ps = min(max(u_raw[3], u_ref[3] - m), u_ref[3] + m)
             return [u1, th, ph, ps]
-        if tilt == math.inf:  # no tilt limit: the box of (6.4) alone
+        if tilt == math.inf:  # no tilt limit: the box of §6.4 alone
             return [u1] + [min(max(v, l), h) for v, l, h in zip(u_raw[1:], lo[1:], hi[1:])]
         u = [u1]
         # braking curve: the rate toward the limit may not exceed sqrt(2 a (tilt - angle)),

@@ -4,11 +4,12 @@ For each linearisation yaw psi* the core's fixed step dt is designed for directl
 
 1. ZOH discretisation Ad, Bd of A(psi*), B (4.9)-(4.10).
 2. P control: discrete LQR of (Ad, Bd) with Q, R of (5.1).
-   PI control: discrete LQR of the sampled integral-augmented system (2.16)/(5.4),
+   PI control: discrete LQR of the sampled integral-augmented system (2.16)/(5.3) with the
+   cost (5.4),
    sigma[k+1] = sigma[k] + dt (y[k] - r[k]), with Q_xi = diag(Q, w_sigma I4).
 3. Observer gain L in current-estimator form (x^ = x^- + L (y - C x^-), predict with the
-   nonlinear model between samples): steady-state discrete Kalman gain (6.5) or pole placement
-   ``factor`` times faster than the P-design's closed-loop poles (2.4).
+   nonlinear model between samples): steady-state discrete Kalman gain (§6.5) or pole placement
+   ``factor`` times faster than the P-design's closed-loop poles (observer (2.4)).
 4. Checks and margins: controllability and observability ranks, the rank condition (2.17),
    stability of the continuous LQR closed loop and of the discrete closed loop with and without
    the observer (spectral radius), and delta_crit, the largest frozen yaw deviation
@@ -305,7 +306,7 @@ def _pbh_rank(A: np.ndarray, B: np.ndarray) -> int:
 
 
 def _continuous_abscissa(psi: float, cfg: Config, profile: VehicleProfile | None = None) -> float:
-    """Spectral abscissa of the continuous LQR closed loop with the same Q, R (thesis 2.4;
+    """Spectral abscissa of the continuous LQR closed loop with the same Q, R (thesis §2.4;
     delay-free)."""
     d = cfg.design
     A, B = design_model(cfg, profile).linearise(psi)

@@ -25,7 +25,7 @@ Drag (linear, per unit mass, x, y, z alike)
     v``; a least-squares line through the origin. Velocity and acceleration come from the
     positions by a Savitzky-Golay filter on a uniform 50 Hz grid.
 
-Frames: model ENU/FLU, ZYX Euler angles (thesis section 4.1); positions world ENU, m; times s.
+Frames: model ENU/FLU, ZYX Euler angles (thesis §4.1); positions world ENU, m; times s.
 Pure computation (numpy, scipy imported inside the functions that need it); no I/O.
 """
 from __future__ import annotations

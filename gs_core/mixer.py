@@ -12,7 +12,7 @@ Motor order and spin directions (what the signs of (4.3) mean in the model's bod
 -------------------------------------------------------------------------------------------
 A rotor at body position (x_i, y_i) pushing F_i along +z_b gives the moments
 M_x = y_i F_i (roll, about +x_b forward) and M_y = -x_i F_i (pitch, about +y_b left; positive
-pitch tilts the thrust towards +x, see DESIGN.md). Matching the signs of u2 and u3::
+pitch tilts the thrust towards +x, docs/design.md §Conventions). Matching the signs of u2 and u3::
 
               +x_b (forward)
                   ^

@@ -1,7 +1,7 @@
 """Quadcopter model of the thesis, chapter 4: dynamics (4.4), hover equilibrium (4.7),
 Jacobian linearisation (4.9)-(4.12) and the yaw rotation T(psi).
 
-Frame and units (DESIGN.md): world ENU, body FLU, ZYX Euler angles, SI units, radians.
+Frame and units (docs/design.md §Conventions): world ENU, body FLU, ZYX Euler angles, SI units, radians.
 State x = (x, y, z, theta, phi, psi, xd, yd, zd, thetad, phid, psid) (12,),
 input u = (u1, u2, u3, u4) (4,): u1 = total thrust / mass (m/s^2), u2, u3, u4 = pitch,
 roll and yaw angular accelerations (rad/s^2).
@@ -26,7 +26,7 @@ __all__ = [
 ]
 
 NX, NU, NY = 12, 4, 4
-#: State indices by name, in the order of (4.4) (module docstring; docs/design.md, "Model"):
+#: State indices by name, in the order of (4.4) (docs/design.md §Conventions):
 #: position, ZYX Euler angles (pitch theta, roll phi, yaw psi), their rates.
 IX, IY, IZ, ITHETA, IPHI, IPSI = range(6)
 IVX, IVY, IVZ, ITHETAD, IPHID, IPSID = range(6, 12)
@@ -203,7 +203,7 @@ def linearise_hover(psi: float, p: Params) -> tuple[np.ndarray, np.ndarray]:
 
 
 def T_yaw(psi: float, n: int = NX) -> np.ndarray:
-    """The yaw rotation T(psi) of DESIGN.md: rotates horizontal position and velocity by -psi.
+    """The yaw rotation T(psi) (docs/design.md §The yaw rotation T(psi)): rotates horizontal position and velocity by -psi.
 
     With k1 == k2, A(psi) = T(psi)^-1 A(0) T(psi), and the LQR gain satisfies
     K(psi) = K(0) T(psi). For the PI-augmented state (n = 16) the integrator states

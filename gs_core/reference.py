@@ -1,14 +1,14 @@
 """Reference trajectories r(t) of the thesis' scenarios (chapter 5); their feedforward comes from
 the flatness map of :mod:`gs_core.flatness`.
 
-Frame and units (DESIGN.md): world ENU (x east, y north, z up), SI units, radians. The yaw psi
+Frame and units (docs/design.md §Conventions): world ENU (x east, y north, z up), SI units, radians. The yaw psi
 is unwrapped (continuous; the helix turns 0 -> 12 pi).
 
 A :class:`Trajectory` gives, at time t,
 
 * :meth:`Trajectory.flat`: the flat outputs (x, y, z, psi) and their derivatives
   (:class:`FlatSample`);
-* :meth:`Trajectory.output`: the thesis' reference r(t) = (x, y, z, psi) of 5.1, for which the
+* :meth:`Trajectory.output`: the thesis' reference r(t) = (x, y, z, psi) of §5.1, for which the
   controller uses x_ref = C^T r, u_ref = u_ss (4.7), (4.12);
 * :meth:`Trajectory.full`: the full reference (x_ref (12,), u_ref (4,)) from the flatness map
   :func:`full_reference`, which makes (x_ref(t), u_ref(t)) an exact solution of the nonlinear
@@ -108,7 +108,7 @@ class Trajectory:
         return self._flat(min(max(t, 0.0), self.duration))
 
     def output(self, t: float) -> np.ndarray:
-        """The thesis' reference r(t) = (x, y, z, psi) (5.1): m, m, m, rad (unwrapped), shape (4,)."""
+        """The thesis' reference r(t) = (x, y, z, psi) (§5.1): m, m, m, rad (unwrapped), shape (4,)."""
         s = self.flat(t)
         return np.array([*s.p.tolist(), s.psi])
 
@@ -155,7 +155,7 @@ class SetpointTrajectory(Trajectory):
     Notes
     -----
     A step has no derivatives, so the feedforward is hover at the current setpoint
-    (C^T r, u_ss) (4.7), as in 5.1.
+    (C^T r, u_ss) (4.7), as in §5.1.
     """
 
     def __init__(self, name: str, duration: float, positions, pos_times, yaws, yaw_times,
@@ -228,7 +228,7 @@ class CircleTrajectory(Trajectory):
 
 
 class LissajousTrajectory(Trajectory):
-    """Lissajous curve of 5.2 with the yaw tangent to the path and z steps.
+    """Lissajous curve of §5.2 with the yaw tangent to the path and z steps.
 
     x = A sin(a c t + delta), y = B sin(b c t), z piecewise constant;
     psi = atan2(vy, vx) made continuous (unwrapped).

@@ -8,15 +8,16 @@ arithmetic needs.
 =========  ====================================================================  ==============
 name       rule                                                                  worst |psi-psi*|
 =========  ====================================================================  ==============
-fixed      one design at psi* = psi_fixed (thesis 5.1)                            unbounded
+fixed      one design at psi* = psi_fixed (thesis §5.1)                           unbounded
 switch     re-linearise when |psi - psi*| > psi_tol, psi* = psi at the switch    psi_tol
-           (thesis 5.2), taken from a fine table
+           (thesis §5.2), taken from a fine table
 sector     the sector design of (6.1): psi* = (k - 1/2) psi_tol, with a small   psi_tol / 2 + h
            hysteresis h against chattering at the boundaries
 interp     linear interpolation between the two neighbouring sector centres      psi_tol / 2
-           (6.2), continuous in psi
+           (§6.2), continuous in psi
 exact      K(psi) = K(psi_f) T(psi - psi_f), L(psi) = T^-1 L(psi_f) T_y           0
-           (DESIGN.md; needs k1 == k2, wx == wy and x/y-symmetric noise)
+           (docs/design.md §The yaw rotation T(psi); needs k1 == k2, wx == wy,
+           x/y-symmetric noise)
 =========  ====================================================================  ==============
 """
 from __future__ import annotations
@@ -95,7 +96,7 @@ class _ContinuousScheduler(Scheduler):
 
 
 class FixedScheduler(Scheduler):
-    """One design for all yaw angles (5.1)."""
+    """One design for all yaw angles (§5.1)."""
 
     name = "fixed"
     worst_deviation = math.inf
@@ -141,7 +142,7 @@ class SectorScheduler(Scheduler):
 
 
 class SwitchScheduler(Scheduler):
-    """The thesis' rule of 5.2: switch when |psi - psi*| > psi_tol, re-linearising at the
+    """The thesis' rule of §5.2: switch when |psi - psi*| > psi_tol, re-linearising at the
     current yaw. The design at the current yaw is the entry of a fine table (its sector
     width is the resolution, e.g. 1 degree) whose centre is nearest to psi."""
 
@@ -174,7 +175,7 @@ class SwitchScheduler(Scheduler):
 
 
 class InterpScheduler(_ContinuousScheduler):
-    """Linear interpolation of K and L between neighbouring sector centres (6.2)."""
+    """Linear interpolation of K and L between neighbouring sector centres (§6.2)."""
 
     name = "interp"
 
@@ -201,7 +202,9 @@ class InterpScheduler(_ContinuousScheduler):
 
 
 class ExactScheduler(_ContinuousScheduler):
-    """The exact continuous schedule K(psi) = K(psi_f) T(psi - psi_f) of DESIGN.md.
+    """The exact continuous schedule K(psi) = K(psi_f) T(psi - psi_f).
+
+    See docs/design.md §The yaw rotation T(psi).
 
     T rotates the horizontal position, velocity (and integrator) errors into the frame of
     the design yaw; the observer gain transforms as L(psi) = T^-1 L(psi_f) T_y where T_y

@@ -13,7 +13,7 @@ whole number of plant steps. Options:
   y = (x, y, z, psi) and ``state_noise`` (12,) for the full state, drawn from a seeded
   :class:`numpy.random.Generator` (reproducible; :meth:`Plant.reset` re-seeds).
 
-Measured yaw is wrapped to (-pi, pi] like telemetry (``wrap_yaw=True``, DESIGN.md); the
+Measured yaw is wrapped to (-pi, pi] like telemetry (``wrap_yaw=True``, docs/design.md §Conventions); the
 true state keeps the unwrapped yaw.
 
 Pure: no I/O, no clock. State in, u in: the MAVLink simulated vehicle reuses this class.

@@ -10,7 +10,7 @@ def add_design_options(p: argparse.ArgumentParser) -> None:
     """The options of ``gsq design`` (read back by :func:`config_from_args`)."""
     g = p.add_argument_group("design (defaults: the thesis' values, or --config)")
     g.add_argument("--config", help="TOML config (tables params, design, observer, limits, schedule)")
-    g.add_argument("--control", choices=("p", "pi"), help="P (5.2) or PI (5.3) control")
+    g.add_argument("--control", choices=("p", "pi"), help="P (thesis §5.2) or PI (§5.3) control")
     g.add_argument("--psi-tol", type=float, help="sector width / switch tolerance, rad (2 pi / n)")
     g.add_argument("--wu", type=float, help="R = wu * I4 (thesis: 0.001 or 1)")
     g.add_argument("--w-sigma", type=float, help="Q_sigma = w_sigma * I4 (PI)")

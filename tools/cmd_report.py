@@ -37,20 +37,20 @@ class Case:
 #: the sections of the page: (title, thesis says, cases, columns)
 ERR = (0.5, 0.5, 0.5, 0, 0, 0.2, 0, 0, 0, 0, 0, 0)
 SECTIONS = [
-    ("Fixed gain (5.1, figures 5.2-5.3)",
+    ("Fixed gain (§5.1, figures 5.2-5.3)",
      "The fixed gain (linearised at psi* = 0) tracks the circle flown at constant yaw; with the yaw "
      "tangent to the path it loses stability after about 30 % of the lap, once the yaw deviation "
      "reaches about 2 pi / 3.",
      [Case("fixed-circle", "circle", "fixed", plot="fixed-circle"),
       Case("fixed-tangent", "circle-tangent", "fixed", plot="fixed-tangent")]),
-    ("Switching tolerance on the tangent-yaw circle (5.2, figure 5.5)",
+    ("Switching tolerance on the tangent-yaw circle (§5.2, figure 5.5)",
      "Tracking improves markedly from psi_tol = pi/2 to pi/3, and little more to pi/6.",
      [Case("switch-pi2", "circle-tangent", "switch", psi_tol=PI / 2, force=True),
       Case("switch-pi3", "circle-tangent", "switch", psi_tol=PI / 3, force=True),
       Case("switch-pi6", "circle-tangent", "switch", psi_tol=PI / 6, plot="switch-pi6"),
       Case("sector-pi2", "circle-tangent", "sector", psi_tol=PI / 2, force=True),
       Case("sector-pi6", "circle-tangent", "sector", psi_tol=PI / 6)]),
-    ("Helix: P and PI, state and output feedback (5.2-5.5, figures 5.6, 5.7, 5.11, 5.14, 5.15, 5.19, 5.20)",
+    ("Helix: P and PI, state and output feedback (§5.2-5.5, figures 5.6, 5.7, 5.11, 5.14, 5.15, 5.19, 5.20)",
      "P tracks with a steady-state error in z and psi; PI (w_sigma = 0.1) removes it, with some "
      "overshoot in x and y; output feedback differs only at the start while the observer converges.",
      [Case("helix-p-state", "helix", plot="helix-p-state"),
@@ -58,7 +58,7 @@ SECTIONS = [
       Case("helix-p-output", "helix", feedback="output", x_hat_error=ERR),
       Case("helix-pi-output", "helix", control="pi", w_sigma=0.1, feedback="output", x_hat_error=ERR,
            plot="helix-pi-output")]),
-    ("Lissajous: P and PI, state and output feedback (5.2-5.5, figures 5.8, 5.9, 5.12, 5.16, 5.17, 5.21, 5.22)",
+    ("Lissajous: P and PI, state and output feedback (§5.2-5.5, figures 5.8, 5.9, 5.12, 5.16, 5.17, 5.21, 5.22)",
      "Switching is frequent where the yaw turns fast (the corners); the z steps of 4 m and 8 m are "
      "followed; PI (w_sigma = 1) overshoots the steps but settles without error. The literal curve "
      "(a = 2, b = 3 rad/s) is not flyable: we fly it time-scaled by c = 0.2.",
@@ -68,17 +68,17 @@ SECTIONS = [
       Case("liss-pi-output", "lissajous", control="pi", feedback="output", x_hat_error=ERR,
            plot="liss-pi-output"),
       Case("liss-literal", "lissajous", over=(("time_scale", 1.0),))]),
-    ("Control effort: R = 0.001 I versus R = I (5.6, figures 5.23-5.25)",
+    ("Control effort: R = 0.001 I versus R = I (§5.6, figures 5.23-5.25)",
      "R = 0.001 I gives very large control signals, especially at the z steps; R = I reduces them "
      "considerably at the cost of tracking.",
      [Case("liss-r0001", "lissajous", psi_tol=PI / 6),
       Case("liss-r1", "lissajous", wu=1.0, force=True, plot="liss-r1")]),
-    ("Switching frequency and the jumps in u (5.6, figures 5.26-5.27)",
+    ("Switching frequency and the jumps in u (§5.6, figures 5.26-5.27)",
      "Smaller psi_tol (pi/6, pi/18, pi/180) makes the jumps in u3 at each switch smaller.",
      [Case("jump-pi6", "lissajous", "switch", psi_tol=PI / 6),
       Case("jump-pi18", "lissajous", "switch", psi_tol=PI / 18),
       Case("jump-pi180", "lissajous", "switch", psi_tol=PI / 180)]),
-    ("Beyond the thesis: continuous schedulers (6.2)",
+    ("Beyond the thesis: continuous schedulers (§6.2)",
      "The thesis proposes interpolating the point designs to remove the discontinuities.",
      [Case("cont-switch", "lissajous", "switch"),
       Case("cont-sector", "lissajous", "sector"),

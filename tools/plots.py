@@ -145,7 +145,7 @@ def _draw_main(fig, gs, result, *, state_name: str = "state", phases=None) -> No
     t = result.t
     _path_panel(fig, gs[0:2, 0:2], result)
 
-    # states against the reference (5.7, 5.9)
+    # states against the reference (figures 5.7, 5.9)
     for i, (row, col, si, ri) in enumerate(((0, 2, 0, 0), (0, 3, 1, 1), (1, 2, 2, 2), (1, 3, 5, 3))):
         ax = fig.add_subplot(gs[row, col])
         _time_panel(ax, t, result.x[:, si], result.r[:, ri], _STATE_LABELS[si],
@@ -155,7 +155,7 @@ def _draw_main(fig, gs, result, *, state_name: str = "state", phases=None) -> No
             ax.legend(fontsize=8, loc="best")
         ax.set_xlabel("t (s)")
 
-    # inputs coloured by sector, broken at switches (5.23-5.27)
+    # inputs coloured by sector, broken at switches (figures 5.23-5.27)
     from matplotlib.collections import LineCollection
 
     for i in range(4):
@@ -241,7 +241,7 @@ def plot_result(result, path, *, metrics: dict | None = None, observer_window: f
     _draw_main(fig, gs, result)
     t = result.t
 
-    # observer against the state for the first seconds (5.15, 5.17)
+    # observer against the state for the first seconds (figures 5.15, 5.17)
     if obs:
         m = t <= observer_window + 1e-9
         for j, si in enumerate(_OBSERVER_STATES):

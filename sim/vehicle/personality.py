@@ -21,8 +21,8 @@ parameter encoding            bytewise (int32 bits in the float)         C cast 
 ============================  =========================================  ==========================================
 
 The PX4 identity is the default because MAVSDK and most offboard examples expect PX4 on
-UDP 14540 (DESIGN.md, "What real MAVLink peers need"); the ArduPilot one reproduces what was
-measured on a real ArduCopter SITL (DESIGN.md, "Autopilot facts").
+UDP 14540 (docs/design.md §Conventions, "What real peers need of a vehicle"); the ArduPilot one
+reproduces what was measured on a real ArduCopter SITL (same section, "ArduCopter SITL").
 """
 from __future__ import annotations
 

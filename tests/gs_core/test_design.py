@@ -67,7 +67,7 @@ def test_psi_tol_must_divide_the_circle():
 
 
 def test_critical_yaw_deviation_matches_the_measured_values():
-    # DESIGN.md: ~0.69 rad for P with Q weights 10, R = 0.001 I; ~0.45 rad for PI with R = I
+    # docs/design.md §Measured before the design: ~0.69 rad for P with Q weights 10, R = 0.001 I; ~0.45 rad for PI with R = I
     cfg_p = Config().replace(design={"control": "p"})
     d_p = critical_yaw_deviation(design_point(0.0, cfg_p), cfg_p, "state")
     assert 0.6 < d_p < 0.75

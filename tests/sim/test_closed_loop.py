@@ -99,7 +99,7 @@ def test_progress_wraps_the_step_iterable(table_p):
     assert seen == [50]
 
 
-# -- thesis 5.1: fixed gain -------------------------------------------------------
+# -- thesis §5.1: fixed gain ------------------------------------------------------
 
 def test_fixed_gain_tracks_the_constant_yaw_circle(table_p):
     _, m = run(table_p, "circle", scheduler="fixed")
@@ -137,7 +137,7 @@ def test_sector_schedule_tracks_the_tangent_yaw_circle(table_p):
     assert m["switches"] == 11  # one lap through 12 sectors
 
 
-# -- thesis 5.2-5.5: sector schedule on the helix and the Lissajous curve ----------
+# -- thesis §5.2-5.5: sector schedule on the helix and the Lissajous curve ----------
 
 @pytest.mark.parametrize("feedback", ["state", "output"])
 @pytest.mark.parametrize("control", ["p", "pi"])
@@ -202,7 +202,7 @@ def test_output_feedback_with_noise_and_a_large_estimate_error(table_pi):
     assert m["lag_m"] < 1.3
 
 
-# -- thesis 5.6: discontinuity of the switched schedules ---------------------------
+# -- thesis §5.6: discontinuity of the switched schedules ---------------------------
 
 def test_continuous_schedules_remove_the_switching_jumps(table_p, table_switch_p):
     jumps = {}

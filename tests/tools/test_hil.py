@@ -22,7 +22,7 @@ HELIX = ["--scenario", "helix", "--set", "duration=20", "--set", "turns=1", "--s
 
 #: stated bounds on the mission leg (telemetry against the reference). Offline, the same
 #: mission through the mixer gives rmse 0.95 m, max 1.24 m (most of it the known ~1.2 m lag of
-#: the zero-velocity reference x_ss = C^T r on a circle, DESIGN.md).
+#: the zero-velocity reference x_ss = C^T r on a circle, docs/design.md §Measured before the design).
 NOMINAL_RMSE, NOMINAL_MAX = 1.3, 1.8
 FAULT_RMSE, FAULT_MAX = 1.8, 2.6
 

@@ -93,7 +93,7 @@ def test_allow_unsigned_by_name():
 
 
 def test_stock_pymavlink_is_blocked_by_one_forged_packet():
-    """Documents the weakness the guard exists for (DESIGN.md)."""
+    """Documents the weakness the guard exists for (docs/design.md §Conventions, "Signing")."""
     r, s = receiver(guard=False), sender()
     assert parse(r, hb(s)) == [("HEARTBEAT", "")]
     assert parse(r, forge_future(hb(s))) == [("BAD_DATA", "Invalid signature")]
