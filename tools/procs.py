@@ -8,10 +8,12 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
-__all__ = ["free_udp_port", "gsq_command", "start_ready", "stop_process", "on_stop_signals"]
+__all__ = ["free_udp_port", "gsq_command", "start_ready", "stop_process", "on_stop_signals",
+           "OutputWatcher"]
 
 
 @contextlib.contextmanager
@@ -70,3 +72,65 @@ def stop_process(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
             proc.kill()
             proc.wait(timeout)
     return proc.returncode
+
+
+class OutputWatcher:
+    """Read a process' text output on a thread and wait for a line with a bounded timeout.
+
+    Iterating over ``proc.stdout`` checks a deadline only when a line arrives: a silent process
+    hangs the reader. Here the reading happens on a daemon thread and :meth:`wait_for` waits
+    on a condition with a timeout, so it returns within ``timeout`` whatever the process does.
+
+    Parameters
+    ----------
+    stream : text stream
+        The process' stdout (``subprocess.Popen(..., stdout=PIPE, text=True)``). The watcher is
+        its only reader (do not call ``communicate`` as well; wait for the process and then
+        :meth:`text`).
+    """
+
+    def __init__(self, stream) -> None:
+        self.lines: list[str] = []
+        self._stream = stream
+        self._cond = threading.Condition()
+        self._eof = False
+        self._thread = threading.Thread(target=self._run, name="output-watcher", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            for line in self._stream:
+                with self._cond:
+                    self.lines.append(line)
+                    self._cond.notify_all()
+        except ValueError:  # the stream was closed under us
+            pass
+        finally:
+            with self._cond:
+                self._eof = True
+                self._cond.notify_all()
+
+    def wait_for(self, needle: str, timeout: float) -> str:
+        """The first line containing ``needle``; ``TimeoutError`` after ``timeout`` s, or
+        ``EOFError`` when the output ends without it (the process exited)."""
+        deadline = time.monotonic() + timeout
+        seen = 0
+        with self._cond:
+            while True:
+                for line in self.lines[seen:]:
+                    if needle in line:
+                        return line
+                seen = len(self.lines)
+                if self._eof:
+                    raise EOFError(f"the output ended without {needle!r}:\n{self.text()}")
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"no line with {needle!r} within {timeout:g} s:\n{self.text()}")
+                self._cond.wait(left)
+
+    def text(self, timeout: float = 0.0) -> str:
+        """Everything read so far, after waiting up to ``timeout`` s for the end of the output."""
+        if timeout > 0:
+            self._thread.join(timeout)
+        with self._cond:
+            return "".join(self.lines)

@@ -109,6 +109,99 @@ def test_place_observer_is_factor_faster_than_the_controller():
     assert np.allclose(lam_o, 3.0 * lam_c, rtol=1e-6)
 
 
+# -- an independent check of the observer and the closed loop ------------------------------
+# The test above reuses the design's own Ad and K_p, i.e. it rebuilds the target poles the way
+# the design does (which checks its placement itself at psi* = 0): for the pole-placement
+# observer it is close to a tautology. Below, nothing comes from gs_core.design: A, B are
+# finite differences of the model f (4.4), Ad, Bd the matrix exponential, K the discrete
+# Riccati solution, and every sector's L (transported from psi* = 0 by the yaw rotation, never
+# checked by the design) must place (I - L C) Ad at the designed locations and keep the
+# controller + observer loop (current-estimator form) at the union of both pole sets.
+
+def _hover_jacobians_fd(psi: float, p: Params, h: float = 1e-6):
+    from gs_core.model import IPSI, f
+
+    x0 = np.zeros(12)
+    x0[IPSI] = psi
+    u0 = np.array([p.g, 0.0, 0.0, 0.0])
+    A = np.column_stack([(f(x0 + h * e, u0, p) - f(x0 - h * e, u0, p)) / (2 * h) for e in np.eye(12)])
+    B = np.column_stack([(f(x0, u0 + h * e, p) - f(x0, u0 - h * e, p)) / (2 * h) for e in np.eye(4)])
+    return A, B
+
+
+def _zoh(A, B, dt):
+    import scipy.linalg
+
+    n, m = B.shape
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * dt)
+    return M[:n, :n], M[:n, n:]
+
+
+def _dlqr(Ad, Bd, Q, R):
+    import scipy.linalg
+
+    P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+    return np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+
+
+def _same_spectrum(got, want, tol):
+    """Every eigenvalue of one set has a partner in the other within tol (both ways)."""
+    d = np.abs(np.asarray(got)[:, None] - np.asarray(want)[None, :])
+    return max(d.min(axis=1).max(), d.min(axis=0).max()) < tol
+
+
+@pytest.mark.parametrize("control", ["p", "pi"])
+def test_every_sector_observer_and_closed_loop_independently_of_the_design(control, table_p, table_pi):
+    table = table_p if control == "p" else table_pi
+    cfg = table.config
+    assert cfg.observer.method == "place" and cfg.observer.factor == 0.4  # the defaults
+    p, dt = table.params, table.dt
+    Q = np.diag([10.0, 10.0, 10.0, 1, 1, 10.0, 1, 1, 1, 1, 1, 1])  # (5.1), the thesis' weights
+    R = 0.001 * np.eye(4)
+    C = np.zeros((4, 12))
+    C[[0, 1, 2, 3], [0, 1, 2, 5]] = 1.0  # y = (x, y, z, psi) (4.12)
+    for k, psi in enumerate(table.psi_star):
+        Ad, Bd = _zoh(*_hover_jacobians_fd(float(psi), p), dt)
+        K_p = _dlqr(Ad, Bd, Q, R)
+        L = table.L[k]
+        # the observer: (I - L C) Ad at 0.4 x the P loop's poles (continuous-time equivalent)
+        z_want = np.exp(0.4 * np.log(np.linalg.eigvals(Ad - Bd @ K_p).astype(complex)))
+        z_obs = np.linalg.eigvals((np.eye(12) - L @ C) @ Ad)
+        assert _same_spectrum(z_obs, z_want, 1e-6), k
+        assert np.abs(z_obs).max() < 1.0
+        # the controller: the table's K is the LQR gain of this independent model
+        if control == "p":
+            Aa, Ba, Qa, K = Ad, Bd, Q, K_p
+        else:  # sigma[k+1] = sigma[k] + dt (C x[k] - r) (5.2), Q_sigma = w_sigma I (5.4)
+            Aa = np.block([[Ad, np.zeros((12, 4))], [dt * C, np.eye(4)]])
+            Ba = np.vstack([Bd, np.zeros((4, 4))])
+            Qa = np.diag(np.concatenate([np.diag(Q), [1.0] * 4]))
+            K = _dlqr(Aa, Ba, Qa, R)
+        assert np.allclose(table.K[k], K, rtol=1e-6, atol=1e-6 * np.abs(K).max()), k
+        # controller + observer as the core runs it: x^ = x^- + L C (x - x^-), u = -K (x^, sigma),
+        # x+ = Ad x + Bd u, x^-+ = Ad x^ + Bd u; state (x, [sigma], x^-)
+        n = Aa.shape[0]
+        Kx, Ks = table.K[k][:, :12], table.K[k][:, 12:]
+        M = np.zeros((n + 12, n + 12))
+        x, xm = slice(0, 12), slice(n, n + 12)
+        corr_x, corr_m = L @ C, np.eye(12) - L @ C       # x^ = corr_x x + corr_m x^-
+        u_x, u_m = -Kx @ corr_x, -Kx @ corr_m            # u = u_x x + u_m x^- + u_s sigma
+        M[x, x] = Ad + Bd @ u_x
+        M[x, xm] = Bd @ u_m
+        M[xm, x] = Ad @ corr_x + Bd @ u_x
+        M[xm, xm] = Ad @ corr_m + Bd @ u_m
+        if control == "pi":
+            s = slice(12, 16)
+            M[x, s] = -Bd @ Ks
+            M[xm, s] = -Bd @ Ks
+            M[s, x] = dt * C  # the integrator integrates the measured output
+            M[s, s] = np.eye(4)
+        z_loop = np.linalg.eigvals(M)
+        z_sep = np.concatenate([np.linalg.eigvals(Aa - Ba @ table.K[k]), z_obs])
+        assert _same_spectrum(z_loop, z_sep, 1e-6), k  # separation: (5.5) in discrete time
+        assert np.abs(z_loop).max() < 1.0
+
+
 def test_table_metadata_records_the_design(table_pi):
     m = table_pi.meta
     assert m["design"]["dt"] == 0.01 and m["design"]["control"] == "pi"

@@ -339,28 +339,57 @@ def test_flies_over_a_serial_link(tmp_path):
     assert m["outcome"] == "landed" and m["max_pos_err_m"] < 0.5
 
 
+def _observer(port: int):
+    """A second MAVLink peer on the vehicle (a ground station): it sees the vehicle's streams."""
+    import os
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    return mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
+                                      source_component=190)
+
+
+def _wait_for_message(conn, type_: str, cond, timeout: float):
+    """The first ``type_`` message satisfying ``cond`` within ``timeout`` s (None if none
+    came); the peer says HEARTBEAT every second so the vehicle keeps it in its peer list."""
+    import time
+
+    end = time.monotonic() + timeout
+    next_hb = 0.0
+    while (now := time.monotonic()) < end:
+        if now >= next_hb:
+            conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # GCS, autopilot INVALID
+            next_hb = now + 1.0
+        m = conn.recv_match(type=type_, blocking=True, timeout=min(0.2, max(end - now, 0.01)))
+        if m is not None and cond(m):
+            return m
+    return None
+
+
 def test_sigterm_mid_flight_hands_over_to_the_autopilot_before_exit(tmp_path, vehicle):
     import signal
-    import time
+
+    from tools.procs import OutputWatcher
 
     port = vehicle()
     out = tmp_path / "fly.json"
     proc = subprocess.Popen(gsq_command("fly", "--connect", f"udpout:127.0.0.1:{port}", "--timing", "event",
                                         "--scenario", "hover", "--set", "duration=600", "--json", str(out)),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    watch = OutputWatcher(proc.stdout)
+    gcs = _observer(port)
     try:
-        lines = []
-        t_end = time.monotonic() + 60
-        for line in proc.stdout:  # wait until it is flying
-            lines.append(line)
-            if "flying a" in line or time.monotonic() > t_end:
-                break
-        time.sleep(2.0)
+        watch.wait_for("flying a", timeout=60)  # the handshake is done
+        # mid-flight: the vehicle itself reports it 1 m up (NED z < -1), not a sleep
+        airborne = _wait_for_message(gcs, "LOCAL_POSITION_NED", lambda m: m.z < -1.0, timeout=60)
+        assert airborne is not None, watch.text()
         proc.send_signal(signal.SIGTERM)
-        rest, _ = proc.communicate(timeout=120)
+        proc.wait(timeout=120)
     finally:
+        gcs.close()
         stop_process(proc)
-    text = "".join(lines) + rest
+    text = watch.text(timeout=10)
     assert proc.returncode == 4, text  # aborted by the user, landed by the autopilot
     assert "SIGTERM received: handing the vehicle to the autopilot" in text
     m = json.loads(out.read_text())
@@ -370,11 +399,7 @@ def test_sigterm_mid_flight_hands_over_to_the_autopilot_before_exit(tmp_path, ve
 
 
 def test_profile_none_waits_for_the_user_to_arm(tmp_path, vehicle):
-    import os
-    import time
-
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import mavutil
+    from tools.procs import OutputWatcher
 
     port = vehicle()
     out = tmp_path / "fly.json"
@@ -382,19 +407,28 @@ def test_profile_none_waits_for_the_user_to_arm(tmp_path, vehicle):
                                         "--profile", "none", "--scenario", "hover", "--set", "duration=2",
                                         "--json", str(out)),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    user = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+    watch = OutputWatcher(proc.stdout)
+    user = _observer(port)
     try:
-        time.sleep(2.0)  # the bridge streams idle setpoints and waits
-        assert proc.poll() is None
-        for _ in range(3):  # the user: OFFBOARD, then arm (bounded retries)
-            user.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
-            time.sleep(0.3)
-            user.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-            time.sleep(0.3)
-        text, _ = proc.communicate(timeout=120)
+        watch.wait_for("connected to system", timeout=60)  # the bridge streams idle setpoints
+        # ... and waits: two vehicle HEARTBEATs (1 Hz) later it is still disarmed and running
+        for _ in range(2):
+            hb = _wait_for_message(user, "HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout=10)
+            assert hb is not None and not hb.base_mode & 128  # MAV_MODE_FLAG_SAFETY_ARMED
+        assert proc.poll() is None, watch.text()
+        for command, p1, p2 in ((176, 1, 6), (400, 1, 0)):  # the user: OFFBOARD, then arm
+            for _ in range(3):  # bounded retries, each until the vehicle's COMMAND_ACK
+                user.mav.command_long_send(1, 1, command, 0, p1, p2, 0, 0, 0, 0, 0)
+                ack = _wait_for_message(user, "COMMAND_ACK", lambda m: m.command == command, timeout=5)
+                if ack is not None and ack.result == 0:  # MAV_RESULT_ACCEPTED
+                    break
+            else:
+                pytest.fail(f"command {command} not accepted: {ack}\n{watch.text()}")
+        proc.wait(timeout=120)
     finally:
         user.close()
         stop_process(proc)
+    text = watch.text(timeout=10)
     assert proc.returncode == 0, text
     m = json.loads(out.read_text())
     assert m["outcome"] == "landed" and m["profile"] == "none"

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 import mavbridge  # noqa: F401  first: selects MAVLink 2 before dronecan imports pymavlink
+from tools.procs import OutputWatcher, stop_process
 
 can = pytest.importorskip("can")
 pytest.importorskip("dronecan")
@@ -268,8 +269,9 @@ def test_two_processes_over_loopback_multicast():
     child = subprocess.Popen([sys.executable, "-c", _CHILD.format(root=str(ROOT), spec=spec)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     bus = open_bus(spec)
+    out_lines = OutputWatcher(child.stdout)  # bounded waits: a silent child cannot hang the test
     try:
-        assert child.stdout.readline().strip() == "ready"
+        out_lines.wait_for("ready", timeout=20)
         dev = _default_interface()
         tx0 = _tx_packets(dev) if dev else None
         s = MotorCommandSender(bus, node_id=10)
@@ -279,7 +281,8 @@ def test_two_processes_over_loopback_multicast():
             s.send([0.5, k / n, 0.25, 0.75])
             echo.poll(timeout=0.002)
         s.send([1.0, 1.0, 1.0, 1.0])
-        out, err = child.communicate(timeout=20)
+        child.wait(timeout=20)
+        out, err = out_lines.text(timeout=10), child.stderr.read()
         while echo.poll(timeout=0.2) is not None:
             pass
         res = json.loads(out.strip().splitlines()[-1])
@@ -292,9 +295,7 @@ def test_two_processes_over_loopback_multicast():
         if tx0 is not None:  # 2 n frames crossed the bus; a leak would show >= that many
             assert _tx_packets(dev) - tx0 < n, f"{dev} sent packets while the test ran"
     finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
+        stop_process(child)
         bus.shutdown()
 
 
