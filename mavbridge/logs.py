@@ -24,6 +24,9 @@ ulog       pyulog                       position: vehicle_local_position x, y, z
                                         -thrust_body[2] (newer)
 =========  ===========================  ========================================================
 
+Each reader also collects the autopilot's own position target and the flight state
+(``LogData.position_targets``, ``LogData.flight_state``; see :mod:`mavbridge.log_targets`).
+
 Every frame conversion goes through :mod:`mavbridge.frames` (NED -> ENU positions, MAVLink
 Euler angles or quaternions -> the model yaw psi = pi/2 - yaw).
 
@@ -80,7 +83,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import frames
+from . import frames, log_targets
 from .modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
 
 __all__ = ["AttitudeSamples", "read_log", "LogData", "PositionSamples", "YawSamples", "Targets", "Measurement",
@@ -238,6 +241,10 @@ class LogData:
     attitude: AttitudeSamples | None = None
     hover_thrust: tuple | None = None
     autopilot: int | None = None
+    #: the autopilot's own position targets by source (:mod:`mavbridge.log_targets`)
+    position_targets: dict = field(default_factory=dict)
+    #: whether the vehicle was flying its position target (mode, armed, in the air), or None
+    flight_state: log_targets.FlightState | None = None
 
     def n_rejected(self, stream: str | None = None) -> int:
         streams = [stream] if stream else list(self.rejected)
@@ -547,9 +554,14 @@ _MSG_GLOBAL = 33
 _MSG_SET_TARGET = 82
 _MSG_TARGET = 83
 _MSG_ODOMETRY = 331
+_MSG_SET_POS_TARGET = 84
+_MSG_POS_TARGET = 85
+_MSG_EXT_STATE = 245
 _WANTED = {_MSG_HEARTBEAT: "HEARTBEAT", _MSG_ATTITUDE: "ATTITUDE", _MSG_LOCAL: "LOCAL_POSITION_NED",
            _MSG_GLOBAL: "GLOBAL_POSITION_INT", _MSG_TARGET: "ATTITUDE_TARGET",
-           _MSG_SET_TARGET: "SET_ATTITUDE_TARGET", _MSG_ODOMETRY: "ODOMETRY"}
+           _MSG_SET_TARGET: "SET_ATTITUDE_TARGET", _MSG_ODOMETRY: "ODOMETRY",
+           _MSG_SET_POS_TARGET: "SET_POSITION_TARGET_LOCAL_NED",
+           _MSG_POS_TARGET: "POSITION_TARGET_LOCAL_NED", _MSG_EXT_STATE: "EXTENDED_SYS_STATE"}
 _MARKER = re.compile(b"[\xfd\xfe]")
 #: HEARTBEAT types that are not vehicles: GCS, onboard controller, gimbal, ADS-B, camera
 _ODOM_FRAMES = {1: "LOCAL_NED", 20: "LOCAL_FRD"}
@@ -690,10 +702,21 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
     autopilots: dict = {}
     first_pos_sys = None
     order = 0
+    # position targets and flight state (record time): see mavbridge.log_targets
+    prow_t: dict[str, list] = {"SET_POSITION_TARGET_LOCAL_NED": [], "POSITION_TARGET_LOCAL_NED": []}
+    beats: list = []      # (t, source system, custom_mode, base_mode, system_status)
+    ext_state: list = []  # (t, source system, landed_state)
     for t, src, mid, msg in _scan_tlog(data, rej, progress):
         name = _WANTED[mid]
         messages[name] += 1
         order += 1
+        if mid in (_MSG_SET_POS_TARGET, _MSG_POS_TARGET):
+            prow_t[name].append((t, src, getattr(msg, "target_system", src), msg.coordinate_frame,
+                                 msg.type_mask, (msg.x, msg.y, msg.z, msg.yaw)))
+            continue
+        if mid == _MSG_EXT_STATE:
+            ext_state.append((t, src, msg.landed_state))
+            continue
         if mid == _MSG_ATTITUDE:
             tv = msg.time_boot_ms * 1000
             rows[name].append((t, tv, src, (msg.roll, msg.pitch, msg.yaw), tv, None, order))
@@ -703,6 +726,7 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
         elif mid == _MSG_HEARTBEAT:
             if msg.type not in NOT_VEHICLE_TYPES and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 autopilots.setdefault(src, int(msg.autopilot))
+                beats.append((t, src, msg.custom_mode, msg.base_mode, msg.system_status))
             if vehicle is None and msg.type not in NOT_VEHICLE_TYPES and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 vehicle = src
             continue
@@ -909,11 +933,20 @@ def _read_tlog(path: Path, position_source: str, time_base: str, sysid: int | No
     else:
         epoch_offset = 0
         base = "tlog record time, us since the Unix epoch"
+    # position targets and flight state are on the record clock (HEARTBEAT has no time of its
+    # own, SET_POSITION_TARGET_LOCAL_NED's is the sender's): shifted onto the vehicle's clock
+    shift = epoch_offset if vt else 0
+    position_targets = log_targets.tlog_position_targets(
+        {n: [(r[0] - shift, *r[1:]) for r in v] for n, v in prow_t.items()}, vehicle, rej, _validate)
+    state = log_targets.tlog_flight_state(
+        [(b[0] - shift, b[2], b[3], b[4]) for b in beats if b[1] == vehicle],
+        [(e[0] - shift, e[2]) for e in ext_state if e[1] == vehicle], autopilots.get(vehicle))
     return LogData(path=path, format="tlog", position_source=pos_label, yaw_source=yaw_src,
                    time_base=base, sysid=vehicle, t0_us=int(t0), t_end_us=int(t_end),
                    epoch_offset_us=epoch_offset, position=position, yaw=yaw, targets=targets,
                    messages=dict(messages), rejected=rej.as_dict(), notes=notes, origin=origin,
-                   attitude=attitude, autopilot=autopilots.get(vehicle))
+                   attitude=attitude, autopilot=autopilots.get(vehicle),
+                   position_targets=position_targets, flight_state=state)
 
 
 # --------------------------------------------------------------------------- dataflash
@@ -924,6 +957,8 @@ def _read_dataflash(path: Path, position_source: str) -> LogData:
     messages: Counter = Counter()
     rows: dict[str, list] = {"pos": [], "att": [], "ctun": []}
     thh: list = []   # CTUN.ThH (hover thrust estimate), identification only
+    psc: dict[str, list] = {"PSCN": [], "PSCE": [], "PSCD": []}  # (TimeUS, TPN/TPE/TPD m)
+    df_state: dict[str, list] = {"mode": [], "arm": []}
     reader = None
     err = None
     src = None
@@ -939,7 +974,7 @@ def _read_dataflash(path: Path, position_source: str) -> LogData:
                 src = next((n for n in choices if n in have), None)
             else:
                 src = position_source if position_source in have else None
-            types = {"ATT", "CTUN"} | ({src} if src else set())
+            types = {"ATT", "CTUN", "PSCN", "PSCE", "PSCD", "MODE", "ARM"} | ({src} if src else set())
             try:
                 while True:
                     m = reader.recv_match(type=types, strict=True)
@@ -951,6 +986,12 @@ def _read_dataflash(path: Path, position_source: str) -> LogData:
                         if name == "ATT":
                             rows["att"].append((int(m.TimeUS), (float(m.Roll), float(m.Pitch), float(m.Yaw)),
                                                 (float(m.DesRoll), float(m.DesPitch), float(m.DesYaw))))
+                        elif name in ("PSCN", "PSCE", "PSCD"):
+                            psc[name].append((int(m.TimeUS), float(getattr(m, "TP" + name[-1]))))
+                        elif name == "MODE":
+                            df_state["mode"].append((int(m.TimeUS), int(m.ModeNum)))
+                        elif name == "ARM":
+                            df_state["arm"].append((int(m.TimeUS), int(m.ArmState)))
                         elif name == "CTUN":
                             rows["ctun"].append((int(m.TimeUS), (float(m.ThO),)))
                             if getattr(m, "ThH", None) is not None:
@@ -1040,16 +1081,19 @@ def _read_dataflash(path: Path, position_source: str) -> LogData:
     hover = ((np.array([thh[i][0] for i in kh], dtype=np.int64),
               np.array([thh[i][1][0] for i in kh], dtype=float)) if kh else None)
     t_all = [r[0] for n in rows for r in rows[n]]
+    ptargets, fstate = log_targets.dataflash_targets(psc, df_state, rej, _validate)
     return LogData(path=path, format="dataflash", position_source=label,
                    yaw_source="ATT.Yaw (deg, NED)", time_base="TimeUS, us since boot", sysid=None,
                    t0_us=int(min(t_all)), t_end_us=int(max(t_all)), epoch_offset_us=None,
                    position=position, yaw=yaw, targets=targets, messages=dict(messages),
                    rejected=rej.as_dict(), notes=notes, origin=origin, attitude=attitude,
-                   hover_thrust=hover, autopilot=3)
+                   hover_thrust=hover, autopilot=3, position_targets=ptargets,
+                   flight_state=fstate)
 
 
 # --------------------------------------------------------------------------- ulog
-_ULOG_TOPICS = ["vehicle_local_position", "vehicle_attitude", "vehicle_attitude_setpoint"]
+_ULOG_TOPICS = ["vehicle_local_position", "vehicle_attitude", "vehicle_attitude_setpoint",
+                "trajectory_setpoint", "vehicle_status", "vehicle_land_detected"]
 
 
 def _read_ulog(path: Path) -> LogData:
@@ -1143,12 +1187,15 @@ def _read_ulog(path: Path) -> LogData:
             targets = Targets(ts[unit], *_mavlink_euler_from_quat(qd[unit]),
                               np.where(np.isfinite(thr[unit]), thr[unit], math.nan),
                               f"vehicle_attitude_setpoint (q_d, {tlabel})")
-    starts = [int(v["timestamp"][0]) for v in topics.values() if len(v["timestamp"])]
-    ends = [int(v["timestamp"][-1]) for v in topics.values() if len(v["timestamp"])]
+    ptargets, fstate = log_targets.ulog_targets(topics, rej)
+    # the log's span: the streams replay uses (not the flight-state topics)
+    spanned = [v for k, v in topics.items() if k in _ULOG_TOPICS[:4] and len(v["timestamp"])]
+    starts = [int(v["timestamp"][0]) for v in spanned]
+    ends = [int(v["timestamp"][-1]) for v in spanned]
     return LogData(path=path, format="ulog",
                    position_source="vehicle_local_position (x, y, z NED -> ENU)",
                    yaw_source="vehicle_attitude.q (FRD -> NED)", time_base="timestamp, us since boot",
                    sysid=None, t0_us=min(starts), t_end_us=max(ends), epoch_offset_us=None,
                    position=position, yaw=yaw, targets=targets, messages=messages,
                    rejected=rej.as_dict(), notes=notes, origin=None, attitude=attitude,
-                   autopilot=12)
+                   autopilot=12, position_targets=ptargets, flight_state=fstate)

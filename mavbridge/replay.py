@@ -496,9 +496,20 @@ def replay(controller, position, yaw, reference=None, *, stale_timeout: float = 
 
 
 # --------------------------------------------------------------------------- comparison
-def compare_targets(steps: Steps, targets, max_age_us: int) -> tuple[np.ndarray, dict]:
+def measured_as_targets(attitude):
+    """The measured attitude (``mavbridge.logs.AttitudeSamples``) in the shape of their targets
+    (thrust unknown), to compare our commands with what the vehicle did."""
+    from .logs import Targets
+
+    n = len(attitude)
+    return Targets(attitude.t_us, attitude.roll, attitude.pitch, attitude.yaw, np.full(n, np.nan),
+                   attitude.source)
+
+
+def compare_targets(steps: Steps, targets, max_age_us: int, mask=None) -> tuple[np.ndarray, dict]:
     """Their attitude target at each step (the newest at or before it, if not older than
-    ``max_age_us``) and the differences ours - theirs per axis.
+    ``max_age_us``) and the differences ours - theirs per axis (over the steps where ``mask``
+    is true, when given: e.g. the segments where the vehicle flew its position target).
 
     Returns
     -------
@@ -521,8 +532,9 @@ def compare_targets(steps: Steps, targets, max_age_us: int) -> tuple[np.ndarray,
         theirs[ok, c] = np.asarray(v, dtype=float)[jj[ok]]
     ours = np.column_stack([steps.euler, steps.thrust])
     out = {}
+    sel = np.ones(n, bool) if mask is None else np.asarray(mask, bool).reshape(n)
     for c, name in enumerate(("roll", "pitch", "yaw", "thrust")):
-        m = np.isfinite(theirs[:, c])
+        m = np.isfinite(theirs[:, c]) & sel
         d = ours[m, c] - theirs[m, c]
         if name == "yaw" and d.size:
             d = np.asarray(frames.wrap_pi(d), dtype=float).reshape(-1)

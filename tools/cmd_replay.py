@@ -8,6 +8,12 @@ reset the controller, as the bridge's failsafe would), and writes one CSV row pe
 own attitude targets where the log has them). Optional: a .tlog of the SET_ATTITUDE_TARGET
 messages, a JSON summary, a figure. The same log and table give byte-identical files.
 
+Reference: --reference CSV if given, else the log's own position target (tlog
+SET_POSITION_TARGET_LOCAL_NED / POSITION_TARGET_LOCAL_NED, .bin PSCN/PSCE/PSCD, .ulg
+trajectory_setpoint), else the first sample held; the summary says which. With the log's target,
+the controller starts where the vehicle starts flying it and commands are compared only over
+the segments where it flew it (GUIDED/OFFBOARD, armed, in the air, target fresh).
+
 Examples::
 
     gsq replay flight.tlog --table table.npz -o flight.replay.csv --tlog flight.sp.tlog
@@ -25,6 +31,8 @@ import os
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 __all__ = ["register", "run"]
 
@@ -44,8 +52,14 @@ def register(subparsers) -> None:
     r = g.add_mutually_exclusive_group()
     r.add_argument("--reference", metavar="CSV",
                    help="reference trajectory (t, x, y, z, psi); t = 0 at the first position sample")
+    r.add_argument("--log-target", nargs="?", const="auto", metavar="NAME",
+                   help="the log's own position target as the reference (the default when the "
+                        "log has one): POSITION_TARGET_LOCAL_NED, SET_POSITION_TARGET_LOCAL_NED "
+                        "(tlog), PSCN/PSCE/PSCD (.bin), trajectory_setpoint (.ulg); no NAME: "
+                        "the one setting the most of x, y, z, yaw")
     r.add_argument("--hold-first", action="store_true",
-                   help="hold the first measured position and yaw (the default)")
+                   help="hold the first measured position and yaw (the default for a log "
+                        "without a position target)")
     g = p.add_argument_group("bridge settings (defaults: [bridge] of --config, else the bridge's)")
     g.add_argument("--config", metavar="TOML", help="project config; its [bridge] table is used")
     g.add_argument("--stale-timeout", type=float, metavar="S",
@@ -129,11 +143,69 @@ class _Progress:
             self.bar = None
 
 
+def _fmt_cmp(cmp_: dict) -> str:
+    parts = []
+    for ax in ("roll", "pitch", "yaw", "thrust"):
+        if ax not in cmp_:
+            continue
+        c = cmp_[ax]
+        if not c["n"]:
+            parts.append(f"{ax} n/a")
+        elif ax == "thrust":
+            parts.append(f"thrust rms {c['rms']:.3f} max {c['max_abs']:.3f}")
+        else:
+            parts.append(f"{ax} rms {math.degrees(c['rms']):.2f} deg max "
+                         f"{math.degrees(c['max_abs']):.2f} deg")
+    return ", ".join(parts)
+
+
 def _fmt_counts(d: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in d.items())
 
 
-def summarise(log, stats: dict, steps, comparison: dict, table, args, stale: float) -> dict:
+def log_reference(log, name: str, anchor_us, max_age_us: int):
+    """The reference from the log's own position target (``name`` or ``"auto"``).
+
+    Returns ``(info, reference callable or None, segments or None, anchor_us)``: with a target,
+    the segments where the vehicle flew it and the grid anchor (``anchor_us`` if given, else
+    the first segment's start, else the first target sample); without one (``auto`` only), the
+    first sample held and why. Raises ValueError for a named target the log lacks.
+    """
+    from mavbridge import frames
+    from mavbridge.log_targets import flight_segments, pick_target, target_reference
+
+    pick = pick_target(log.position_targets, name)
+    if pick is None:
+        return ({"kind": "hold", "why": "the log has no position target (POSITION_TARGET_LOCAL_NED, "
+                 "SET_POSITION_TARGET_LOCAL_NED, PSCN/PSCE/PSCD or trajectory_setpoint) and no "
+                 "--reference was given"}, None, None, anchor_us)
+    src, tgt = pick
+    segments = flight_segments(tgt, log.flight_state, max_age_us, log.t_end_us)
+    if anchor_us is None:
+        anchor_us = segments[0].t0_us if segments else int(tgt.t_us[0])
+    yaw_fb, yaw_from = (log.yaw.t_us, log.yaw.psi), f"the measured yaw ({log.yaw_source})"
+    if log.targets is not None and len(log.targets):
+        z = np.zeros(len(log.targets))
+        psi = np.asarray(frames.model_euler_from_mavlink(z, z, log.targets.yaw)[2], dtype=float).reshape(-1)
+        yaw_fb, yaw_from = (log.targets.t_us, psi), f"the attitude target's yaw ({log.targets.source})"
+    ref, used = target_reference(tgt, anchor_us, yaw_fallback=yaw_fb,
+                                 position_fallback=(log.position.t_us, log.position.pos))
+    info = {"kind": "log target", "source": src, "what": tgt.source, "samples": len(tgt),
+            "fields": {k: (tgt.source if v == "target" else
+                           (yaw_from if k == "psi" else "the measured position")) for k, v in used.items()},
+            "flight_state": log.flight_state.source if log.flight_state is not None else
+            "unknown (the log has no flight mode records): segments by target freshness only"}
+    return info, ref, segments, anchor_us
+
+
+def _segments_json(log, segments) -> list | None:
+    if segments is None:
+        return None
+    return [[(a - log.t0_us) * 1e-6, (b - log.t0_us) * 1e-6] for a, b in segments]
+
+
+def summarise(log, stats: dict, steps, comparison: dict, table, args, stale: float,
+              ref_info: dict | None = None, segments=None, mask=None, vs_attitude=None) -> dict:
     """The JSON summary (deterministic: no wall-clock times)."""
     stats = dict(stats)
     anchor = stats.pop("anchor_us", None)
@@ -144,12 +216,16 @@ def summarise(log, stats: dict, steps, comparison: dict, table, args, stale: flo
         "log": log.summary(),
         "table": {"path": str(args.table), "control": table.control, "dt": table.dt,
                   "sectors": table.n_sectors, "hash": table.content_hash},
-        "reference": {"csv": str(args.reference)} if args.reference else "hold first sample",
+        "reference": ref_info or ({"kind": "csv", "csv": str(args.reference)} if args.reference
+                                  else {"kind": "hold"}),
+        "segments_s": _segments_json(log, segments),
+        "compared_steps": int(len(steps) if mask is None else np.count_nonzero(mask)),
         "stale_timeout_s": stale,
         "replay": {**stats, "steps_span_s": span,
                    "anchor_s": None if anchor is None else (anchor - log.t0_us) * 1e-6,
                    "predicted_steps": int(len(steps) - int(steps.new_meas.sum())) if len(steps) else 0},
         "their_targets": comparison,
+        "vs_measured_attitude": vs_attitude or {},
     }
 
 
@@ -183,21 +259,28 @@ def print_summary(s: dict, outputs: list[str], elapsed: float, file=sys.stdout) 
     if rp["steps_with_stale_yaw"]:
         out.append(f"  steps with a yaw older than the stale timeout: {rp['steps_with_stale_yaw']} "
                    f"(oldest {rp['max_yaw_age_s']:.3f} s)")
+    ref = s["reference"]
+    if ref["kind"] == "log target":
+        out.append(f"  reference: the log's position target: {ref['what']}, {ref['samples']} samples")
+        for k, v in ref["fields"].items():
+            if v != ref["what"]:
+                out.append(f"    {k}: not set by the target: {v}")
+        segs = s["segments_s"]
+        out.append(f"  flying the target ({ref['flight_state']}, target not older than "
+                   f"{s['stale_timeout_s']:g} s): " + (", ".join(
+                       f"{a:.3f} .. {b:.3f} s ({b - a:.3f} s)" for a, b in segs) or "never"))
+        out.append(f"  compared over {len(segs)} segment(s): {s['compared_steps']} steps")
+    elif ref["kind"] == "csv":
+        out.append(f"  reference: {ref['csv']}")
+    else:
+        out.append("  reference: the first sample held" + (f" ({ref['why']})" if ref.get("why") else ""))
     cmp_ = s["their_targets"]
     if cmp_:
-        parts = []
-        for ax in ("roll", "pitch", "yaw", "thrust"):
-            c = cmp_.get(ax, {"n": 0})
-            if not c["n"]:
-                parts.append(f"{ax} n/a")
-            elif ax == "thrust":
-                parts.append(f"thrust rms {c['rms']:.3f} max {c['max_abs']:.3f}")
-            else:
-                parts.append(f"{ax} rms {math.degrees(c['rms']):.2f} deg max "
-                             f"{math.degrees(c['max_abs']):.2f} deg")
-        out.append(f"  ours - theirs ({lg['targets_source']}): " + ", ".join(parts))
+        out.append(f"  ours - theirs ({lg['targets_source']}): " + _fmt_cmp(cmp_))
     else:
         out.append("  their targets: none in the log")
+    if s.get("vs_measured_attitude"):
+        out.append("  ours - the measured attitude: " + _fmt_cmp(s["vs_measured_attitude"]))
     for n in lg["notes"]:
         out.append(f"  note: {n}")
     out.append(f"  wrote: {', '.join(outputs)} ({elapsed:.2f} s)")
@@ -248,7 +331,8 @@ def run(args) -> int:
     from gs_core.controller import Controller
     from gs_core.table import GainTable
     from mavbridge import logs
-    from mavbridge.replay import OutputWriter, compare_targets, replay
+    from mavbridge.log_targets import in_segments
+    from mavbridge.replay import OutputWriter, compare_targets, measured_as_targets, replay
     from tools.cli import UserError
 
     t_start = time.perf_counter()
@@ -282,6 +366,15 @@ def run(args) -> int:
                 raise UserError(f"--start {args.start}: must be a time >= 0 s")
             anchor = log.t0_us + int(round(args.start * 1e6))
         max_age_us = int(round(stale * 1e6))
+        ref_info, segments = {"kind": "hold", "why": "--hold-first"}, None
+        if args.reference:
+            ref_info = {"kind": "csv", "csv": str(args.reference)}
+        elif not args.hold_first:
+            try:
+                ref_info, reference, segments, anchor = log_reference(log, args.log_target or "auto",
+                                                                      anchor, max_age_us)
+            except ValueError as e:
+                raise UserError(f"{args.log}: {e}") from None
         # long logs: format the files in a second process while the core steps
         parallel = len(log.position) > 20000 and (os.cpu_count() or 1) > 1
         writer = OutputWriter(out_csv, args.tlog, t0_us=log.t0_us, parallel=parallel,
@@ -307,8 +400,15 @@ def run(args) -> int:
                 Path(p).unlink(missing_ok=True)
         why = _fmt_counts(stats["samples_dropped"]) or "no step could run"
         raise UserError(f"{args.log}: nothing to replay: no control step ran ({why})")
+    mask = None if segments is None else in_segments(steps.t_us, segments)
     theirs, comparison = compare_targets(steps, log.targets, max_age_us)
-    s = summarise(log, stats, steps, comparison, table, args, stale)
+    if mask is not None:
+        comparison = compare_targets(steps, log.targets, max_age_us, mask=mask)[1]
+    vs_att = {}
+    if log.attitude is not None:
+        vs_att = compare_targets(steps, measured_as_targets(log.attitude), max_age_us, mask=mask)[1]
+        vs_att.pop("thrust", None)
+    s = summarise(log, stats, steps, comparison, table, args, stale, ref_info, segments, mask, vs_att)
     outputs = [f"{out_csv} ({len(steps)} rows)"]
     if args.tlog:
         outputs.append(f"{args.tlog} ({len(steps)} SET_ATTITUDE_TARGET)")

@@ -150,7 +150,7 @@ def test_reference_csv_and_options(tmp_path, table_file, capsys):
                "--stale-timeout", "1.0", "--time-base", "vehicle", "--quiet"])
     assert rc == 0, capsys.readouterr().err
     s = _json(js)
-    assert s["reference"] == {"csv": str(ref)} and s["stale_timeout_s"] == 1.0
+    assert s["reference"] == {"kind": "csv", "csv": str(ref)} and s["stale_timeout_s"] == 1.0
     assert s["log"]["time_base"].startswith("vehicle time")
     with (tmp_path / "o.csv").open() as fh:
         rows = list(csv.DictReader(fh))
@@ -207,3 +207,73 @@ def test_two_hour_gap_in_a_tlog(tmp_path, table_file, capsys):
     r = _json(js)["replay"]
     assert r["gaps"] == 1 and r["gap_longest_s"] > 7200 and r["resets"] == 1
     assert r["steps"] < 300
+
+
+# -- the log's own position target (mavbridge.log_targets) --------------------------------
+SITL_CIRCLE = "arducopter-sitl-guided-circle.tlog"
+
+
+def test_default_reference_is_the_logs_position_target(shared_logs, tmp_path, table_file, capsys):
+    """ArduCopter SITL, GUIDED circle: the SET_POSITION_TARGET_LOCAL_NED sent to it is the
+    reference; commands are compared over the GUIDED flight only (not take-off or LAND)."""
+    js = tmp_path / "c.json"
+    rc = main(["replay", str(shared_logs / SITL_CIRCLE), "--table", str(table_file),
+               "-o", str(tmp_path / "c.csv"), "--json", str(js)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "reference: the log's position target: SET_POSITION_TARGET_LOCAL_NED sent to the vehicle" in out
+    assert "compared over 1 segment(s)" in out and "ours - the measured attitude" in out
+    s = _json(js)
+    assert s["reference"]["kind"] == "log target"
+    assert s["reference"]["source"] == "SET_POSITION_TARGET_LOCAL_NED"
+    [(a, b)] = s["segments_s"]
+    assert 48.8 < a < 48.9 and 79.3 < b < 79.4
+    # the controller starts with the segment (the grid anchor) and follows the target
+    assert s["replay"]["anchor_s"] == pytest.approx(a)
+    assert s["compared_steps"] == pytest.approx((b - a) * 100, abs=2)
+    att = s["vs_measured_attitude"]
+    for ax in ("roll", "pitch", "yaw"):
+        assert att[ax]["n"] == s["compared_steps"]
+        assert att[ax]["rms"] < np.radians(10.0)  # hold-first of the ground gives ~30 deg
+    rows = list(csv.DictReader(open(tmp_path / "c.csv")))
+    mid = [r for r in rows if 20.0 < float(r["t"]) < 21.0]
+    # the reference follows the circle, 10 m up (not the first, on-ground position)
+    assert all(abs(float(r["ref_z"]) - 9.99) < 0.02 for r in mid)
+    assert max(abs(float(r["ref_x"])) for r in mid) > 1.0
+
+
+def test_explicit_choices_override_the_log_target(shared_logs, tmp_path, table_file, capsys):
+    log = str(shared_logs / SITL_CIRCLE)
+    js = tmp_path / "h.json"
+    rc = main(["replay", log, "--table", str(table_file), "--hold-first", "-o",
+               str(tmp_path / "h.csv"), "--json", str(js), "--quiet"])
+    assert rc == 0
+    s = _json(js)
+    assert s["reference"] == {"kind": "hold", "why": "--hold-first"} and s["segments_s"] is None
+    ref = tmp_path / "ref.csv"
+    ref.write_text("t,x,y,z,psi\n0,0,0,1,0\n10,0,0,1,0\n")
+    rc = main(["replay", log, "--table", str(table_file), "--reference", str(ref), "-o",
+               str(tmp_path / "r.csv"), "--json", str(js), "--quiet"])
+    assert rc == 0 and _json(js)["reference"]["kind"] == "csv"
+    rc = main(["replay", log, "--table", str(table_file), "--log-target", "POSITION_TARGET_LOCAL_NED",
+               "-o", str(tmp_path / "p.csv"), "--json", str(js)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "psi: not set by the target: the measured yaw" in out
+    assert _json(js)["reference"]["source"] == "POSITION_TARGET_LOCAL_NED"
+
+
+def test_log_without_target_says_so(shared_logs, tmp_path, table_file, capsys):
+    log = str(shared_logs / "arducopter-stabilize.tlog")
+    rc = main(["replay", log, "--table", str(table_file), "-o", str(tmp_path / "s.csv")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert ("reference: the first sample held (the log has no position target "
+            "(POSITION_TARGET_LOCAL_NED, SET_POSITION_TARGET_LOCAL_NED, PSCN/PSCE/PSCD or "
+            "trajectory_setpoint) and no --reference was given)") in out
+    rc = main(["replay", log, "--table", str(table_file), "--log-target", "-o",
+               str(tmp_path / "s.csv")])
+    assert rc == 0  # "auto" without a target: the same fallback, said on stdout
+    rc = main(["replay", log, "--table", str(table_file), "--log-target", "trajectory_setpoint",
+               "-o", str(tmp_path / "s.csv")])
+    line = _one_line_error(capsys, rc)
+    assert "has no position target trajectory_setpoint (position targets in the log: none)" in line
