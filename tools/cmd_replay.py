@@ -172,7 +172,9 @@ def log_reference(log, name: str, anchor_us, max_age_us: int):
     first sample held and why. Raises ValueError for a named target the log lacks.
     """
     from mavbridge import frames
-    from mavbridge.log_targets import flight_segments, pick_target, target_reference
+    from mavbridge.logs.flight_state import flight_segments
+    from mavbridge.logs.targets import pick_target
+    from mavbridge.replay.reference import target_reference
 
     pick = pick_target(log.position_targets, name)
     if pick is None:
@@ -331,7 +333,7 @@ def run(args) -> int:
     from gs_core.controller import Controller
     from gs_core.table import GainTable
     from mavbridge import logs
-    from mavbridge.log_targets import in_segments
+    from mavbridge.logs.flight_state import in_segments
     from mavbridge.replay import OutputWriter, compare_targets, measured_as_targets, replay
     from tools.cli import UserError
 

@@ -209,7 +209,7 @@ def test_two_hour_gap_in_a_tlog(tmp_path, table_file, capsys):
     assert r["steps"] < 300
 
 
-# -- the log's own position target (mavbridge.log_targets) --------------------------------
+# -- the log's own position target (mavbridge.logs.targets) --------------------------------
 SITL_CIRCLE = "arducopter-sitl-guided-circle.tlog"
 
 

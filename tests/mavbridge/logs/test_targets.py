@@ -1,4 +1,5 @@
-"""The autopilot's own position target in a log (mavbridge.log_targets via mavbridge.logs): per
+"""The autopilot's own position target in a log (mavbridge.logs.targets, .flight_state, and
+mavbridge.replay.reference, through read_log): per
 format, the frames, type_mask / NaN handling, the segments where the vehicle flew it, the
 reference made of it.
 
@@ -15,8 +16,9 @@ import struct
 import numpy as np
 import pytest
 
-from mavbridge.log_targets import (PositionTargets, FlightState, Segment, flight_segments,
-                                   in_segments, pick_target, target_reference)
+from mavbridge.logs.flight_state import FlightState, Segment, flight_segments, in_segments
+from mavbridge.logs.targets import PositionTargets, pick_target
+from mavbridge.replay.reference import target_reference
 from mavbridge.logs import read_log
 
 SITL = "arducopter-sitl-guided-{}.tlog"
