@@ -132,19 +132,17 @@ def tlog_position_targets(rows: dict, vehicle, rej) -> dict[str, PositionTargets
             rej.add("position target", f"{name} not for the vehicle", len(rs) - len(mine))
         local = [r for r in mine if r.frame == MAV_FRAME_LOCAL_NED]
         rej.add("position target", f"{name}: coordinate_frame not LOCAL_NED", len(mine) - len(local))
-        vals = [tuple(math.nan if r.type_mask & bit else v for bit, v in zip(_IGNORE_BITS, r.values))
-                for r in local]
-        none = [i for i, v in enumerate(vals) if all(map(math.isnan, v))]
-        rej.add("position target", f"{name}: type_mask ignores x, y, z and yaw", len(none))
-        keep_i = [i for i, v in enumerate(vals) if not all(map(math.isnan, v))]
-        # NaN marks "not set" here: check finiteness of the fields that are set only
-        chk = [tuple(0.0 if math.isnan(a) else a for a in vals[i]) for i in keep_i]
-        k = validate("position target", [local[i].t_us for i in keep_i], chk, rej)
-        sel = [keep_i[i] for i in k]
+        used = [r for r in local if not all(r.type_mask & bit for bit in _IGNORE_BITS)]
+        rej.add("position target", f"{name}: type_mask ignores x, y, z and yaw", len(local) - len(used))
+        # the fields the type_mask uses must be finite (an ignored one may hold anything)
+        chk = [tuple(0.0 if r.type_mask & bit else v for bit, v in zip(_IGNORE_BITS, r.values))
+               for r in used]
+        sel = [used[i] for i in validate("position target", [r.t_us for r in used], chk, rej)]
         if not sel:
             continue
-        v = np.array([vals[i] for i in sel], dtype=float).reshape(-1, 4)
-        t = [local[i].t_us for i in sel]
+        v = np.array([[math.nan if r.type_mask & bit else c for bit, c in zip(_IGNORE_BITS, r.values)]
+                      for r in sel], dtype=float).reshape(-1, 4)
+        t = [r.t_us for r in sel]
         tgt = PositionTargets.from_ned(t, v[:, :3], v[:, 3], (
             f"{name} {'sent to the vehicle' if name.startswith('SET') else 'from the vehicle'}"
             " (x, y, z, yaw; LOCAL_NED, type_mask honoured)"))

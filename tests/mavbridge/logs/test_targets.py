@@ -59,11 +59,15 @@ def test_sitl_guided_segment_is_the_guided_flight(shared_logs):
 
 
 # --------------------------------------------------------------------------- tlog by pymavlink
-def _tlog(path, *, ext_state: bool = False, frame_body: bool = False) -> None:
-    """20 s at 10 Hz: HEARTBEAT (GUIDED armed ACTIVE from 5 s, LAND from 15 s), ATTITUDE,
-    LOCAL_POSITION_NED, and SET_POSITION_TARGET_LOCAL_NED from a GCS from 4 s: yaw ignored
-    (type_mask bit 10) in the second half, everything ignored in one, BODY_NED in one."""
+def _tlog(path, *, ext_state: bool = False, frame_body: bool = False, px4: bool = False,
+          nan_x: bool = False) -> None:
+    """20 s at 10 Hz: HEARTBEAT (GUIDED armed ACTIVE from 5 s, LAND from 15 s; with ``px4``
+    PX4's OFFBOARD and AUTO.LAND), ATTITUDE, LOCAL_POSITION_NED, and
+    SET_POSITION_TARGET_LOCAL_NED from a GCS from 4 s: yaw ignored (type_mask bit 10) in the
+    second half, everything ignored in one, BODY_NED in one, x NaN (not ignored) in one."""
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from mavbridge.modes import px4_mode
 
     veh = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -79,9 +83,11 @@ def _tlog(path, *, ext_state: bool = False, frame_body: bool = False) -> None:
         if k % 10 == 0:
             guided = 5_000_000 <= t < 15_000_000
             mode = 4 if t < 15_000_000 else 9
+            if px4:
+                mode = px4_mode("OFFBOARD") if t < 15_000_000 else px4_mode("AUTO", "LAND")
             armed = 128 if t >= 4_000_000 else 0
             status = 4 if guided or 15_000_000 <= t < 18_000_000 else 3
-            rec(t, veh, mavlink.MAVLink_heartbeat_message(2, 3, armed | 1, mode, status, 3))
+            rec(t, veh, mavlink.MAVLink_heartbeat_message(2, 12 if px4 else 3, armed | 1, mode, status, 3))
             if ext_state:
                 landed = 2 if 7_000_000 <= t < 15_000_000 else 3 if t >= 5_000_000 and t < 7_000_000 else 1
                 rec(t + 1, veh, mavlink.MAVLink_extended_sys_state_message(0, landed))
@@ -92,8 +98,11 @@ def _tlog(path, *, ext_state: bool = False, frame_body: bool = False) -> None:
             if k == 120:
                 mask = 0b0000_1101_1111_1111
             frame = 8 if frame_body and k == 130 else 1
+            x = math.nan if nan_x and k in (60, 125) else 3.0 + 0.01 * k
+            if nan_x and k == 125:
+                mask |= 1  # ignored: NaN is "anything"
             rec(t + 30, gcs, mavlink.MAVLink_set_position_target_local_ned_message(
-                ms, 1, 1, frame, mask, 3.0 + 0.01 * k, 4.0, -6.0, 0, 0, 0, 0, 0, 0, 0.5, 0))
+                ms, 1, 1, frame, mask, x, 4.0, -6.0, 0, 0, 0, 0, 0, 0, 0.5, 0))
     path.write_bytes(b"".join(out))
 
 
@@ -114,6 +123,29 @@ def test_tlog_set_position_target_type_mask_and_frame(tmp_path):
     # from 10 s on the yaw is ignored: no yaw reference there
     late = (sp.t_us - d.t0_us) >= 10_000_000
     assert np.isnan(sp.psi[late]).all() and np.isfinite(sp.pos[late]).all()
+
+
+def test_tlog_nan_in_a_used_field_is_rejected_in_an_ignored_one_not(tmp_path):
+    p = tmp_path / "n.tlog"
+    _tlog(p, nan_x=True)
+    d = read_log(p)
+    sp = d.position_targets["SET_POSITION_TARGET_LOCAL_NED"]
+    assert d.rejected["position target"]["non-finite field"] == 1
+    assert len(sp) == 160 - 1 - 1  # the NaN one and the one ignoring everything
+    # the NaN x that type_mask ignores (k = 125, 12.5 s): kept, north unset, east 4 m
+    [k] = np.flatnonzero(np.isnan(sp.pos[:, 1]))
+    assert (sp.t_us[k] - d.t0_us) / 1e6 == pytest.approx(12.5, abs=1e-3) and sp.pos[k, 0] == 4.0
+
+
+def test_tlog_px4_offboard_segment(tmp_path):
+    p = tmp_path / "px4.tlog"
+    _tlog(p, px4=True)
+    d = read_log(p)
+    assert d.autopilot == 12
+    segs = flight_segments(d.position_targets["SET_POSITION_TARGET_LOCAL_NED"], d.flight_state,
+                           500_000, d.t_end_us)
+    assert [((a - d.t0_us) / 1e6, (b - d.t0_us) / 1e6) for a, b in segs] == \
+        [pytest.approx((5.0, 15.0), abs=1e-3)]
 
 
 def test_tlog_segments_from_heartbeat_and_extended_sys_state(tmp_path):
