@@ -1,6 +1,6 @@
 """The one angle wrap of the project, convention (-pi, pi], for scalars (fast path) and arrays;
 used by the core, the simulation, the metrics, the plots and the bridge (through
-:func:`mavbridge.frames.wrap_pi`, which adds input validation)."""
+:func:`mavwire.frames.wrap_pi`, which adds input validation)."""
 from __future__ import annotations
 
 import math

@@ -16,8 +16,9 @@ bridge calls while it keeps its own HEARTBEAT going and reads telemetry.
 """
 from __future__ import annotations
 
+from mavwire.modes import ARDUCOPTER, PX4_AUTO_SUB, PX4_MAIN, px4_mode
+
 from .link import mavlink
-from .modes import ARDUCOPTER, PX4_AUTO_SUB, PX4_MAIN, px4_mode
 
 __all__ = ["Handover", "ACTIONS", "mode_command"]
 

@@ -17,26 +17,18 @@ from dataclasses import dataclass
 
 from pymavlink import mavutil
 
-from .modes import NOT_VEHICLE_TYPES
-from .setpoint import AttitudeSetpoint
-from .tlog import TlogWriter
+from mavwire.modes import NOT_VEHICLE_TYPES
+from mavwire.parser import reset_parser
+from mavwire.tlog import TlogWriter
 
-__all__ = ["Link", "Received", "mavlink", "reset_parser"]
+from .setpoint import AttitudeSetpoint
+
+__all__ = ["Link", "Received", "mavlink"]
 
 mavlink = mavutil.mavlink
 
 #: setpoint messages: another source sending them to our vehicle is a second controller
 _SETPOINTS = {"SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"}
-
-
-def reset_parser(mav) -> int:
-    """Discard the bytes a pymavlink parser holds (an incomplete packet), so that the next
-    input starts afresh; returns how many there were. For datagram links, where a packet
-    never spans two datagrams (the bridge's :class:`Link` and the simulated vehicle)."""
-    n = mav.buf_len()
-    mav.buf, mav.buf_index, mav.have_prefix_error = bytearray(), 0, False
-    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-    return n
 
 
 @dataclass
@@ -90,7 +82,7 @@ class Link:
             self.mav.set_send_callback(self._log_out)
         self.signing = signing_key is not None
         if signing_key is not None:
-            from .signing import setup_signing
+            from mavwire.signing import setup_signing
 
             setup_signing(self.mav, signing_key, link_id=0, sign_outgoing=True, allow_unsigned=False)
 

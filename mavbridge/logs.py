@@ -24,7 +24,7 @@ ulog       pyulog                       position: vehicle_local_position x, y, z
                                         -thrust_body[2] (newer)
 =========  ===========================  ========================================================
 
-Every frame conversion goes through :mod:`mavbridge.frames` (NED -> ENU positions, MAVLink
+Every frame conversion goes through :mod:`mavwire.frames` (NED -> ENU positions, MAVLink
 Euler angles or quaternions -> the model yaw psi = pi/2 - yaw).
 
 Time
@@ -80,8 +80,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import frames
-from .modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
+from mavwire import frames
+from mavwire.modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
 
 __all__ = ["AttitudeSamples", "read_log", "LogData", "PositionSamples", "YawSamples", "Targets", "Measurement",
            "detect_format", "geodetic_to_local_enu", "FLAG_GLOBAL", "FLAG_XY_INVALID",

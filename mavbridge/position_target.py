@@ -3,7 +3,7 @@
 The comparison path for the bridge: the same flight plan (:func:`gs_core.reference.flight_plan`:
 take-off, hold, mission, settle) given to ArduCopter's GUIDED or PX4's OFFBOARD position
 controller as position targets at a fixed rate of *vehicle* time, then the autopilot's own
-landing mode. Frames through :mod:`mavbridge.frames` (ENU -> NED, model yaw -> MAVLink yaw).
+landing mode. Frames through :mod:`mavwire.frames` (ENU -> NED, model yaw -> MAVLink yaw).
 
 Targets (:func:`position_target`), MAV_FRAME_LOCAL_NED:
 
@@ -49,12 +49,12 @@ from pathlib import Path
 import numpy as np
 
 from gs_core.reference import FlatSample, Trajectory, flight_plan
+from mavwire import frames
+from mavwire.modes import ARDUCOPTER, arducopter_mode_name, px4_mode, px4_mode_name
 
-from . import frames
 from .flightlog import COLUMNS as BRIDGE_COLUMNS
 from .flightlog import write_csv
 from .link import Link, mavlink
-from .modes import ARDUCOPTER, arducopter_mode_name, px4_mode, px4_mode_name
 from .profiles import Handshake, HandshakeError, make_handshake
 from .telemetry import Telemetry, acquire
 

@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import time
 
+from mavwire.modes import ARDUCOPTER, px4_mode
+
 from .link import Link, mavlink
-from .modes import ARDUCOPTER, px4_mode
 from .telemetry import Telemetry
 
 __all__ = ["HandshakeError", "Handshake", "make_handshake"]

@@ -45,15 +45,15 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from gs_core.loop import ControlLoop, LoopBounds
+from mavwire import frames
 
-from . import frames
 from .setpoint import TYPE_MASK_ALL, TYPE_MASK_NO_RATES, SetpointMapping
 
 __all__ = ["ReplayEngine", "Steps", "attitude_setpoints", "compare_targets", "replay",
            "CSV_COLUMNS", "format_csv_rows", "encode_setpoints", "OutputWriter", "write_csv",
            "write_setpoint_tlog"]
 
-_TS = struct.Struct(">Q")  # the tlog record stamp (mavbridge.tlog)
+_TS = struct.Struct(">Q")  # the tlog record stamp (mavwire.tlog)
 
 
 # --------------------------------------------------------------------------- setpoints
@@ -594,7 +594,7 @@ def format_csv_rows(steps: Steps, t0_us: int, anchor_us: int, theirs: np.ndarray
 def encode_setpoints(steps: Steps, k0: int = 0, *, epoch_offset_us: int = 0, boot_origin_us: int = 0,
                      target_system: int = 1, target_component: int = 1, source_system: int = 1,
                      source_component: int = 191) -> bytes:
-    """tlog records (8-byte big-endian us stamp + packet, as :class:`mavbridge.tlog.TlogWriter`)
+    """tlog records (8-byte big-endian us stamp + packet, as :class:`mavwire.tlog.TlogWriter`)
     of SET_ATTITUDE_TARGET for ``steps`` (pymavlink, MAVLink 2). ``k0`` is the index of the
     first step (the packet sequence number is the step index mod 256).
 

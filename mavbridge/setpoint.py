@@ -19,7 +19,7 @@ the core's u = (u1, theta_sp, phi_sp, psi_sp) already is the attitude setpoint;
 hover_thrust * u1 / g (times cos(tilt) with angle boost), no body rates (type_mask 7).
 
 Frames: the model's ENU/FLU Euler angles become a NED/FRD quaternion and FRD body rates through
-:mod:`mavbridge.frames`, the one conversion module.
+:mod:`mavwire.frames`, the one conversion module.
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import frames
+from mavwire import frames
 
 __all__ = ["SetpointMapping", "AttitudeSetpoint", "attitude_setpoint", "profile_setpoint",
            "TYPE_MASK_ALL", "TYPE_MASK_NO_RATES"]

@@ -29,7 +29,8 @@ from collections import Counter
 
 import numpy as np
 
-from . import frames
+from mavwire import frames
+
 from .link import Received, mavlink
 from .plausibility import Plausibility, StreamClock
 

@@ -9,7 +9,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import tempfile
 import time
@@ -21,7 +20,7 @@ from tools.procs import free_udp_port, gsq_command, start_ready, stop_process
 
 
 def pymavlink_round_trip(n: int) -> dict:
-    os.environ.setdefault("MAVLINK20", "1")
+    import mavwire  # noqa: F401  (selects MAVLink 2)
     from pymavlink import mavutil
 
     port = free_udp_port()

@@ -92,7 +92,7 @@ class _Vehicle:
 
 
 def _quat_roll(roll: float) -> list[float]:
-    from mavbridge import frames
+    from mavwire import frames
 
     th, ph, ps = frames.model_euler_from_mavlink(roll, 0.0, 0.0)
     return [float(v) for v in frames.quat_ned_frd_from_model(th, ph, ps)]

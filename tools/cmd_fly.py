@@ -100,7 +100,7 @@ def run(args) -> int:
         print(f"gsq fly: warning: {ctl.schedule_warning}", file=sys.stderr)
     key = None
     if cfg.signing_key:
-        from mavbridge.signing import load_key
+        from mavwire.signing import load_key
 
         key = load_key(cfg.signing_key)
     link = Link(cfg.connect, source_system=cfg.source_system, source_component=cfg.source_component,

@@ -5,7 +5,7 @@ options of ``gsq simulate``), a fixed-step loop on the monotonic clock (100 Hz; 
 select() on the MAVLink socket taking telemetry as it comes and spins the last millisecond),
 ``Controller.step`` on position/yaw telemetry, u mapped to four rotor forces by inverting (4.3)
 (:class:`gs_core.mixer.Mixer`), normalised commands sent as DroneCAN
-``uavcan.equipment.esc.RawCommand`` on the CAN bus (:mod:`mavbridge.can_bus`). It flies a
+``uavcan.equipment.esc.RawCommand`` on the CAN bus (:mod:`mavwire.can_bus`). It flies a
 take-off / mission / landing plan (:func:`gs_core.reference.flight_plan`) and stops the motors.
 
 Run the vehicle in motor-input mode first::
@@ -95,7 +95,7 @@ class Firmware:
     def __init__(self, args, ctl, mission, link, bus, mixer, echo=print) -> None:
         import numpy as np
 
-        from mavbridge.can_bus import MotorCommandSender
+        from mavwire.can_bus import MotorCommandSender
         from mavbridge.telemetry import Telemetry
 
         self.args, self.ctl, self.mission, self.link, self.bus = args, ctl, mission, link, bus
@@ -315,7 +315,7 @@ def _report_lines(m: dict) -> list[str]:
 def run(args) -> int:
     from gs_core.controller import Controller
 
-    from mavbridge.can_bus import open_bus
+    from mavwire.can_bus import open_bus
     from mavbridge.link import Link
     from sim.vehicle.motor_input import hil_mixer
     from tools.cli import UserError

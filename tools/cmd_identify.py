@@ -117,7 +117,7 @@ def data_from_log(path, window=None):
     import numpy as np
 
     from gs_core.identify import IdentifyData
-    from mavbridge import frames
+    from mavwire import frames
     from mavbridge.logs import read_log
 
     d = read_log(path)

@@ -28,19 +28,18 @@ to 127.0.0.1.
 from __future__ import annotations
 
 import math
-import os
 import random
 import select
 import socket
 import threading
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
+import mavwire  # noqa: F401  (selects MAVLink 2)
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from mavbridge.handover import mode_command  # noqa: E402
-from mavbridge.link import reset_parser  # noqa: E402
+from mavwire.parser import reset_parser  # noqa: E402
 
 __all__ = ["split_packets", "repack", "tilt_deg", "FaultProxy", "Observer", "JunkFlood"]
 

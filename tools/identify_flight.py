@@ -32,9 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from gs_core.identify import IdentifyData
-from mavbridge import frames
+from mavwire import frames
 from mavbridge.link import Link, mavlink as M
-from mavbridge.modes import ARDUCOPTER, px4_mode
+from mavwire.modes import ARDUCOPTER, px4_mode
 
 __all__ = ["ManoeuvreConfig", "ManoeuvreError", "fly_manoeuvre"]
 

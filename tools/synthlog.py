@@ -143,7 +143,7 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
     """
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-    from mavbridge import frames
+    from mavwire import frames
 
     faults = faults or Faults()
     if global_position:

@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import select
 import socket
 import sys
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
+import mavwire  # noqa: F401  (selects MAVLink 2)
 
 __all__ = ["main"]
 

@@ -3,7 +3,7 @@ angular accelerations.
 
 Frame: the model's (ENU/FLU, ZYX) Euler angles ``(theta, phi, psi)`` and their rates; the
 conversion from MAVLink's quaternion and FRD body rates happens once per setpoint, through
-:mod:`mavbridge.frames` (see :mod:`sim.vehicle.setpoints`).
+:mod:`mavwire.frames` (see :mod:`sim.vehicle.setpoints`).
 
 Law, per axis (pitch theta, roll phi, yaw psi), at the plant rate::
 

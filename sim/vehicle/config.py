@@ -49,7 +49,7 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     ready_file = ""             # written (JSON) once the endpoints are bound
     stats_file = ""             # written (JSON) at exit: the counters and the wire latency
     stats_interval = 10.0       # STATUSTEXT with the counters this often when they changed, s
-    motor_input = ""            # HIL: a CAN bus spec (mavbridge.can_bus.open_bus, e.g. "udp_multicast"):
+    motor_input = ""            # HIL: a CAN bus spec (mavwire.can_bus.open_bus, e.g. "udp_multicast"):
                                 # fly the DroneCAN RawCommand motor commands received there, with no
                                 # attitude loop (docs/hil.md); "" = attitude setpoints over MAVLink
     motor_f_max = 0.0           # HIL: rotor force at full command, N (0: m g, thrust-to-weight 4)

@@ -21,7 +21,7 @@ so that the state messages of one instant travel together and every other messag
 MAVLink parsers read any number of packets per datagram.
 
 Faults (:class:`~sim.vehicle.faults.Faults`) apply here: incoming datagrams may be dropped,
-outgoing packets dropped or delayed. The tlog (:class:`mavbridge.tlog.TlogWriter`) records
+outgoing packets dropped or delayed. The tlog (:class:`mavwire.tlog.TlogWriter`) records
 both directions: every valid incoming frame when it is parsed and every outgoing frame when it
 is put on the wire (after loss and latency), stamped with the wall clock; like MAVProxy, the
 low 2 bits of the microsecond stamp are the link number (0 main, 1 gcs).
@@ -36,8 +36,8 @@ import time
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavbridge import signing as msigning
-from mavbridge.link import reset_parser
+from mavwire import signing as msigning
+from mavwire.parser import reset_parser
 
 from .faults import Faults
 from .stats import Stats

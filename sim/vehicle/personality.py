@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavbridge.modes import ARDUCOPTER, px4_custom_mode
+from mavwire.modes import ARDUCOPTER, px4_custom_mode
 
 __all__ = ["Mode", "Personality", "PX4", "ARDUPILOT", "personality", "px4_custom_mode",
            "ParamSpec"]

@@ -107,11 +107,11 @@ class VehicleServer:
         self.telemetry = v.telemetry
         key = None
         if cfg.signing_key:
-            from mavbridge.signing import load_key
+            from mavwire.signing import load_key
             key = load_key(cfg.signing_key)
         self.tlog = None
         if cfg.log:
-            from mavbridge.tlog import TlogWriter
+            from mavwire.tlog import TlogWriter
             try:
                 self.tlog = TlogWriter(cfg.log)
             except OSError as e:
@@ -124,7 +124,7 @@ class VehicleServer:
         self.motor_reader = None
         try:
             if cfg.motor_input:
-                from mavbridge.can_bus import MotorCommandReader, open_bus
+                from mavwire.can_bus import MotorCommandReader, open_bus
                 self.can_bus = open_bus(cfg.motor_input)
                 self.motor_reader = MotorCommandReader(
                     self.can_bus, source_node_id=cfg.motor_node or None)

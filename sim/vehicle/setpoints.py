@@ -17,8 +17,8 @@ by the server, never acted on):
     | |q| - 1 | above the personality's tolerance (PX4 0.1, then normalised; ArduPilot 1e-3).
 
 The quaternion q = [w, x, y, z] (FRD body -> NED) becomes the model's Euler angles with
-:func:`mavbridge.frames.model_euler_from_quat_ned_frd`; the FRD body rates become Euler-rate
-feed-forward with :func:`mavbridge.frames.model_euler_rates_from_body_rates_frd` at the
+:func:`mavwire.frames.model_euler_from_quat_ned_frd`; the FRD body rates become Euler-rate
+feed-forward with :func:`mavwire.frames.model_euler_rates_from_body_rates_frd` at the
 setpoint's attitude (or, with bit 128, at the current reference).
 """
 from __future__ import annotations
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavbridge import frames
+from mavwire import frames
 
 from .personality import Personality
 

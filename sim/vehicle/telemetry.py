@@ -1,5 +1,5 @@
 """Telemetry out: a snapshot of the vehicle at one simulated instant, and the MAVLink
-messages built from it. Every frame conversion goes through :mod:`mavbridge.frames`.
+messages built from it. Every frame conversion goes through :mod:`mavwire.frames`.
 
 Contents (all times are simulated time since start):
 
@@ -30,7 +30,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavbridge import frames
+from mavwire import frames
 
 __all__ = ["Snapshot", "Telemetry", "R_EARTH"]
 

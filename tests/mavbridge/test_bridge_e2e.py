@@ -170,11 +170,10 @@ def test_telemetry_lost_mid_flight_hands_over_to_the_autopilot_which_lands(tmp_p
 
 
 def test_signed_flight_ignores_a_third_partys_unsigned_setpoints(tmp_path):
-    import os
     import threading
     import time
 
-    os.environ.setdefault("MAVLINK20", "1")
+    import mavwire  # noqa: F401  (selects MAVLink 2)
     from pymavlink import mavutil
 
     key = tmp_path / "key"
@@ -370,10 +369,9 @@ def test_sigterm_mid_flight_hands_over_to_the_autopilot_before_exit(tmp_path, ve
 
 
 def test_profile_none_waits_for_the_user_to_arm(tmp_path, vehicle):
-    import os
     import time
 
-    os.environ.setdefault("MAVLINK20", "1")
+    import mavwire  # noqa: F401  (selects MAVLink 2)
     from pymavlink import mavutil
 
     port = vehicle()

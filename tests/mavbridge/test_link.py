@@ -7,7 +7,7 @@ import time
 
 from pymavlink import mavutil
 
-import mavbridge  # noqa: F401  (MAVLink 2)
+import mavwire  # noqa: F401  (MAVLink 2)
 from mavbridge.link import Link, mavlink
 from mavbridge.logs import read_log
 from mavbridge.setpoint import AttitudeSetpoint

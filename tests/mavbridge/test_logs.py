@@ -7,7 +7,7 @@ import struct
 import numpy as np
 import pytest
 
-from mavbridge import frames
+from mavwire import frames
 from mavbridge.logs import (FLAG_GLOBAL, FLAG_XY_INVALID, geodetic_to_local_enu, read_log)
 from tools.synthlog import Faults, write_synthetic_tlog
 

@@ -9,7 +9,7 @@ from pymavlink import mavutil
 
 from mavbridge.flightlog import COLUMNS
 from mavbridge.outcome_check import check_flight, rmse_from_csv
-from mavbridge.tlog import TlogWriter
+from mavwire.tlog import TlogWriter
 
 M = mavutil.mavlink
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED

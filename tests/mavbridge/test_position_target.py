@@ -8,8 +8,8 @@ import pytest
 from pymavlink import mavutil
 
 from gs_core.reference import FlatSample, make_scenario
-from mavbridge import frames
-from mavbridge.modes import ARDUCOPTER, px4_mode
+from mavwire import frames
+from mavwire.modes import ARDUCOPTER, px4_mode
 from mavbridge.position_target import (CSV_COLUMNS, TYPE_MASK_FULL, TYPE_MASK_POS_YAW, FlyConfig,
                                        land_mode, position_target)
 

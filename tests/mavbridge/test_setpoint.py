@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from mavbridge import frames
+from mavwire import frames
 from mavbridge.setpoint import TYPE_MASK_NO_RATES, SetpointMapping, attitude_setpoint
-from mavbridge.tlog import TlogWriter
+from mavwire.tlog import TlogWriter
 
 G = 9.8
 

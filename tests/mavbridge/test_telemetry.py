@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-import mavbridge  # noqa: F401  (MAVLink 2)
+import mavwire  # noqa: F401  (MAVLink 2)
 from mavbridge.link import Received, mavlink
 from mavbridge.telemetry import Telemetry
 
@@ -267,11 +267,11 @@ def test_plausibility_bounds_are_configurable_and_validated():
 
 
 def test_the_non_vehicle_heartbeat_types_are_mavlinks():
-    """mavbridge.modes' numeric constants are MAVLink's own enum values (checked against the
+    """mavwire.modes' numeric constants are MAVLink's own enum values (checked against the
     dialect, not against another copy of the numbers)."""
     from pymavlink.dialects.v20 import common as m
 
-    from mavbridge.modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
+    from mavwire.modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
 
     assert NOT_VEHICLE_TYPES == {m.MAV_TYPE_GCS, m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_TYPE_GIMBAL,
                                  m.MAV_TYPE_ADSB, m.MAV_TYPE_CAMERA}

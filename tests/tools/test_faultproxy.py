@@ -3,14 +3,13 @@ the proxy relaying a bundled datagram over real UDP on 127.0.0.1 (real pymavlink
 from __future__ import annotations
 
 import math
-import os
 import select
 import socket
 import time
 
 import pytest
 
-os.environ.setdefault("MAVLINK20", "1")
+import mavwire  # noqa: F401  (selects MAVLink 2)
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 

@@ -106,7 +106,7 @@ def test_lost_motor_stream_stops_the_motors(tmp_path):
                                   f"udpin:127.0.0.1:{port}", "--ready-file", str(ready)),
                       ready, log=vlog)
     try:
-        from mavbridge.can_bus import MotorCommandSender, open_bus
+        from mavwire.can_bus import MotorCommandSender, open_bus
         import time
 
         bus = open_bus(can)

@@ -43,7 +43,7 @@ class Client:
         self.parser = mavlink.MAVLink(None, sysid, compid)
         self.parser.robust_parsing = True
         if key is not None:
-            from mavbridge.signing import setup_signing, share_signing
+            from mavwire.signing import setup_signing, share_signing
             setup_signing(self.mav, key, link_id=link_id, allow_unsigned=None)
             share_signing(self.parser, self.mav)
         self.pending: list = []
@@ -249,8 +249,8 @@ def venv_bin() -> Path:
 
 
 def quat_from_mavlink_euler(roll: float, pitch: float, yaw: float):
-    """NED/FRD quaternion [w, x, y, z] of MAVLink Euler angles (via mavbridge.frames)."""
-    from mavbridge import frames
+    """NED/FRD quaternion [w, x, y, z] of MAVLink Euler angles (via mavwire.frames)."""
+    from mavwire import frames
 
     th, ph, ps = frames.model_euler_from_mavlink(roll, pitch, yaw)
     return tuple(float(v) for v in frames.quat_ned_frd_from_model(th, ph, ps))

@@ -8,7 +8,7 @@ import pytest
 
 from gs_core.config import Limits
 from gs_core.params import Params
-from mavbridge import frames
+from mavwire import frames
 from sim.vehicle.attitude import AttitudeCommand, AttitudeLoop
 from sim.vehicle.config import vehicle_limits
 from sim.vehicle.dynamics import Airframe

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from mavbridge import frames
+from mavwire import frames
 from sim.vehicle.config import VehicleConfig, load_config
 from sim.vehicle.core import Vehicle
 from sim.vehicle.personality import ARDUPILOT, PX4, px4_custom_mode

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gs_core.params import Params
-from mavbridge.can_bus import MotorCommandReader, MotorCommandSender, encode_raw_command, open_bus
+from mavwire.can_bus import MotorCommandReader, MotorCommandSender, encode_raw_command, open_bus
 from sim.vehicle.config import VehicleConfig
 from sim.vehicle.core import Vehicle
 from sim.vehicle.motor_input import MotorInput, hil_mixer

@@ -1,4 +1,4 @@
-"""CAN transport and DroneCAN RawCommand framing (mavbridge.can_bus)."""
+"""CAN transport and DroneCAN RawCommand framing (mavwire.can_bus)."""
 from __future__ import annotations
 
 import json
@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 
-import mavbridge  # noqa: F401  first: selects MAVLink 2 before dronecan imports pymavlink
+import mavwire  # noqa: F401  (selects MAVLink 2; also when dronecan came first)
 
 can = pytest.importorskip("can")
 pytest.importorskip("dronecan")
 
-from mavbridge.can_bus import (  # noqa: E402
+from mavwire.can_bus import (  # noqa: E402
     DEFAULT_PRIORITY, RAW_COMMAND_DTID, LoopbackMulticastBus, MotorCommandReader,
     MotorCommandSender, encode_raw_command, open_bus, send_motor_command, socketcan_available,
 )
@@ -242,7 +242,7 @@ def test_udp_multicast_is_pinned_to_loopback():
 _CHILD = textwrap.dedent("""
     import json, sys, time
     sys.path.insert(0, {root!r})
-    from mavbridge.can_bus import open_bus, MotorCommandReader, MotorCommandSender
+    from mavwire.can_bus import open_bus, MotorCommandReader, MotorCommandSender
     bus = open_bus({spec!r})
     r = MotorCommandReader(bus)
     back = MotorCommandSender(bus, node_id=42)
@@ -304,7 +304,7 @@ _NETNS = textwrap.dedent("""
     subprocess.run(["ip", "route", "add", "224.0.0.0/4", "dev", "lo"], check=True)
     sys.path.insert(0, {root!r})
     import can
-    from mavbridge.can_bus import open_bus, MotorCommandReader, encode_raw_command, send_motor_command
+    from mavwire.can_bus import open_bus, MotorCommandReader, encode_raw_command, send_motor_command
     stock = can.Bus(interface="udp_multicast", channel="239.74.163.23", port=43123, fd=False)
     ours = open_bus("udp_multicast:239.74.163.23:43123")
     send_motor_command(ours, [0.1, 0.2, 0.3, 0.4], 10, 1)

@@ -37,8 +37,8 @@ Buses (:func:`open_bus`, a spec string):
 
 Runtime dependencies: python-can, msgpack (udp_multicast), dronecan (the ``hil`` extra).
 Importing ``dronecan`` imports pymavlink (its MAVLink CAN driver), so pymavlink picks its
-MAVLink version then: import ``mavbridge`` (which selects MAVLink 2) before ``dronecan``, as
-this module does by living in the package.
+MAVLink version then; :mod:`mavwire` (this module's package, imported first) selects MAVLink 2
+and selects it again if ``dronecan`` was imported before it.
 """
 from __future__ import annotations
 

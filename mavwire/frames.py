@@ -24,7 +24,7 @@ ENU <-> NED is ``(x, y, z) -> (y, x, -z)`` (matrix ``P``); FLU <-> FRD is
 ``(x, y, z) -> (x, -y, -z)`` (matrix ``D = diag(1, -1, -1)``).  Both are involutions, so
 the same matrix converts in both directions.
 
-Attitude (derived, and checked numerically in ``tests/mavbridge/test_frames.py``)
+Attitude (derived, and checked numerically in ``tests/mavwire/test_frames.py``)
 ------------------------------------------------------------------------------------
 The physical attitude is the same in both conventions, hence::
 

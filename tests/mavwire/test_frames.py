@@ -1,4 +1,4 @@
-"""Tests of mavbridge.frames: MAVLink NED/FRD <-> model ENU/FLU conversions."""
+"""Tests of mavwire.frames: MAVLink NED/FRD <-> model ENU/FLU conversions."""
 from __future__ import annotations
 
 import math
@@ -9,7 +9,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from mavbridge import frames as fr
+from mavwire import frames as fr
 
 PI = math.pi
 P = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # ENU <-> NED

@@ -1,4 +1,4 @@
-"""mavbridge.signing: key files, set-up, and the guard against forged future timestamps."""
+"""mavwire.signing: key files, set-up, and the guard against forged future timestamps."""
 from __future__ import annotations
 
 import hashlib
@@ -7,7 +7,7 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from mavbridge.signing import (guard_signature_check, key_from_passphrase, load_key, setup_signing,
+from mavwire.signing import (guard_signature_check, key_from_passphrase, load_key, setup_signing,
                                share_signing)
 
 KEY = bytes(range(32))
