@@ -30,7 +30,7 @@ stream ``(link_id, srcSystem, srcComponent)`` and **stores the packet's timestam
 comparing the signature**. One forged frame with the right header and a timestamp far in the
 future, whatever its signature bytes, therefore raises the stream's last timestamp, and every
 genuine frame after it fails the "timestamp must increase" test: a single unauthenticated
-packet blocks a legitimate sender (DESIGN.md).
+packet blocks a legitimate sender.
 
 :func:`guard_signature_check` replaces the method on one ``MAVLink`` instance with
 :func:`checked_signature`, which verifies the HMAC (SHA-256 of key + frame, first 6 bytes)

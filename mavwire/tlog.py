@@ -3,7 +3,7 @@
 A tlog is a sequence of records: an 8-byte big-endian timestamp in microseconds since the Unix
 epoch, followed by one raw MAVLink packet. pymavlink's ``mavlink_connection(path)`` and
 ``mavlogdump.py`` read it. pymavlink's UDP connections do not log incoming packets themselves, so
-whoever writes a tlog writes both directions explicitly (DESIGN.md).
+whoever writes a tlog writes both directions explicitly.
 """
 from __future__ import annotations
 
