@@ -264,15 +264,3 @@ def test_plausibility_bounds_are_configurable_and_validated():
         Plausibility(resync_samples=0)
     with pytest.raises(Exception):
         Plausibility().max_speed = 1.0  # frozen
-
-
-def test_the_non_vehicle_heartbeat_types_are_mavlinks():
-    """mavwire.modes' numeric constants are MAVLink's own enum values (checked against the
-    dialect, not against another copy of the numbers)."""
-    from pymavlink.dialects.v20 import common as m
-
-    from mavwire.modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
-
-    assert NOT_VEHICLE_TYPES == {m.MAV_TYPE_GCS, m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_TYPE_GIMBAL,
-                                 m.MAV_TYPE_ADSB, m.MAV_TYPE_CAMERA}
-    assert MAV_AUTOPILOT_INVALID == m.MAV_AUTOPILOT_INVALID

@@ -141,3 +141,15 @@ def test_arducopter_mode_numbers_as_mode_h_numbers_them():
 def test_heartbeat_types_that_are_no_vehicle():
     assert modes.NOT_VEHICLE_TYPES == {6, 18, 26, 27, 30}
     assert modes.MAV_AUTOPILOT_INVALID == 8
+
+
+def test_the_non_vehicle_heartbeat_types_are_mavlinks():
+    """mavwire.modes' numeric constants are MAVLink's own enum values (checked against the
+    dialect, not against another copy of the numbers)."""
+    from pymavlink.dialects.v20 import common as m
+
+    from mavwire.modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
+
+    assert NOT_VEHICLE_TYPES == {m.MAV_TYPE_GCS, m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_TYPE_GIMBAL,
+                                 m.MAV_TYPE_ADSB, m.MAV_TYPE_CAMERA}
+    assert MAV_AUTOPILOT_INVALID == m.MAV_AUTOPILOT_INVALID
