@@ -10,6 +10,7 @@ Before :mod:`mavwire` re-selected the dialect, the first two orders framed MAVLi
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -43,7 +44,7 @@ print(json.dumps(out))
 
 
 def _first_frame(*modules: str) -> dict:
-    env = {"PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1"}  # no MAVLINK20 inherited
+    env = {k: v for k, v in os.environ.items() if k != "MAVLINK20"}  # as a fresh shell has it
     r = subprocess.run([sys.executable, "-c", _CHILD, *modules], capture_output=True, text=True,
                        timeout=60, env=env)
     assert r.returncode == 0, r.stderr
