@@ -33,7 +33,7 @@ ulog       pyulog                       position: vehicle_local_position x, y, z
 Each reader also collects the autopilot's own position target and the flight state
 (``LogData.position_targets``, ``LogData.flight_state``; see :mod:`mavbridge.logs.targets`).
 
-Every frame conversion goes through :mod:`mavbridge.frames` (NED -> ENU positions, MAVLink
+Every frame conversion goes through :mod:`mavwire.frames` (NED -> ENU positions, MAVLink
 Euler angles or quaternions -> the model yaw psi = pi/2 - yaw).
 
 Time

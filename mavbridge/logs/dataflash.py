@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import frames
+from mavwire import frames
 from .geodesy import geodetic_to_local_enu
 from .quiet import quiet
 from .records import (FLAG_GLOBAL, POSITION_SOURCES, LogData, PositionSamples, Targets,

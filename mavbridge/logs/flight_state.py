@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..modes import ARDUCOPTER, PX4_MAIN
+from mavwire.modes import ARDUCOPTER, PX4_MAIN
 from .targets import PositionTargets
 
 __all__ = ["FlightState", "Segment", "StateBeat", "LandedState", "STATE_TIMEOUT_S",

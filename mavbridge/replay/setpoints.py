@@ -1,10 +1,10 @@
 """The bridge's setpoint mapping (:func:`mavbridge.setpoint.attitude_setpoint`) for many replay
-steps at once: the same formulas and :mod:`mavbridge.frames` functions on arrays."""
+steps at once: the same formulas and :mod:`mavwire.frames` functions on arrays."""
 from __future__ import annotations
 
 import numpy as np
 
-from .. import frames
+from mavwire import frames
 from ..setpoint import TYPE_MASK_ALL, TYPE_MASK_NO_RATES, SetpointMapping
 
 __all__ = ["attitude_setpoints", "euler_of"]

@@ -2,7 +2,6 @@
 chunk by chunk (:class:`OutputWriter`, optionally formatting in a second process)."""
 from __future__ import annotations
 
-import struct
 
 import numpy as np
 
@@ -11,7 +10,7 @@ from .steps import Steps
 __all__ = ["CSV_COLUMNS", "format_csv_rows", "encode_setpoints", "OutputWriter", "write_csv",
            "write_setpoint_tlog"]
 
-_TS = struct.Struct(">Q")  # the tlog record stamp (mavbridge.tlog)
+from mavwire.tlog import RECORD_STAMP as _TS  # the tlog record stamp
 
 
 #: CSV columns: the bridge's flight-log names (mavbridge.flightlog) where they exist
@@ -73,7 +72,7 @@ def format_csv_rows(steps: Steps, t0_us: int, anchor_us: int, theirs: np.ndarray
 def encode_setpoints(steps: Steps, k0: int = 0, *, epoch_offset_us: int = 0, boot_origin_us: int = 0,
                      target_system: int = 1, target_component: int = 1, source_system: int = 1,
                      source_component: int = 191) -> bytes:
-    """tlog records (8-byte big-endian us stamp + packet, as :class:`mavbridge.tlog.TlogWriter`)
+    """tlog records (8-byte big-endian us stamp + packet, as :class:`mavwire.tlog.TlogWriter`)
     of SET_ATTITUDE_TARGET for ``steps`` (pymavlink, MAVLink 2). ``k0`` is the index of the
     first step (the packet sequence number is the step index mod 256).
 
