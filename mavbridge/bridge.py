@@ -46,7 +46,7 @@ from gs_core.reference import FlightPlan
 from .config import BridgeConfig
 from .crosscheck import CrossCheck
 from .flightlog import FlightLog
-from .handover import Handover
+from .handover import Handover, mode_command
 from .link import Link, mavlink
 from .outcome import judge
 from .outcome_check import touchdown_speed
@@ -161,7 +161,7 @@ class Bridge:
         # (vehicle time s, height above the ground m, vertical speed m/s up) of every position
         # sample from the take-off on: the touchdown is judged from it (_judge_touchdown)
         self._track: deque = deque(maxlen=TRACK_SAMPLES)
-        self._still_since: float | None = None  # _on_ground: standing still since (monotonic s)
+        self._still_since: float | None = None  # _on_ground: standing still since (loop clock s)
         self._target_seen = 0
 
     # -- helpers -----------------------------------------------------------------
@@ -450,7 +450,7 @@ class Bridge:
             # the touchdown leg presses the vehicle onto the ground (gs_core.reference.flight_plan):
             # look for the ground once its reference is below it
             if phase in ("touchdown", "ground") and r[2] < self._ground_z:
-                if self._on_ground(mono, pressing=r[2] < telem.pos[2] - PRESS_MARGIN_M):
+                if self._on_ground(now, pressing=r[2] < telem.pos[2] - PRESS_MARGIN_M):
                     res.touchdown = ("plan complete, on the ground" if t >= plan.duration
                                      else "on the ground")
                     self._touchdown(hs)
@@ -484,30 +484,46 @@ class Bridge:
         return "", ""
 
     def _touchdown(self, hs) -> None:
-        """On the ground: idle setpoints and disarm until the HEARTBEAT shows it; the autopilot's
-        LAND mode (which disarms on its own) if it refuses for 5 s."""
+        """On the ground: idle setpoints and disarm until the HEARTBEAT shows it. An autopilot
+        that refuses the disarm (ArduCopter under attitude setpoints with thrust: its land
+        detector needs a descent demanded of its own position controller, so it never sees the
+        landing) is put in its own LAND mode, on the ground, whose land detector confirms the
+        landing and disarms it: still a normal landing. If it is still armed 5 s after the
+        first disarm (10 s with the LAND mode), hand over (``disarm-refused``)."""
         res = self.result
         t0 = self.clock()
         last = -math.inf
         idle = self._idle()
+        ground_land: Handover | None = None
+        arm_cmd = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
         while True:
             self._pump(self.cfg.dt)
             now = self.clock()
-            self._send(idle)
+            if ground_land is None:
+                self._send(idle)
+            else:
+                ground_land.update(now)
             if not self.telem.armed and now - t0 > 0.5:
                 res.disarmed = True
-                self._say("landed; disarmed")
+                self._say("landed; disarmed" + ("" if ground_land is None else " by its LAND mode"))
                 return
-            if now - t0 > 0.5 and now - last >= 0.5:
+            refused = self.link.acks.get(arm_cmd) not in (None, mavlink.MAV_RESULT_ACCEPTED,
+                                                           mavlink.MAV_RESULT_IN_PROGRESS)
+            if ground_land is None and refused and mode_command(self.telem.autopilot, "land") is not None:
+                self._say(f"the autopilot refused the disarm (result {self.link.acks.get(arm_cmd)}) on the "
+                          "ground: its LAND mode confirms the landing and disarms")
+                res.touchdown += "; disarmed by the autopilot's LAND mode on the ground"
+                ground_land = Handover(self.link, self.telem, action="land", now=now)
+            elif ground_land is None and now - t0 > 0.5 and now - last >= 0.5:
                 hs.disarm()
                 last = now
             if self._stop and self._stops > 1:
                 self._say("stopped on the ground before the disarm was confirmed")
                 return
-            if now - t0 > 5.0:
+            if now - t0 > (5.0 if ground_land is None else 10.0):
                 res.disarm_refused = True
-                self._handover("the vehicle did not confirm disarming within 5 s on the ground",
-                               "disarm-refused")
+                self._handover("the vehicle did not confirm disarming on the ground "
+                               f"within {5.0 if ground_land is None else 10.0:g} s", "disarm-refused")
                 return
 
     def _handover(self, why: str, kind: str) -> None:

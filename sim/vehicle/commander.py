@@ -24,7 +24,8 @@ ArduPilot personality
 Both
     - Disarming in the air needs the force magic (p2 = 21196); arming is refused in land modes.
       With a realistic inner loop the land detector must have seen the vehicle on the ground
-      for ``land_detect`` s (1 s) first (sim.vehicle.inner_loop).
+      for ``land_detect`` s (1 s) first (sim.vehicle.inner_loop); ArduPilot's never does in
+      GUIDED with raw thrust (:meth:`Commander.land_detector_blind`): LAND disarms it.
     - Hold modes brake and hold the altitude of mode entry; land modes brake and descend; on the
       ground both idle.
 """
@@ -149,14 +150,30 @@ class Commander:
     def disarm(self, on_ground: bool, force: bool, reason: str = "external command") -> int:
         if not self.armed:
             return M.MAV_RESULT_ACCEPTED
-        landed = on_ground and (self.land_detect <= 0 or (
-            self.ground_since is not None and self._last_update_t is not None
-            and self._last_update_t - self.ground_since >= self.land_detect))
-        if not landed and not force:
+        if not self.land_detected(on_ground) and not force:
             self._event(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
             return self.p.reject_result
         self._disarm(reason)
         return M.MAV_RESULT_ACCEPTED
+
+    def land_detected(self, on_ground: bool) -> bool:
+        """What the vehicle's land detector says (EXTENDED_SYS_STATE ON_GROUND, disarm allowed):
+        on the ground, and, with a realistic inner loop, armed on it for ``land_detect`` s and
+        not :meth:`land_detector_blind`."""
+        if not on_ground or not self.armed or self.land_detect <= 0:
+            return on_ground
+        return (self.ground_since is not None and self._last_update_t is not None
+                and self._last_update_t - self.ground_since >= self.land_detect
+                and not self.land_detector_blind())
+
+    def land_detector_blind(self) -> bool:
+        """ArduCopter flying attitude targets with raw thrust (GUIDED/GUIDED_NOGPS, GUID_OPTIONS
+        bit 3): its land detector needs the throttle mix at its minimum, which update_throttle_mix
+        sets only when a descent is demanded of its own position controller, and that controller
+        is not used then: it never sees a landing, so the disarm is refused until a land mode
+        (ArduCopter Attitude.cpp/land_detector.cpp, measured on ArduCopter SITL: COMMAND_ACK
+        FAILED on the ground in GUIDED_NOGPS, LAND disarmed it within 0.5 s)."""
+        return (not self.px4 and self.mode.behaviour == "setpoint" and bool(self.tun.guid_options & 8))
 
     def _disarm(self, reason: str) -> None:
         self.armed = False

@@ -168,7 +168,7 @@ class Telemetry:
 
     def _extended_sys_state(self, s: Snapshot):
         v = self.v
-        if v.airframe.on_ground:
+        if v.commander.land_detected(v.airframe.on_ground):  # the land detector, not the truth
             landed = M.MAV_LANDED_STATE_ON_GROUND
         elif v.commander.mode.behaviour == "land":
             landed = M.MAV_LANDED_STATE_LANDING

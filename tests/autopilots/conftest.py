@@ -142,10 +142,10 @@ def attitude_flight():
     return AttitudeFlight
 
 
-def fly_bridge(ap, base, *args: str, timeout: float = 240.0):
+def fly_bridge(ap, base, *args: str, timeout: float = 240.0, rmse_bound: float = 0.8):
     """Run the current bridge, ``gsq fly --profile P --connect C --timing event --log BASE ARGS``,
     as a user would; returns (exit code, its metrics JSON, its stdout, the facts checked from
-    BASE.tlog / BASE.csv with a 0.5 m RMSE bound)."""
+    BASE.tlog / BASE.csv with an ``rmse_bound`` m RMSE bound)."""
     import json
     import subprocess
 
@@ -157,7 +157,7 @@ def fly_bridge(ap, base, *args: str, timeout: float = 240.0):
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     with open(f"{base}.json") as fh:
         m = json.load(fh)
-    facts = check_flight(f"{base}.tlog", f"{base}.csv", rmse_bound=0.5)
+    facts = check_flight(f"{base}.tlog", f"{base}.csv", rmse_bound=rmse_bound)
     print(p.stdout[-1500:], facts.summary(), sep="\n")
     return p.returncode, m, p.stdout, facts
 

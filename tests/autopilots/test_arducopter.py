@@ -58,21 +58,18 @@ def test_position_target_stream_loss_holds_position_then_land_disarms(arducopter
     assert rec.outcome == "landed" and facts.ok, facts.summary()
 
 
-def test_gsq_fly_hover_designed_for_arducopter_sitl_tells_the_truth(start_stack, gsq_fly, tmp_path):
+def test_gsq_fly_hover_designed_for_arducopter_sitl_lands(start_stack, gsq_fly, tmp_path):
     """The bridge with the profile identified on ArduCopter SITL (at --speedup 5, on the
-    vehicle's clock). Measured today (issue 10, open): the hover diverges within seconds of the
-    lift-off and the bridge hands the vehicle to LAND. Asserted: the outcome is one of the
-    checked ones and its exit code, a divergence is handed over (never flown on), and
-    ``landed`` is only ever claimed with the autopilot's own telemetry agreeing."""
+    vehicle's clock): take-off, hover, the touchdown leg, disarm (by COMPONENT_ARM_DISARM, or,
+    where ArduCopter's land detector has not seen the landing and it refuses, by its LAND mode on
+    the ground), every outcome fact checked on the autopilot's own telemetry. Measured in
+    December 2026: landed, RMSE 0.20-0.56 m, touchdown 0.26-0.47 m/s."""
     ap = start_stack("arducopter", speedup=5.0)
     cfg = tmp_path / "b.toml"
     cfg.write_text("[bridge]\nland_timeout = 30.0\n")  # bounded: the test's wall time
     rc, m, out, facts = gsq_fly(ap, tmp_path / "bridge-hover", "--scenario", "hover", "--set", "duration=5",
                                 "--vehicle-profile", "arducopter-sitl", "--config", str(cfg))
-    codes = {"landed": 0, "failsafe-landed": 3, "diverged": 5, "disarm-refused": 6, "hard-landing": 8}
-    assert m["outcome"] in codes and rc == codes[m["outcome"]], out
-    if m["outcome"] == "landed":
-        assert facts.ok and m["touchdown_speed_mps"] < 1.0, facts.summary()
-    else:
-        assert m["failsafe_kind"] and m["handover_stage"] in ("land", "landing"), out
-        assert "handing the vehicle to the autopilot" in out, out
+    assert rc == 0 and m["outcome"] == "landed", out
+    assert m["disarmed"] and m["touchdown_speed_mps"] < 1.0, out
+    assert m["rmse_pos_m"] < 0.8, out  # the facts below: the same bound on the logged CSV
+    assert facts.ok, (rc, m.get("outcome"), m.get("rmse_pos_m"), facts.summary())

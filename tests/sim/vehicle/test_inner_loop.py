@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from pymavlink.dialects.v20 import common as M
 
 from gs_core.params import Params
 from sim.vehicle.attitude import AttitudeCommand
@@ -150,3 +151,21 @@ def test_bad_names_are_refused():
     with pytest.raises(ValueError, match="needs the autopilot personality"):
         VehicleConfig(autopilot="px4", inner_loop="ardupilot")
     assert VehicleConfig(autopilot="ardupilot", inner_loop="auto").inner == "ardupilot"
+
+
+@pytest.mark.parametrize("guid_options, refused", [(8, True), (0, False)])
+def test_arducopter_land_detector_is_blind_in_guided_with_raw_thrust(guid_options, refused):
+    """ArduCopter under attitude targets with raw thrust never detects its landing (no descent
+    is demanded of its position controller), so it refuses the disarm on the ground until LAND
+    (measured on ArduCopter SITL: COMMAND_ACK FAILED in GUIDED_NOGPS; LAND disarmed it)."""
+    v = Vehicle(VehicleConfig(autopilot="ardupilot", guid_options=guid_options))
+    c, x = v.commander, v.airframe._x
+    assert c.set_mode(v.personality.mode("GUIDED_NOGPS"), x, 0.0, 0.0) == M.MAV_RESULT_ACCEPTED
+    assert c.arm(x, True, 0.0, 0.0) == M.MAV_RESULT_ACCEPTED
+    for k in range(1, 301):  # 3 s armed on the ground
+        c.update(x, True, k * 0.01, k * 0.01)
+    assert c.land_detected(True) is not refused
+    assert (c.disarm(True, force=False) != M.MAV_RESULT_ACCEPTED) is refused
+    if refused:
+        assert c.set_mode(v.personality.mode("LAND"), x, 3.0, 3.0) == M.MAV_RESULT_ACCEPTED
+        assert c.land_detected(True) and c.disarm(True, force=False) == M.MAV_RESULT_ACCEPTED
