@@ -5,12 +5,13 @@
 * ``gs_table.h``: dimensions, dt, params, limits, hysteresis and the table hash as macros;
   ``static const double`` arrays GS_PSI_STAR[n], GS_K[n][4][nk], GS_L[n][12][4],
   GS_K_FIXED[4][nk], GS_L_FIXED[12][4]; and ``static const gs_table_t GS_TABLE`` for the C step
-  (``tools/c/gs_step.c``, copied beside it unless ``sources=False``);
+  (``gs_cstep/c/gs_step.c``, the one C step the runtime backend gs_cstep also compiles,
+  copied beside it unless ``sources=False``);
 * ``gs_table.json``: the same numbers and the table's whole metadata.
 
 Every double is written with Python's shortest round-trip repr, so C and JSON readers get the
-table's values bit for bit. The C step implements the ``sector`` scheduler with output
-feedback; the export refuses a table the Python core would refuse for that use (a sector
+table's values bit for bit. The exported table runs the ``sector`` scheduler with output
+feedback and the table's limits (tilt limit included); the export refuses a table the Python core would refuse for that use (a sector
 schedule beyond delta_crit) unless ``force``.
 
 Runtime module: numpy only (no scipy).
@@ -28,11 +29,11 @@ from gs_core.table import GainTable
 
 __all__ = ["export_table", "header_text", "json_data", "C_SOURCES", "EXPORT_FORMAT"]
 
-#: version of the header/JSON layout
-EXPORT_FORMAT = 1
-#: the hand-written C step shipped with the project
-C_SOURCES = (Path(__file__).resolve().parent / "c" / "gs_step.c",
-             Path(__file__).resolve().parent / "c" / "gs_step.h")
+#: version of the header/JSON layout (2: gs_table_t's controller options, the tilt limit)
+EXPORT_FORMAT = 2
+#: the hand-written C step shipped with the project (gs_cstep's, the runtime backend's source)
+_C_DIR = Path(__file__).resolve().parent.parent / "gs_cstep" / "c"
+C_SOURCES = (_C_DIR / "gs_step.c", _C_DIR / "gs_step.h")
 
 
 def _check(table: GainTable, force: bool) -> dict:
@@ -58,6 +59,9 @@ def _check(table: GainTable, force: bool) -> dict:
         "g": p.g,
         "u_lo": list(lim.lower),
         "u_hi": list(lim.upper),
+        "max_tilt": lim.max_tilt,
+        "brake": [0.5 * a for a in lim.u_ang_max[:2]],  # = Controller's tilt-limit braking
+        "psi_fixed": float(table.meta.get("psi_fixed", 0.0)),
         "schedule_warning": ctl.schedule_warning,
     }
 
@@ -100,7 +104,9 @@ def json_data(table: GainTable, *, force: bool = False, source: str = "") -> dic
         "keep": c["keep"],
         "params": p.to_dict(),
         "drag": c["drag"],
-        "limits": {"lower": c["u_lo"], "upper": c["u_hi"], **table.meta["limits"]},
+        "limits": {"lower": c["u_lo"], "upper": c["u_hi"], **table.meta["limits"],
+                   "max_tilt": c["max_tilt"] if math.isfinite(c["max_tilt"]) else None,
+                   "brake": c["brake"]},
         "delta_crit": table.delta_crit,
         "layout": {
             "psi_star": "[n] sector centres (k + 1/2) 2 pi / n, rad",
@@ -193,7 +199,12 @@ def header_text(table: GainTable, *, force: bool = False, source: str = "") -> s
         "    &GS_L[0][0][0],",
         "    &GS_K_FIXED[0][0],",
         "    &GS_L_FIXED[0][0],",
-        "    GS_TABLE_HASH",
+        "    GS_TABLE_HASH,",
+        "    GS_SCHED_SECTOR, /* scheduler */",
+        "    4,            /* ny: output feedback */",
+        f"    {_f(c['psi_fixed'])}, /* psi_fixed */",
+        f"    {_f(c['max_tilt']) if math.isfinite(c['max_tilt']) else 'GS_NO_TILT_LIMIT'}, /* max_tilt */",
+        "    {" + ", ".join(_f(v) for v in c["brake"]) + "}, /* brake */",
         "};",
         "",
         "#endif /* GS_TABLE_H */",

@@ -1,6 +1,6 @@
 """``gsq export`` and the hand-written C step, checked step for step against the Python core.
 
-The C step (tools/c/gs_step.c) and an exported table are compiled with the system's C compiler
+The C step (gs_cstep/c/gs_step.c) and an exported table are compiled with the system's C compiler
 (``cc``, C99, ``-ffp-contract=off``) into a shared library loaded with ctypes. A recorded
 sequence - 2000 steps of a closed loop of the Python core against the nonlinear model, with
 the yaw crossing +-pi (telemetry wrapped), several sector switches, a saturated stretch and
@@ -8,9 +8,10 @@ dropped measurements - runs through both.
 
 Stated tolerance: |u_C - u_py| <= 1e-9 max(1, |u_py|) per component and step (the same for the
 estimate and the integrator), and identical sectors, switch counts and saturation flags.
-Measured here (gcc 12): 2.1e-14 (PI) and 2.4e-14 (P) relative at worst; the only difference is
-the order in which numpy's BLAS sums the 4- and 16-term dot products (libm is the same library
-for both). The margin to 1e-9 covers other compilers and BLAS kernels; a replay of a flight that
+Measured here (gcc 12, numpy's OpenBLAS Haswell kernel): 0, bit for bit, since the C step sums
+its dot products in that kernel's order (docs/backend.md); with the C step's earlier plain
+left-to-right sums it was 2.1e-14 (PI) and 2.4e-14 (P). The margin to 1e-9 covers other
+compilers and BLAS kernels; a replay of a flight that
 diverged would not stay within it (the compensator alone is not a stable system), so the
 recorded flight is checked to be a sane one.
 """

@@ -1,12 +1,18 @@
 /*
  * gs_step.h - the gain-scheduled core's step in C99 for firmware (no malloc, no I/O).
  *
- * A line-by-line port of gs_core/controller.py (Controller.step) for output feedback
- * y = (x, y, z, psi) with the "sector" scheduler of gs_core/schedule.py (eq. 6.1 with its
- * hysteresis), P (5.2) or PI (2.19 with + u_ss) control, input saturation, anti-windup by
- * conditional integration, and the observer: current-estimator correction with the L active
- * since the previous step, prediction by one RK4 step of the model (4.4) with the consistent
- * gravity term (zdd = u1 cos(theta) cos(phi) - g - k3/m zd).
+ * A line-by-line port of gs_core/controller.py (Controller.step) for the thesis model (4.4):
+ * output feedback y = (x, y, z, psi) with the observer, or state feedback y = x (12); the
+ * "sector" scheduler of gs_core/schedule.py (eq. 6.1 with its hysteresis) or the "fixed" one;
+ * P (5.2) or PI (2.19 with + u_ss) control; input saturation with the tilt limit (braking u2,
+ * u3 on the commanded attitude, docs/design.md "Tilt limit"); anti-windup by conditional
+ * integration; the observer: current-estimator correction with the L active since the
+ * previous step, prediction by one RK4 step of the model (4.4) with the consistent gravity
+ * term (zdd = u1 cos(theta) cos(phi) - g - k3/m zd).
+ *
+ * One source, two uses: `gsq export` copies it beside a generated gs_table.h (firmware), and
+ * the runtime backend gs_cstep compiles it once at install time and passes the table as data
+ * (docs/backend.md).
  *
  * Frames and units as in the Python core: world ENU, body FLU, ZYX Euler angles, SI, rad.
  * State x = (x, y, z, theta, phi, psi, xd, yd, zd, thetad, phid, psid);
@@ -23,13 +29,17 @@
  *         double u[4];
  *         int rc = gs_step(&ctl, have_new_sample ? y : NULL, r, 4, u);
  *
- * Agreement with the Python core: compiled with -std=c99 -ffp-contract=off (no fused
- * multiply-add, which would change rounding) against the same libm, the outputs agree with
- * gs_core to about 2e-14 relative (tests/tools/test_export_c.py, gcc 12; the residue is the
- * order in which numpy's BLAS sums the 4- and 16-term dot products).
+ * Agreement with the Python core: compiled with -std=c99 -ffp-contract=off (no implicit fused
+ * multiply-add, which would change rounding) against the same libm, the outputs equal gs_core's
+ * bit for bit where numpy's matrix-vector product runs OpenBLAS' x86-64 FMA kernel (the dot
+ * products here use its summation order with explicit, correctly rounded fma()), and to about
+ * 2e-14 relative with other BLAS kernels (tests/tools/test_export_c.py,
+ * tests/gs_cstep/test_controller.py, docs/backend.md).
  */
 #ifndef GS_STEP_H
 #define GS_STEP_H
+
+#include <math.h>
 
 #ifdef __cplusplus
 extern "C" {
@@ -40,18 +50,24 @@ extern "C" {
 #define GS_NU 4    /* input */
 #define GS_NR_FULL 16 /* full reference (x_ref (12), u_ref (4)) */
 
-/* Return codes of gs_step. On any error the controller state is left as it was, except
- * (as in the Python core) the scheduler, which has already seen the step's yaw for
- * GS_E_DIVERGED. */
+/* Return codes of gs_step. On any error the controller state is left as it was (the
+ * scheduler included, as in the Python core). */
 enum {
     GS_OK = 0,
     GS_E_ARG = 1,         /* NULL pointer or r_len not 4 or 16 */
     GS_E_NOINIT = 2,      /* the first step needs a measurement */
     GS_E_NONFINITE = 3,   /* y or r holds NaN or inf */
-    GS_E_DIVERGED = 4     /* non-finite input or prediction (diverged estimate) */
+    GS_E_DIVERGED = 4,    /* non-finite input (diverged estimate) */
+    GS_E_DIVERGED_PRED = 5 /* non-finite observer prediction (diverged estimate) */
 };
 
-/* A gain table (see gsq export). Arrays are row-major. */
+/* gs_table_t.scheduler */
+enum { GS_SCHED_SECTOR = 0, GS_SCHED_FIXED = 1 };
+
+/* gs_table_t.max_tilt without a tilt limit (the box of (6.4) alone) */
+#define GS_NO_TILT_LIMIT INFINITY
+
+/* A gain table and the controller's options (see gsq export). Arrays are row-major. */
 typedef struct {
     int n_sectors;            /* n, sectors of width 2 pi / n */
     int nk;                   /* columns of K: 12 (P) or 16 (PI: [K1 K2]) */
@@ -68,6 +84,12 @@ typedef struct {
     const double *K_fixed;    /* [4][nk], active before the first selection */
     const double *L_fixed;    /* [12][4] */
     const char *hash;         /* gs_core table content hash (sha256 hex) */
+    /* options of the controller (format 2) */
+    int scheduler;            /* GS_SCHED_SECTOR or GS_SCHED_FIXED */
+    int ny;                   /* measurement length: 4 output feedback, 12 state feedback */
+    double psi_fixed;         /* psi* of the fixed scheduler, rad */
+    double max_tilt;          /* tilt limit, rad, or GS_NO_TILT_LIMIT */
+    double brake[2];          /* braking deceleration of the tilt limit (u2, u3), rad/s^2 */
 } gs_table_t;
 
 /* The controller: everything Controller.step keeps between steps. */
@@ -78,7 +100,9 @@ typedef struct {
     double u[GS_NU];          /* last saturated input */
     int saturated[GS_NU];     /* which inputs the last step clipped */
     int initialised;
-    /* sector scheduler */
+    double att[4];            /* tilt limit: commanded (theta, theta', phi, phi') */
+    int have_att;             /* att is set (after the first step or gs_reset_at) */
+    /* scheduler */
     int sector;               /* active sector, -1 before the first selection */
     double psi_star;          /* unwrapped centre of the active sector, NaN before */
     long switches;
@@ -90,12 +114,16 @@ typedef struct {
 /* Controller.reset(): zero estimate and integrator, u = (g, 0, 0, 0), scheduler reset. */
 void gs_reset(gs_ctl_t *c, const gs_table_t *t);
 
+/* Controller.reset(x_hat0): as gs_reset, then the estimate starts at x_hat0 (12). */
+void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[GS_NX]);
+
 /* Controller.step(y, r): one fixed step.
- *   y      new measurement (x, y, z, psi) (yaw wrapped or not), or NULL if none arrived;
+ *   y      new measurement (x, y, z, psi) (t->ny = 4; yaw wrapped or not) or the full state
+ *          (t->ny = 12), or NULL if none arrived;
  *   r      reference, r_len = 4: (x, y, z, psi) (psi unwrapped), or r_len = 16:
  *          (x_ref (12), u_ref (4)) as gs_core.reference.full_reference;
  *   u_out  the saturated input (4).
- * Returns GS_OK or an error code (u_out untouched on error). */
+ * Returns GS_OK or an error code (u_out and the controller untouched on error). */
 int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_out[GS_NU]);
 
 /* Helpers shared with the step (exposed for tests). */

@@ -1,6 +1,6 @@
 /*
- * gs_step.c - C99 port of gs_core/controller.py Controller.step (output feedback, sector
- * scheduler, P/PI). See gs_step.h. Each block names the Python lines it mirrors; operation
+ * gs_step.c - C99 port of gs_core/controller.py Controller.step (thesis model; output or state
+ * feedback; sector or fixed scheduler; P/PI; tilt limit). See gs_step.h. Each block names the Python lines it mirrors; operation
  * order follows the Python expressions so that rounding matches.
  *
  * Build: cc -std=c99 -O2 -ffp-contract=off -c gs_step.c   (link with -lm)
@@ -66,6 +66,20 @@ static double py_round(double x)
     return r;
 }
 
+/* The dot product a . b (n a multiple of 4) in the order of numpy's matrix-vector product
+ * (OpenBLAS' dgemv kernel for x86-64 with FMA, the numpy core's K @ xi and L @ innov): four
+ * lanes l[i % 4] accumulated with fused multiply-adds, then (l0 + l2) + (l1 + l3). fma() is
+ * correctly rounded (C99), so this order gives the same bits on every conforming compiler and
+ * libm, and the numpy core's bits where numpy runs that kernel (docs/backend.md). */
+static double dot(const double *a, const double *b, int n)
+{
+    double l[4] = {0.0, 0.0, 0.0, 0.0};
+    int i;
+    for (i = 0; i < n; i++)
+        l[i & 3] = fma(a[i], b[i], l[i & 3]);
+    return (l[0] + l[2]) + (l[1] + l[3]);
+}
+
 static int all_finite(const double *v, int n)
 {
     int i;
@@ -122,13 +136,18 @@ void gs_rk4_step(const gs_table_t *t, const double x[GS_NX], const double u[GS_N
         out[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
 }
 
-/* ---- the sector scheduler (gs_core/schedule.py SectorScheduler) --------------------- */
+/* ---- the schedulers (gs_core/schedule.py SectorScheduler, FixedScheduler) ----------- */
 
 void gs_sector_update(gs_ctl_t *c, double psi)
 {
     const gs_table_t *t = c->t;
     int k;
     double kf, centre;
+    if (t->scheduler == GS_SCHED_FIXED) {        /* FixedScheduler.update */
+        c->sector = 0;
+        c->psi_star = t->psi_fixed;
+        return;
+    }
     if (c->sector >= 0 && fabs(psi - c->psi_star) <= t->keep)
         return;                                   /* inside the sector + hysteresis band */
     kf = py_floordiv(py_mod(psi, GS_TWO_PI), t->sector_width);   /* (6.1) */
@@ -164,43 +183,113 @@ void gs_reset(gs_ctl_t *c, const gs_table_t *t)
     c->u[1] = c->u[2] = c->u[3] = 0.0;
     for (i = 0; i < GS_NU; i++)
         c->saturated[i] = 0;
+    for (i = 0; i < 4; i++)
+        c->att[i] = 0.0;
+    c->have_att = 0;
     c->initialised = 0;
     c->steps = 0;
     c->measurements = 0;
 }
 
+void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[GS_NX])
+{
+    int i;
+    gs_reset(c, t);
+    for (i = 0; i < GS_NX; i++)
+        c->x_hat[i] = x_hat0[i];
+    c->att[0] = x_hat0[3];
+    c->att[1] = x_hat0[9];
+    c->att[2] = x_hat0[4];
+    c->att[3] = x_hat0[10];
+    c->have_att = 1;
+    c->initialised = 1;
+}
+
+/* Controller._saturate (thesis model): u1 and the box of (6.4); the tilt limit brakes u2, u3
+ * on att = (theta, theta', phi, phi') */
+static void saturate(const gs_table_t *t, const double *u_raw, const double *att, double *u)
+{
+    const double *lo = t->u_lo, *hi = t->u_hi;
+    const double tilt = t->max_tilt, dt = t->dt;
+    double v;
+    int i;
+    v = (lo[0] > u_raw[0]) ? lo[0] : u_raw[0];    /* min(max(v, l), h) */
+    u[0] = (hi[0] < v) ? hi[0] : v;
+    if (isinf(tilt)) {
+        for (i = 1; i < GS_NU; i++) {
+            v = (lo[i] > u_raw[i]) ? lo[i] : u_raw[i];
+            u[i] = (hi[i] < v) ? hi[i] : v;
+        }
+        return;
+    }
+    /* braking curve: the rate toward the limit may not exceed sqrt(2 a (tilt - angle)),
+     * a = half the input limit, evaluated one step ahead */
+    for (i = 0; i < 2; i++) {
+        const double a2 = 2.0 * t->brake[i];
+        const double ang = att[2 * i], rate = att[2 * i + 1];
+        const double ahead = ang + rate * dt;
+        double l = lo[1 + i], h = hi[1 + i], m, w, b;
+        m = tilt - ahead;                         /* room to the upper limit */
+        w = (m > 0.0) ? sqrt(a2 * m) : -sqrt(-a2 * m);
+        b = (w - rate) / dt;
+        if (b < h)
+            h = (b > l) ? b : l;
+        m = tilt + ahead;                         /* room to the lower limit */
+        w = (m > 0.0) ? -sqrt(a2 * m) : sqrt(-a2 * m);
+        b = (w - rate) / dt;
+        if (b > l)
+            l = (b < h) ? b : h;
+        v = u_raw[1 + i];
+        u[1 + i] = (v > h) ? h : (v < l) ? l : v;
+    }
+    v = (lo[3] > u_raw[3]) ? lo[3] : u_raw[3];
+    u[3] = (hi[3] < v) ? hi[3] : v;
+}
+
 int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_out[GS_NU])
 {
     const gs_table_t *t;
-    double yl[GS_NY], x_hat[GS_NX], y_out[GS_NY], r_out[GS_NY], u_ref[GS_NU];
+    double yl[GS_NX], x_hat[GS_NX], y_out[GS_NY], r_out[GS_NY], u_ref[GS_NU];
     double xi[GS_NX + GS_NY], u_raw[GS_NU], u[GS_NU], x_next[GS_NX], sigma[GS_NY];
-    double d_sigma[GS_NY], psi;
+    double d_sigma[GS_NY], att[4], psi;
     const double *K;
-    int saturated[GS_NU], any_sat, integrate, nk, i, j;
+    /* the schedule before this step's update (restored on a refusal) */
+    const double *K0, *L0;
+    int sector0;
+    double psi_star0;
+    long switches0;
+    int saturated[GS_NU], any_sat, integrate, nk, ny, i;
 
     if (c == NULL || r == NULL || u_out == NULL || (r_len != GS_NY && r_len != GS_NR_FULL))
         return GS_E_ARG;
     t = c->t;
     nk = t->nk;
+    ny = t->ny;
+    if (ny != GS_NY && ny != GS_NX)
+        return GS_E_ARG;
     /* validation: rl = self._vector(r, ...); yl = self._vector(y, ...) */
     if (!all_finite(r, r_len))
         return GS_E_NONFINITE;
     if (y != NULL) {
-        if (!all_finite(y, GS_NY))
+        if (!all_finite(y, ny))
             return GS_E_NONFINITE;
-        for (i = 0; i < GS_NY; i++)
-            yl[i] = y[i];
+        for (i = 0; i < GS_NX; i++)
+            yl[i] = (i < ny) ? y[i] : 0.0;
     } else if (!c->initialised) {
         return GS_E_NOINIT;
     }
 
-    /* 1. measurement: unwrap yaw; initialise or correct (5.4) */
+    /* 1. measurement: unwrap yaw; initialise, replace (state feedback) or correct (5.4) */
     if (y != NULL) {
+        const int iy = (ny == GS_NX) ? 5 : 3;
         if (c->initialised) {
             double psi_prev = c->x_hat[5];
-            yl[3] = psi_prev + gs_wrap_pi(yl[3] - psi_prev);
+            yl[iy] = psi_prev + gs_wrap_pi(yl[iy] - psi_prev);
         }
-        if (!c->initialised) {
+        if (ny == GS_NX) {
+            for (i = 0; i < GS_NX; i++)
+                x_hat[i] = yl[i];
+        } else if (!c->initialised) {
             for (i = 0; i < GS_NX; i++)       /* x_hat = C_OUT.T @ y */
                 x_hat[i] = 0.0;
             x_hat[0] = yl[0];
@@ -215,14 +304,13 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
             innov[1] = yl[1] - xl[1];
             innov[2] = yl[2] - xl[2];
             innov[3] = yl[3] - xl[5];
-            for (i = 0; i < GS_NX; i++) {
-                const double *Li = L + i * GS_NY;
-                x_hat[i] = xl[i] + (Li[0] * innov[0] + Li[1] * innov[1] + Li[2] * innov[2]
-                                    + Li[3] * innov[3]);
-            }
+            for (i = 0; i < GS_NX; i++)       /* x_hat = x^- + L @ innov */
+                x_hat[i] = xl[i] + dot(L + i * GS_NY, innov, GS_NY);
         }
-        for (i = 0; i < GS_NY; i++)
-            y_out[i] = yl[i];
+        y_out[0] = yl[0];
+        y_out[1] = yl[1];
+        y_out[2] = yl[2];
+        y_out[3] = yl[iy];
     } else {
         for (i = 0; i < GS_NX; i++)
             x_hat[i] = c->x_hat[i];
@@ -231,9 +319,25 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
         y_out[2] = x_hat[2];
         y_out[3] = x_hat[5];
     }
+    /* the tilt limit's attitude: the commanded one (output feedback), the measured one
+     * (state feedback), from the estimate at the first step */
+    if (c->have_att && ny != GS_NX) {
+        for (i = 0; i < 4; i++)
+            att[i] = c->att[i];
+    } else {
+        att[0] = x_hat[3];
+        att[1] = x_hat[9];
+        att[2] = x_hat[4];
+        att[3] = x_hat[10];
+    }
 
-    /* 2. schedule on the (corrected) yaw */
+    /* 2. schedule on the (corrected) yaw; a refusal below restores the schedule */
     psi = x_hat[5];
+    K0 = c->K;
+    L0 = c->L;
+    sector0 = c->sector;
+    psi_star0 = c->psi_star;
+    switches0 = c->switches;
     gs_sector_update(c, psi);
     K = c->K;
 
@@ -262,25 +366,25 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
     }
     for (i = 0; i < GS_NY; i++)
         xi[GS_NX + i] = c->sigma[i];
-    any_sat = 0;
-    for (i = 0; i < GS_NU; i++) {
-        const double *Ki = K + i * nk;
-        double s = 0.0, v, lo = t->u_lo[i], hi = t->u_hi[i];
-        for (j = 0; j < nk; j++)
-            s += Ki[j] * xi[j];
-        u_raw[i] = u_ref[i] - s;
-        v = (lo > u_raw[i]) ? lo : u_raw[i];   /* min(max(v, l), h) */
-        v = (hi < v) ? hi : v;
-        u[i] = v;
-    }
-    if (!all_finite(u, GS_NU))
+    for (i = 0; i < GS_NU; i++)
+        u_raw[i] = u_ref[i] - dot(K + i * nk, xi, nk);
+    saturate(t, u_raw, att, u);
+    if (!all_finite(u, GS_NU)) {
+        c->K = K0;
+        c->L = L0;
+        c->sector = sector0;
+        c->psi_star = psi_star0;
+        c->switches = switches0;
         return GS_E_DIVERGED;
+    }
+    any_sat = 0;
     for (i = 0; i < GS_NU; i++) {
         saturated[i] = u[i] != u_raw[i];
         any_sat |= saturated[i];
     }
 
-    /* 4. integrator sigma' = y - r with anti-windup by conditional integration */
+    /* 4. integrator sigma' = y - r with anti-windup by conditional integration: the step is
+     *    skipped when it would drive a saturated input further into its limit */
     for (i = 0; i < GS_NY; i++)
         sigma[i] = c->sigma[i];
     if (nk == GS_NX + GS_NY) {
@@ -292,13 +396,8 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
         integrate = 1;
         if (any_sat) {
             for (i = 0; i < GS_NU; i++) {
-                const double *Ki = K + i * nk + GS_NX;
-                double s = 0.0, du;
-                for (j = 0; j < GS_NY; j++)
-                    s += Ki[j] * d_sigma[j];
-                du = -s;
-                if (saturated[i] && ((u_raw[i] > t->u_hi[i] && du > 0.0)
-                                     || (u_raw[i] < t->u_lo[i] && du < 0.0)))
+                const double du = -dot(K + i * nk + GS_NX, d_sigma, GS_NY);
+                if (saturated[i] && (u_raw[i] - u[i]) * du > 0.0)
                     integrate = 0;
             }
         }
@@ -307,16 +406,39 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
                 sigma[i] = sigma[i] + d_sigma[i];
     }
 
-    /* 5. predict the estimate to the next step (RK4 of (4.4), ZOH of u) */
+    /* 5. predict the estimate to the next step (RK4 of (4.4), ZOH of u); the commanded
+     *    attitude: integrate u2, u3 and pull it toward the estimate (time constant 2 s) */
     gs_rk4_step(t, x_hat, u, t->dt, x_next);
-    if (!all_finite(x_next, GS_NX))
-        return GS_E_DIVERGED;
+    if (!all_finite(x_next, GS_NX)) {
+        c->K = K0;
+        c->L = L0;
+        c->sector = sector0;
+        c->psi_star = psi_star0;
+        c->switches = switches0;
+        return GS_E_DIVERGED_PRED;
+    }
+    {
+        const double dt = t->dt, *d = t->drag;
+        const double a_th = u[1] - d[3] * att[1], a_ph = u[2] - d[4] * att[3];
+        const double k = dt / 2.0;            /* dt / _ATT_TAU */
+        double a0 = att[0] + dt * (att[1] + 0.5 * dt * a_th);
+        double a1 = att[1] + dt * a_th;
+        double a2 = att[2] + dt * (att[3] + 0.5 * dt * a_ph);
+        double a3 = att[3] + dt * a_ph;
+        att[0] = a0 + k * (x_next[3] - a0);
+        att[1] = a1 + k * (x_next[9] - a1);
+        att[2] = a2 + k * (x_next[4] - a2);
+        att[3] = a3 + k * (x_next[10] - a3);
+    }
 
     /* commit */
     for (i = 0; i < GS_NX; i++)
         c->x_hat[i] = x_next[i];
     for (i = 0; i < GS_NY; i++)
         c->sigma[i] = sigma[i];
+    for (i = 0; i < 4; i++)
+        c->att[i] = att[i];
+    c->have_att = 1;
     for (i = 0; i < GS_NU; i++) {
         c->u[i] = u[i];
         c->saturated[i] = saturated[i];

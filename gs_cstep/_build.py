@@ -1,0 +1,56 @@
+"""cffi (API mode) build of the C step: the extension module ``gs_cstep._cstep``.
+
+Run by setuptools at install time (``cffi_modules`` in setup.py; ``pip install -e .`` builds it
+in place) and by :func:`build` for a manual rebuild. The declarations below are checked against
+``c/gs_step.h`` by the C compiler when the module is built (a mismatch fails the build, it never
+loads a wrong layout). Executed as a file by cffi, so it imports nothing of the project.
+"""
+from __future__ import annotations
+
+import os
+
+from cffi import FFI
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+_C = os.path.join(_HERE, "c")
+
+#: the compiler flags of the exported step (docs/hil.md): no fused multiply-add
+CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
+
+CDEF = """
+enum { GS_OK = 0, GS_E_ARG = 1, GS_E_NOINIT = 2, GS_E_NONFINITE = 3, GS_E_DIVERGED = 4,
+       GS_E_DIVERGED_PRED = 5 };
+enum { GS_SCHED_SECTOR = 0, GS_SCHED_FIXED = 1 };
+typedef struct {
+    int n_sectors; int nk; double dt; double g; double drag[6];
+    double u_lo[4]; double u_hi[4]; double sector_width; double keep;
+    const double *psi_star; const double *K; const double *L;
+    const double *K_fixed; const double *L_fixed; const char *hash;
+    int scheduler; int ny; double psi_fixed; double max_tilt; double brake[2];
+} gs_table_t;
+typedef struct {
+    const gs_table_t *t;
+    double x_hat[12]; double sigma[4]; double u[4]; int saturated[4]; int initialised;
+    double att[4]; int have_att;
+    int sector; double psi_star; long switches;
+    const double *K; const double *L;
+    long steps, measurements;
+} gs_ctl_t;
+void gs_reset(gs_ctl_t *c, const gs_table_t *t);
+void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[12]);
+int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_out[4]);
+double gs_wrap_pi(double a);
+"""
+
+ffibuilder = FFI()
+ffibuilder.cdef(CDEF)
+ffibuilder.set_source(
+    "gs_cstep._cstep", '#include "gs_step.h"',
+    sources=[os.path.relpath(os.path.join(_C, "gs_step.c"))],
+    include_dirs=[os.path.relpath(_C)],
+    extra_compile_args=CFLAGS,
+    libraries=["m"] if os.name == "posix" else [],
+)
+
+if __name__ == "__main__":
+    ffibuilder.compile(verbose=True)

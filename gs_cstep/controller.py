@@ -1,0 +1,242 @@
+"""The C step behind the :class:`gs_core.controller.Controller` interface: :class:`CController`.
+
+The same configuration, validation and start-up checks as the numpy core (it *is* a
+``Controller``: the constructor is the core's), with the step, the reset and the state held in
+the compiled C step (``gs_cstep/c/gs_step.c``, the source ``gsq export`` ships). The table is
+passed to it as data: the K, L, psi* arrays of every sector and the metadata, in a
+``gs_table_t`` built here from the :class:`gs_core.table.GainTable`.
+
+What the C step supports (:func:`unsupported` tells why not otherwise): the thesis model (4.4),
+output or state feedback, the ``sector`` or ``fixed`` scheduler, P or PI, the full reference
+(16,), the box limits and the tilt limit. A vehicle-profile table (the state predictor over the
+delay) and the ``switch``, ``interp`` and ``exact`` schedulers run on the numpy core only.
+
+State read back from C (``x_hat``, ``sigma``, ``u``, ``saturated``, ``sector``, ``psi_star``,
+``switches``, ``initialised``, ``steps``, ``measurements``) has the core's types and shapes;
+arrays are new copies, as the core's are new arrays after every step.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gs_core.controller import Controller
+from gs_core.schedule import FixedScheduler, Scheduler, SectorScheduler
+
+__all__ = ["CController", "unsupported", "SUPPORTED_SCHEDULERS"]
+
+#: schedulers the C step implements
+SUPPORTED_SCHEDULERS = ("sector", "fixed")
+
+
+def unsupported(table, feedback: str = "output", scheduler="sector") -> str:
+    """Why the C step cannot run this configuration ("" when it can).
+
+    Parameters
+    ----------
+    table : GainTable
+    feedback : {"output", "state"}
+    scheduler : str or Scheduler
+    """
+    if table.model_kind != "thesis":
+        return (f"the C step implements the thesis model (4.4) only; this table was designed "
+                f"for the vehicle profile {table.profile.name!r}")
+    if feedback not in ("output", "state"):
+        return f"unknown feedback {feedback!r}"
+    name = scheduler.name if isinstance(scheduler, Scheduler) else scheduler
+    if isinstance(scheduler, Scheduler) and type(scheduler) not in (SectorScheduler, FixedScheduler):
+        return f"the C step implements the sector and fixed schedulers, not {type(scheduler).__name__}"
+    if name not in SUPPORTED_SCHEDULERS:
+        return (f"the C step implements the {' and '.join(SUPPORTED_SCHEDULERS)} schedulers, "
+                f"not {name!r}")
+    return ""
+
+
+class _CScheduler(Scheduler):
+    """The schedule of a :class:`CController`: its configuration (``name``, ``hysteresis``,
+    ``worst_deviation``) and a view of the C step's scheduler state."""
+
+    def __init__(self, py: Scheduler, ctl: "CController") -> None:  # noqa: D107
+        self.table = py.table
+        self.name = py.name
+        self.worst_deviation = py.worst_deviation
+        if isinstance(py, SectorScheduler):
+            self.hysteresis = py.hysteresis
+        self._ctl = ctl
+
+    def reset(self) -> None:
+        raise TypeError("the C step's schedule is reset with the controller (CController.reset)")
+
+    def update(self, psi: float) -> None:
+        raise TypeError("the C step updates its schedule inside CController.step")
+
+    @property
+    def sector(self) -> int:
+        return int(self._ctl._c.sector)
+
+    @property
+    def psi_star(self) -> float:
+        return float(self._ctl._c.psi_star)
+
+    @property
+    def switches(self) -> int:
+        return int(self._ctl._c.switches)
+
+    @property
+    def K(self) -> np.ndarray:
+        c = self._ctl
+        k = c._c.sector
+        return (c.table.K_fixed if k < 0 or self.name == "fixed" else c.table.K[k]).copy()
+
+    @property
+    def L(self) -> np.ndarray:
+        c = self._ctl
+        k = c._c.sector
+        return (c.table.L_fixed if k < 0 or self.name == "fixed" else c.table.L[k]).copy()
+
+
+class CController(Controller):
+    """:class:`gs_core.controller.Controller` with the step computed by the compiled C step.
+
+    Parameters are those of :class:`~gs_core.controller.Controller`; ``preview`` has no effect
+    (the thesis model has no delay).
+
+    Raises
+    ------
+    ValueError
+        Whatever the core's constructor raises, and a configuration the C step does not
+        implement (:func:`unsupported`).
+    ImportError
+        The compiled module is not there (:func:`gs_cstep.available` says why).
+    """
+
+    def __init__(self, table, feedback: str = "output", scheduler="sector", limits=None,
+                 psi_tol=None, force: bool = False, hysteresis=None, preview: bool = False) -> None:
+        why = unsupported(table, feedback, scheduler)
+        if why:
+            raise ValueError(why)
+        from . import _cstep  # ImportError when not built
+
+        self._ffi, self._lib = _cstep.ffi, _cstep.lib
+        self._c = None
+        self._ny_c = 12 if feedback == "state" else 4
+        super().__init__(table, feedback=feedback, scheduler=scheduler, limits=limits,
+                         psi_tol=psi_tol, force=force, hysteresis=hysteresis, preview=preview)
+        self._build_table()
+        self.scheduler = _CScheduler(self.scheduler, self)
+        self.backend = "c"
+        self.reset()
+
+    # -- the table as data -----------------------------------------------------------------
+    def _build_table(self) -> None:
+        ffi = self._ffi
+        tab = self.table
+        lim = self.limits
+        keep = []  # the arrays the struct points into live as long as the controller
+
+        def arr(a):
+            a = np.ascontiguousarray(a, dtype=np.float64).copy()
+            keep.append(a)
+            return ffi.cast("const double *", ffi.from_buffer("double[]", a))
+
+        t = ffi.new("gs_table_t *")
+        t.n_sectors = tab.n_sectors
+        t.nk = int(tab.K.shape[2])
+        t.dt = self.dt
+        t.g = self.params.g
+        t.drag = list(self.params.drag)
+        t.u_lo = list(lim.lower)
+        t.u_hi = list(lim.upper)
+        t.sector_width = tab.sector_width
+        sched = self.scheduler
+        if sched.name == "sector":
+            t.scheduler = self._lib.GS_SCHED_SECTOR
+            t.keep = sched.worst_deviation  # 0.5 sector_width + hysteresis (SectorScheduler)
+        else:
+            t.scheduler = self._lib.GS_SCHED_FIXED
+            t.keep = math.inf
+        t.psi_star = arr(tab.psi_star)
+        t.K = arr(tab.K)
+        t.L = arr(tab.L)
+        t.K_fixed = arr(tab.K_fixed)
+        t.L_fixed = arr(tab.L_fixed)
+        h = ffi.new("char[]", tab.content_hash.encode())
+        keep.append(h)
+        t.hash = h
+        t.ny = self._ny_c
+        t.psi_fixed = float(tab.meta.get("psi_fixed", 0.0))
+        t.max_tilt = float(lim.max_tilt)
+        t.brake = [0.5 * a for a in lim.u_ang_max[:2]]
+        self._table_c, self._keep = t, keep
+        self._c = ffi.new("gs_ctl_t *")
+        self._u_out = np.empty(4)
+
+    # -- state -------------------------------------------------------------------------------
+    def reset(self, x_hat0: np.ndarray | None = None) -> None:
+        """Return to the initial state; optionally start the observer at ``x_hat0`` (12,)."""
+        if self._c is None:  # the core's constructor calls reset before the table is built
+            return
+        if x_hat0 is None:
+            self._lib.gs_reset(self._c, self._table_c)
+        else:
+            x0 = self._vector(x_hat0, ((12,),), "x_hat0")
+            self._lib.gs_reset_at(self._c, self._table_c, x0)
+
+    def _arr(self, name: str, n: int, dtype=float) -> np.ndarray:
+        return np.array(self._ffi.unpack(getattr(self._c, name), n), dtype=dtype)
+
+    x_hat = property(lambda self: self._arr("x_hat", 12),
+                     doc="Estimate for the next step, x^- (12,), model frame, SI, rad.")
+    sigma = property(lambda self: self._arr("sigma", 4), doc="Integrator (4,), m s and rad s.")
+    u = property(lambda self: self._arr("u", 4), doc="Last saturated input (4,).")
+    saturated = property(lambda self: self._arr("saturated", 4, bool),
+                         doc="Which inputs the last step clipped, (4,) bool.")
+    initialised = property(lambda self: bool(self._c.initialised))
+    steps = property(lambda self: int(self._c.steps))
+    measurements = property(lambda self: int(self._c.measurements))
+    sector = property(lambda self: int(self._c.sector))
+    psi_star = property(lambda self: float(self._c.psi_star))
+    switches = property(lambda self: int(self._c.switches))
+
+    # -- the step -----------------------------------------------------------------------------
+    def step(self, y, r) -> np.ndarray:
+        """:meth:`gs_core.controller.Controller.step`, computed by the C step: same
+        arguments, result, errors and transactional refusal (a ``ValueError`` leaves the state,
+        the schedule included, unchanged)."""
+        ffi = self._ffi
+        try:
+            ra = np.ascontiguousarray(r, dtype=np.float64)
+        except (TypeError, ValueError):
+            ra = None
+        if ra is None or (ra.shape != (4,) and ra.shape != (16,)):
+            self._vector(r, ((4,), (16,)), "r")  # raises the core's error
+        if y is None:
+            yp = ffi.NULL
+        else:
+            try:
+                ya = np.ascontiguousarray(y, dtype=np.float64)
+            except (TypeError, ValueError):
+                ya = None
+            if ya is None or ya.shape != (self._ny_c,):
+                self._vector(y, ((self._ny_c,),), "y")
+            yp = ffi.from_buffer("double[]", ya)
+        u = np.empty(4)
+        rc = self._lib.gs_step(self._c, yp, ffi.from_buffer("double[]", ra), ra.shape[0],
+                               ffi.from_buffer("double[]", u))
+        if rc:
+            self._raise(rc, y, r)
+        return u
+
+    def _raise(self, rc: int, y, r):
+        lib = self._lib
+        if rc == lib.GS_E_NONFINITE:
+            self._vector(r, ((4,), (16,)), "r")
+            self._vector(y, ((self._ny_c,),), "y")
+        if rc == lib.GS_E_NOINIT:
+            raise ValueError("the first step needs a measurement y to initialise the estimate")
+        if rc == lib.GS_E_DIVERGED:
+            raise ValueError("controller produced a non-finite input (diverged estimate?); state unchanged")
+        if rc == lib.GS_E_DIVERGED_PRED:
+            raise ValueError("observer prediction is non-finite (diverged); state unchanged")
+        raise ValueError(f"the C step failed with code {rc}")  # pragma: no cover - GS_E_ARG

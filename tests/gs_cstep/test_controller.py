@@ -1,0 +1,186 @@
+"""The C step backend (gs_cstep.CController, the compiled gs_cstep/c/gs_step.c) against the
+numpy core (gs_core.Controller), step for step on recorded flights.
+
+Recorded flights: (1) a closed loop of the numpy core against the nonlinear plant (RK4, 10
+substeps), with measurement noise, every fifth sample lost, the yaw crossing +-pi, sector
+switches, the tilt limit braking and saturated stretches, replayed as its measurement sequence;
+(2) telemetry logs (a synthetic tlog written here; the shared SITL tlogs where present) replayed
+through mavbridge.replay, which runs each controller through the one ControlLoop.
+
+Stated tolerance: max |C - numpy| <= 1e-12 on every command and state component (u, x_hat,
+sigma, psi_star) of every step, identical sectors, switch counts and saturation flags.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gs_core.angles import wrap_pi
+from gs_core.config import Limits
+from gs_core.controller import Controller
+from gs_core.model import rk4_step
+from gs_core.reference import make_scenario
+
+gs_cstep = pytest.importorskip("gs_cstep")
+if gs_cstep.available():
+    pytest.skip(f"C step backend unavailable: {gs_cstep.available()}", allow_module_level=True)
+from gs_cstep import CController  # noqa: E402
+
+TOL = 1e-12
+#: the limits of gsq hil (the mixer's authority at hover; tilt limit 35 deg)
+HIL_LIMITS = Limits(u1_min=0.0, u1_max=15.0, u_ang_max=(8.0, 8.0, 2.0))
+
+
+def record(table, n=1000, *, feedback="output", scheduler="sector", limits=None, full=False, seed=0):
+    """(ys, rs, brake_active) of a closed loop of the numpy core against the plant (the fixed
+    gain: at a constant yaw, its design's)."""
+    yaw0, yaw_rate = (table.meta.get("psi_fixed", 0.0), 0.0) if scheduler == "fixed" else (2.2, 0.16)
+    ctl = Controller(table, feedback=feedback, scheduler=scheduler, limits=limits, force=True)
+    free = Controller(table, feedback=feedback, scheduler=scheduler, force=True,
+                      limits=Limits(**{**(limits or table.limits).__dict__, "max_tilt": math.inf}))
+    p, dt = table.params, table.dt
+    rng = np.random.default_rng(seed)
+    helix = make_scenario("helix")
+    x = helix.full(0.0, p)[:12].copy() if full else np.zeros(12)
+    if not full:
+        x[2], x[5] = 1.0, yaw0
+    ys, rs, braked = [], [], False
+    for k in range(n):
+        t = k * dt
+        if full:
+            r = helix.full(t, p)
+        else:  # steps that saturate and tilt, yaw 2.2 -> 4.6 rad (crosses pi)
+            pos = (0.0, 0.0, 1.0) if t < 1.0 else (3.0, -2.0, 1.8) if t < 5.0 else (0.0, 0.2, 1.5)
+            r = np.array([*pos, yaw0 + yaw_rate * t])
+        if feedback == "output":
+            y = x[[0, 1, 2, 5]] + rng.normal(0.0, 1.0, 4) * [0.005, 0.005, 0.005, 0.002]
+            y[3] = wrap_pi(float(y[3]))
+        else:
+            y = x + rng.normal(0.0, 1e-3, 12)
+            y[5] = wrap_pi(float(y[5]))
+        if k and k % 5 == 3:
+            y = None
+        u = ctl.step(y, r)
+        braked |= not np.array_equal(u, free.step(y, r))
+        free.reset(ctl.x_hat) if feedback == "output" else None
+        for _ in range(10):
+            x = rk4_step(x, u, p, dt / 10)
+        ys.append(y)
+        rs.append(r)
+    return ys, rs, braked
+
+
+def run(ctl, ys, rs):
+    rows = {k: [] for k in ("u", "x_hat", "sigma", "psi_star", "sector", "switches", "saturated")}
+    for y, r in zip(ys, rs):
+        rows["u"].append(ctl.step(y, r))
+        for k in ("x_hat", "sigma", "psi_star", "sector", "switches", "saturated"):
+            rows[k].append(getattr(ctl, k))
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+def assert_equal(a, b) -> float:
+    worst = 0.0
+    for k in ("u", "x_hat", "sigma", "psi_star"):
+        d = np.abs(a[k] - b[k])
+        d = d.max(axis=1) if d.ndim > 1 else d
+        i = int(np.argmax(d))
+        assert d[i] <= TOL, f"{k} differs by {d[i]:.3g} at step {i}: C {b[k][i]} vs numpy {a[k][i]}"
+        worst = max(worst, float(d[i]))
+    for k in ("sector", "switches", "saturated"):
+        assert np.array_equal(a[k], b[k]), k
+    return worst
+
+
+@pytest.mark.parametrize("case", [
+    dict(limits=HIL_LIMITS),                          # gsq hil's core limits, PI, output, sector
+    dict(full=True),                                  # helix with the flatness feedforward
+    dict(feedback="state"),
+    dict(scheduler="fixed", control="p", limits=HIL_LIMITS),
+])
+def test_recorded_closed_loop_replays_within_1e_12(case, table_pi, table_p):
+    case = dict(case)
+    table = table_p if case.pop("control", "pi") == "p" else table_pi
+    ys, rs, braked = record(table, **case)
+    kw = {k: case[k] for k in ("feedback", "scheduler", "limits") if k in case}
+    a = run(Controller(table, force=True, **kw), ys, rs)
+    b = run(CController(table, force=True, **kw), ys, rs)
+    # the flight exercises what it must
+    assert sum(y is None for y in ys) > 150
+    assert braked, "the tilt limit never braked"
+    assert a["saturated"].any(axis=1).sum() >= 10, "no saturated stretch"
+    if case.get("scheduler") != "fixed":
+        assert a["switches"][-1] >= 3
+    assert np.isfinite(a["x_hat"]).all() and np.abs(a["x_hat"][-1, :3] - rs[-1][:3]).max() < 0.5
+    print(f"{case}: worst |C - numpy| over {len(ys)} steps: {assert_equal(a, b):.3g}")
+
+
+def test_refusal_leaves_the_state_and_schedule_unchanged(table_pi):
+    c = CController(table_pi)
+    r = np.array([0.0, 0.0, 1.0, 0.0])
+    with pytest.raises(ValueError, match="first step needs a measurement"):
+        c.step(None, r)
+    for k in range(20):
+        c.step(np.array([0.0, 0.0, 1.0, 0.5 * k]), r)
+    before = (c.x_hat, c.sigma, c.u, c.sector, c.switches, c.psi_star, c.steps, c.measurements)
+    for bad_y, bad_r, msg in ((np.array([0.0, math.nan, 1.0, 0.0]), r, "y holds non-finite"),
+                              (np.zeros(4), np.array([0.0, 0.0, math.inf, 0.0]), "r holds non-finite"),
+                              (np.zeros(5), r, r"y must have shape \(4,\)"),
+                              (np.zeros(4), np.zeros(5), "r must have shape"),
+                              ("abc", r, "y must be an array of numbers"),
+                              (np.array([1e308, 0.0, 0.0, 0.0]), r, "non-finite")):
+        with pytest.raises(ValueError, match=msg):
+            c.step(bad_y, bad_r)
+    after = (c.x_hat, c.sigma, c.u, c.sector, c.switches, c.psi_star, c.steps, c.measurements)
+    for x, z in zip(before, after):
+        assert np.array_equal(x, z)
+    # a diverged prediction from a wild estimate: refused, the schedule restored
+    wild = np.r_[1.7e308, 0, 1, 0, 0, 3.0, 1e308, 0, 0, 0, 0, 0]
+    py = Controller(table_pi)
+    for ctl in (py, c):
+        ctl.reset(wild)
+        with pytest.raises(ValueError, match="observer prediction is non-finite"), \
+                np.errstate(over="ignore", invalid="ignore"):
+            ctl.step(None, r)
+        assert ctl.sector == -1 and math.isnan(ctl.psi_star) and ctl.steps == 0
+        assert np.array_equal(ctl.x_hat, wild)
+    # the same start from x_hat0 on both backends
+    x0 = np.r_[0.1, 0, 1, 0.05, -0.02, 3.0, 0, 0, 0, 0, 0, 0]
+    for ctl in (py, c):
+        ctl.reset(x0)
+    y = np.array([0.1, 0.0, 1.0, 3.0])
+    for _ in range(3):
+        assert np.abs(py.step(y, r) - c.step(y, r)).max() <= TOL
+        assert np.abs(py.step(None, r) - c.step(None, r)).max() <= TOL
+    assert c.scheduler.name == "sector" and c.scheduler.sector == c.sector
+    assert np.array_equal(c.scheduler.K, table_pi.K[c.sector])
+
+
+@pytest.mark.parametrize("name", ["synthetic", "arducopter-sitl-guided-lissajous.tlog",
+                                  "arducopter-sitl-guided-helix.tlog"])
+def test_replayed_telemetry_logs_agree_within_1e_12(name, table_pi, tmp_path, request):
+    from mavbridge import logs
+    from mavbridge.replay import replay
+    from tools.synthlog import write_synthetic_tlog
+
+    if name == "synthetic":
+        path = write_synthetic_tlog(tmp_path / "f.tlog", 30.0, 50.0, noise=0.02, seed=1).path
+    else:
+        path = request.getfixturevalue("shared_logs") / name
+    log = logs.read_log(path)
+    out = []
+    for ctl in (Controller(table_pi), CController(table_pi)):
+        steps, stats = replay(ctl, log.position, log.yaw, None)
+        out.append(steps)
+    a, b = out
+    assert len(a.u) > 1000 and len(a.u) == len(b.u)
+    worst = 0.0
+    for k in ("u", "x_hat", "sigma"):
+        d = np.abs(getattr(a, k) - getattr(b, k)).max()
+        assert d <= TOL, (k, d)
+        worst = max(worst, float(d))
+    print(f"{name}: worst |C - numpy| over {len(a.u)} replayed steps: {worst:.3g}")
+    assert np.array_equal(a.sector, b.sector) and np.array_equal(a.switches, b.switches)
+    assert a.switches[-1] >= 1
