@@ -53,6 +53,9 @@ def register(sub) -> None:
     add_scenario_options(p)
     add_controller_options(p, feedback=False)
     add_profile_options(p)
+    from tools.step_backend import add_step_backend_option
+
+    add_step_backend_option(p)
     add_bridge_options(p)
     g = p.add_argument_group("output")
     g.add_argument("--log", metavar="BASE", help="write BASE.tlog (MAVLink both ways) and BASE.csv "
@@ -63,7 +66,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from gs_core.controller import Controller
     from gs_core.reference import flight_plan
 
     from mavbridge.bridge import Bridge, BridgeError
@@ -73,6 +75,7 @@ def run(args) -> int:
     from tools.procs import on_stop_signals
     from tools.cmd_simulate import profile_from_args, table_and_config, trajectory_from_args
     from tools.flight_report import flight_metrics, print_summary, write_outputs
+    from tools.step_backend import make_controller
 
     cfg = bridge_config_from_args(args)
     if not args.table and cfg.table:
@@ -94,8 +97,9 @@ def run(args) -> int:
         # own integrated attitude (for motors and offline runs) only fights the autopilot's lag
         # (PX4 SIH, tangent-yaw circle with feed-forward: 2.49 m RMSE with it, 0.71 m without)
         limits = dataclasses.replace(lim, max_tilt=math.inf)
-    ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol, force=force,
-                     preview=table.model_kind == "profile", limits=limits)
+    ctl = make_controller(args, table, "gsq fly", feedback="output", scheduler=scheduler,
+                          psi_tol=switch_tol, force=force, preview=table.model_kind == "profile",
+                          limits=limits)
     if ctl.schedule_warning:
         print(f"gsq fly: warning: {ctl.schedule_warning}", file=sys.stderr)
     key = None
@@ -128,6 +132,7 @@ def run(args) -> int:
         link.close()
         result = bridge.result
         m = flight_metrics(bridge, result, mission, scheduler=scheduler, feedforward=args.feedforward)
+        m["step_backend"] = getattr(ctl, "backend", "numpy")
         if error is not None:
             m["error"] = str(error)
         print_summary(m, result)

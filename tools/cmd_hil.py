@@ -3,7 +3,8 @@
 The firmware process: a gain table (``--table``, or designed from the scenario/controller
 options of ``gsq simulate``), a fixed-step loop on the monotonic clock (100 Hz; it sleeps in
 select() on the MAVLink socket taking telemetry as it comes and spins the last millisecond),
-``Controller.step`` on position/yaw telemetry, u mapped to four rotor forces by inverting (4.3)
+``Controller.step`` on position/yaw telemetry (by default the compiled C step of gs_cstep, the
+firmware's own source, where it was built: ``--step-backend``), u mapped to four rotor forces by inverting (4.3)
 (:class:`gs_core.mixer.Mixer`), normalised commands sent as DroneCAN
 ``uavcan.equipment.esc.RawCommand`` on the CAN bus (:mod:`mavbridge.can_bus`). It flies a
 take-off / mission / landing plan (:func:`gs_core.reference.flight_plan`) and stops the motors.
@@ -38,6 +39,9 @@ def register(sub) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scenario_options(p)
     add_controller_options(p, feedback=False)
+    from tools.step_backend import add_step_backend_option
+
+    add_step_backend_option(p)
     g = p.add_argument_group("HIL")
     g.add_argument("--can", default="udp_multicast", metavar="SPEC",
                    help="CAN bus for the motor commands (default udp_multicast: loopback only)")
@@ -287,6 +291,7 @@ class Firmware:
             "switches": int(self.ctl.switches),
             "faults": {"drop_motor": self.args.drop_motor, "late_motor": self.args.late_motor,
                        "seed": self.args.seed},
+            "step_backend": getattr(self.ctl, "backend", "numpy"),
             "can": self.args.can, "core_limits": {
                 "u1_min": self.ctl.limits.u1_min, "u1_max": self.ctl.limits.u1_max,
                 "u_ang_max": list(self.ctl.limits.u_ang_max)},
@@ -313,14 +318,13 @@ def _report_lines(m: dict) -> list[str]:
 
 
 def run(args) -> int:
-    from gs_core.controller import Controller
-
     from mavbridge.can_bus import open_bus
     from mavbridge.link import Link
     from sim.vehicle.motor_input import hil_mixer
     from tools.cli import UserError
     from tools.cmd_simulate import table_and_config, trajectory_from_args
     from tools.procs import on_stop_signals
+    from tools.step_backend import make_controller
 
     if not 0.0 <= args.drop_motor < 1.0:
         raise UserError(f"--drop-motor must be in [0, 1), got {args.drop_motor}")
@@ -332,8 +336,9 @@ def run(args) -> int:
         raise UserError(f"the table's dt ({table.dt} s) does not match --rate {args.rate_hz:g} Hz")
     mixer = hil_mixer(table.params, args.f_max)
     limits = core_limits(table.limits, mixer) if args.core_limits == "mixer" else None
-    ctl = Controller(table, feedback="output", scheduler=scheduler, psi_tol=switch_tol,
-                     force=force, limits=limits)
+    # the firmware in the loop: the compiled C step where available (--step-backend)
+    ctl = make_controller(args, table, "gsq hil", feedback="output", scheduler=scheduler,
+                          psi_tol=switch_tol, force=force, limits=limits)
     if ctl.schedule_warning:
         print(f"gsq hil: warning: {ctl.schedule_warning}", file=sys.stderr)
     lim = ctl.limits

@@ -54,6 +54,10 @@ def _fly(tmp_path, vehicle_args=(), hil_args=(), name="run", rc=0):
 def test_helix_pi_output_feedback_through_can(tmp_path):
     m, text, vtext = _fly(tmp_path, name="nominal")
     assert m["outcome"] == "flown"
+    import gs_cstep
+
+    # the firmware in the loop is the firmware: the compiled C step wherever it was built
+    assert m["step_backend"] == ("numpy" if gs_cstep.available() else "c")
     assert m["mission_rmse_m"] < NOMINAL_RMSE and m["mission_max_err_m"] < NOMINAL_MAX, m
     assert m["switches"] >= 8                      # the yaw went through every sector, twice
     assert m["mission_samples"] > 1000

@@ -1,0 +1,93 @@
+"""Backend selection (gs_cstep.make_controller, gs_cstep.available): auto / c / numpy, the
+fallback where the C step is unavailable (GSQ_CSTEP_DISABLE, as without a compiler) or does not
+implement the configuration (a vehicle-profile table, the interp/switch/exact schedulers)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import gs_cstep
+from gs_core.config import Config
+from gs_core.controller import Controller
+from gs_cstep import CController, make_controller
+
+needs_c = pytest.mark.skipif(bool(gs_cstep.available()), reason=f"C step: {gs_cstep.available()}")
+
+
+@needs_c
+def test_auto_and_c_give_the_c_step(table_pi):
+    for backend in ("auto", "c"):
+        ctl, note = make_controller(table_pi, backend=backend, scheduler="sector")
+        assert type(ctl) is CController and ctl.backend == "c" and note == "step backend: c (compiled gs_step.c)"
+    ctl, note = make_controller(table_pi, backend="numpy")
+    assert type(ctl) is Controller and note == "step backend: numpy"
+
+
+def test_disabled_c_step_falls_back_under_auto_and_refuses_under_c(table_pi, monkeypatch):
+    monkeypatch.setenv(gs_cstep.DISABLE_ENV, "1")
+    assert gs_cstep.available() == "disabled by GSQ_CSTEP_DISABLE=1"
+    ctl, note = make_controller(table_pi, backend="auto")
+    assert type(ctl) is Controller
+    assert note == "step backend: numpy (C step not used: disabled by GSQ_CSTEP_DISABLE=1)"
+    with pytest.raises(ValueError, match="--step-backend c: disabled by GSQ_CSTEP_DISABLE=1"):
+        make_controller(table_pi, backend="c")
+    monkeypatch.setenv(gs_cstep.DISABLE_ENV, "0")
+    assert "GSQ_CSTEP_DISABLE" not in gs_cstep.available()
+
+
+@needs_c
+@pytest.mark.parametrize("scheduler", ["interp", "exact"])
+def test_unsupported_scheduler(table_pi, scheduler):
+    ctl, note = make_controller(table_pi, backend="auto", scheduler=scheduler, force=True)
+    assert type(ctl) is Controller and f"not {scheduler!r}" in note
+    with pytest.raises(ValueError, match=f"sector and fixed schedulers, not {scheduler!r}"):
+        make_controller(table_pi, backend="c", scheduler=scheduler, force=True)
+    with pytest.raises(ValueError, match="not 'interp'"):
+        CController(table_pi, scheduler="interp")
+
+
+@needs_c
+def test_profile_table_is_refused_by_the_c_step(table_pi):
+    from gs_core.table import GainTable
+    from gs_core.vehicle_profile import AxisResponse, VehicleProfile
+
+    prof = VehicleProfile(name="t", hover_thrust=0.4, roll=AxisResponse(8.0, 0.9, 0.2),
+                          pitch=AxisResponse(8.0, 0.9, 0.2), yaw=AxisResponse(5.0, 1.0, 0.2))
+    # the thesis table's arrays labelled as designed for a vehicle profile (what the refusal
+    # reads; designing a real one takes seconds)
+    # reads; designing a real one takes seconds), L widened to the profile's y (x, y, z, theta,
+    # phi, psi)
+    L = np.zeros((table_pi.n_sectors, 12, 6))
+    L[..., [0, 1, 2, 5]] = table_pi.L
+    L_fixed = np.zeros((12, 6))
+    L_fixed[:, [0, 1, 2, 5]] = table_pi.L_fixed
+    table = GainTable(psi_star=table_pi.psi_star, K=table_pi.K, L=L, K_fixed=table_pi.K_fixed,
+                      L_fixed=L_fixed,
+                      meta={**table_pi.meta, "model": {"kind": "profile", "profile": prof.to_dict()}})
+    assert table.model_kind == "profile"
+    ctl, note = make_controller(table, backend="auto")
+    assert type(ctl) is Controller and ctl.profile_model and "vehicle profile 't'" in note
+    with pytest.raises(ValueError, match="thesis model"):
+        make_controller(table, backend="c")
+
+
+def test_bad_backend_name(table_pi):
+    with pytest.raises(ValueError, match="step backend must be one of"):
+        make_controller(table_pi, backend="fortran")
+
+
+@needs_c
+def test_c_controller_runs_the_core_constructor_checks(table_pi):
+    # the core's own validation of the options
+    with pytest.raises(ValueError, match="hysteresis must be in"):
+        CController(table_pi, hysteresis=0.3, scheduler="sector")
+    with pytest.raises(ValueError, match="preview must be True or False"):
+        CController(table_pi, preview="yes")
+    c = CController(table_pi, hysteresis=0.1)
+    assert c.scheduler.hysteresis == 0.1 and c.scheduler.worst_deviation == 0.5 * table_pi.sector_width + 0.1
+    c = CController(table_pi, scheduler="fixed")
+    assert "fixed gain" in c.schedule_warning
+    c.step(np.array([0.0, 0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0, 0.0]))
+    assert c.sector == 0 and c.switches == 0 and c.psi_star == table_pi.meta.get("psi_fixed", 0.0)
