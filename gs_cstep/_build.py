@@ -40,6 +40,8 @@ void gs_reset(gs_ctl_t *c, const gs_table_t *t);
 void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[12]);
 int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_out[4]);
 double gs_wrap_pi(double a);
+void gs_rk4_steps(double g, const double drag[6], double x[12], const double u[4],
+                  const double *w, double h, long n);
 """
 
 ffibuilder = FFI()

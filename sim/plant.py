@@ -32,6 +32,15 @@ from gs_core.params import Params
 __all__ = ["Plant"]
 
 
+def _c_integrator():
+    """gs_cstep's compiled RK4 of (4.4) (bit-identical to rk4_step), or None."""
+    try:
+        from gs_cstep.plant import integrator
+    except ImportError:  # pragma: no cover - gs_cstep is part of the project
+        return None
+    return integrator()
+
+
 
 def _std(name: str, v, n: int) -> np.ndarray:
     """Noise std: None -> zeros, a number -> n copies, else a vector of n; all >= 0, finite."""
@@ -190,9 +199,13 @@ class Plant:
         self.steps += n
         if not self._finite(x):
             return
+        fast = _c_integrator()  # the same RK4 in C where built (gs_cstep.plant; same bits)
         try:
-            for _ in range(n):
-                x = rk4_step(x, u, p, h, w)
+            if fast is not None:
+                x = fast(x, u, p, h, n, w)
+            else:
+                for _ in range(n):
+                    x = rk4_step(x, u, p, h, w)
         except (ValueError, OverflowError):  # math.cos(inf) and the like
             x = np.full(NX, np.nan)
         # NaN propagates through the remaining steps, so one check at the end suffices

@@ -91,49 +91,78 @@ static int all_finite(const double *v, int n)
 
 /* ---- the model (gs_core/model.py _f and rk4_step) ---------------------------------- */
 
-static void model_f(const gs_table_t *t, const double *x, const double *u, double *out)
+/* (4.4) with the consistent gravity term; w: external acceleration (3, world ENU) or NULL */
+static void model_f(double g, const double *d, const double *x, const double *u, const double *w,
+                    double *out)
 {
     const double th = x[3], ph = x[4], ps = x[5];
     const double vx = x[6], vy = x[7], vz = x[8], thd = x[9], phd = x[10], psd = x[11];
     const double u1 = u[0], u2 = u[1], u3 = u[2], u4 = u[3];
-    const double *d = t->drag;
     const double cth = cos(th), sth = sin(th);
     const double cph = cos(ph), sph = sin(ph);
     const double cps = cos(ps), sps = sin(ps);
+    double ax = u1 * (cps * sth * cph + sps * sph) - d[0] * vx;
+    double ay = u1 * (sps * sth * cph - cps * sph) - d[1] * vy;
+    double az = u1 * (cth * cph) - g - d[2] * vz;   /* consistent gravity term */
+    if (w != NULL) {
+        ax += w[0];
+        ay += w[1];
+        az += w[2];
+    }
     out[0] = vx;
     out[1] = vy;
     out[2] = vz;
     out[3] = thd;
     out[4] = phd;
     out[5] = psd;
-    out[6] = u1 * (cps * sth * cph + sps * sph) - d[0] * vx;
-    out[7] = u1 * (sps * sth * cph - cps * sph) - d[1] * vy;
-    out[8] = u1 * (cth * cph) - t->g - d[2] * vz;   /* consistent gravity term */
+    out[6] = ax;
+    out[7] = ay;
+    out[8] = az;
     out[9] = u2 - d[3] * thd;
     out[10] = u3 - d[4] * phd;
     out[11] = u4 - d[5] * psd;
 }
 
-void gs_rk4_step(const gs_table_t *t, const double x[GS_NX], const double u[GS_NU], double h,
-                 double out[GS_NX])
+/* gs_core.model.rk4_lists: one classical RK4 step, u (and w) held over h */
+static void rk4(double g, const double *d, const double *x, const double *u, const double *w,
+                double h, double *out)
 {
     double k1[GS_NX], k2[GS_NX], k3[GS_NX], k4[GS_NX], xt[GS_NX];
     const double hh = 0.5 * h;
     double h6;
     int i;
-    model_f(t, x, u, k1);
+    model_f(g, d, x, u, w, k1);
     for (i = 0; i < GS_NX; i++)
         xt[i] = x[i] + hh * k1[i];
-    model_f(t, xt, u, k2);
+    model_f(g, d, xt, u, w, k2);
     for (i = 0; i < GS_NX; i++)
         xt[i] = x[i] + hh * k2[i];
-    model_f(t, xt, u, k3);
+    model_f(g, d, xt, u, w, k3);
     for (i = 0; i < GS_NX; i++)
         xt[i] = x[i] + h * k3[i];
-    model_f(t, xt, u, k4);
+    model_f(g, d, xt, u, w, k4);
     h6 = h / 6.0;
     for (i = 0; i < GS_NX; i++)
         out[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+}
+
+void gs_rk4_step(const gs_table_t *t, const double x[GS_NX], const double u[GS_NU], double h,
+                 double out[GS_NX])
+{
+    rk4(t->g, t->drag, x, u, NULL, h, out);
+}
+
+void gs_rk4_steps(double g, const double drag[6], double x[GS_NX], const double u[GS_NU],
+                  const double *w, double h, long n)
+{
+    double tmp[GS_NX];
+    long k;
+    int i;
+    for (k = 0; k < n; k++) {
+        rk4(g, drag, x, u, w, h, tmp);
+        for (i = 0; i < GS_NX; i++)
+            x[i] = tmp[i];
+    }
 }
 
 /* ---- the schedulers (gs_core/schedule.py SectorScheduler, FixedScheduler) ----------- */

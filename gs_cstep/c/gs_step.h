@@ -132,6 +132,11 @@ void gs_rk4_step(const gs_table_t *t, const double x[GS_NX], const double u[GS_N
                  double out[GS_NX]);
 void gs_sector_update(gs_ctl_t *c, double psi);
 
+/* n RK4 steps of (4.4) over h each, in place, u held (the simulated plant's integrator,
+ * sim/plant.py); w: constant external acceleration (3, world ENU, m/s^2) or NULL. */
+void gs_rk4_steps(double g, const double drag[6], double x[GS_NX], const double u[GS_NU],
+                  const double *w, double h, long n);
+
 #ifdef __cplusplus
 }
 #endif
