@@ -10,7 +10,8 @@ DEMO_ARGS ?=
 
 .PHONY: demo test test-unit test-integration bench design install clean
 
-$(STAMP): pyproject.toml
+# setup.py and the C sources: the C step backend is compiled at install time (docs/backend.md)
+$(STAMP): pyproject.toml setup.py gs_cstep/_build.py gs_cstep/c/gs_step.c gs_cstep/c/gs_step.h
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'

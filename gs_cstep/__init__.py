@@ -18,7 +18,10 @@ unavailable (as on a machine without a C compiler), for tests and comparisons.
 """
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
+from pathlib import Path
 
 from .controller import CController, SUPPORTED_SCHEDULERS, unsupported
 
@@ -35,14 +38,36 @@ def available() -> str:
     """"" when the compiled C step can be used, else a one-line reason."""
     if os.environ.get(DISABLE_ENV, "") not in ("", "0"):
         return f"disabled by {DISABLE_ENV}={os.environ[DISABLE_ENV]}"
+    return _module_problem()
+
+
+@functools.lru_cache(maxsize=1)
+def _module_problem() -> str:
     try:
-        from . import _cstep  # noqa: F401
+        from . import _cstep
     except ImportError as e:
         if getattr(e, "name", "") == "_cffi_backend":
             return "cffi is not installed (pip install '.[cstep]')"
         return ("the extension gs_cstep._cstep was not built at install time (no C compiler? "
                 "reinstall with one: pip install -e .)")
+    built = _cstep.ffi.string(_cstep.lib.gs_source_hash()).decode()
+    here = _source_hash()
+    if here and built != here:
+        return ("the compiled C step is stale (c/gs_step.c or .h changed since it was built; "
+                "rebuild: make install or pip install -e .)")
     return ""
+
+
+def _source_hash() -> str:
+    """sha256 of the C sources beside this file ("" if they are not installed)."""
+    h = hashlib.sha256()
+    base = Path(__file__).resolve().parent / "c"
+    try:
+        for name in ("gs_step.c", "gs_step.h"):  # = _build.SOURCES
+            h.update((base / name).read_bytes())
+    except OSError:
+        return ""
+    return h.hexdigest()
 
 
 def make_controller(table, *, backend: str = "auto", **kw):

@@ -7,6 +7,7 @@ loads a wrong layout). Executed as a file by cffi, so it imports nothing of the 
 """
 from __future__ import annotations
 
+import hashlib
 import os
 
 from cffi import FFI
@@ -44,10 +45,26 @@ void gs_rk4_steps(double g, const double drag[6], double x[12], const double u[4
                   const double *w, double h, long n);
 """
 
+#: the sources compiled in (their hash is compiled in too: gs_cstep.available() refuses a module
+#: built from other sources than the ones beside it)
+SOURCES = ("gs_step.c", "gs_step.h")
+
+
+def source_hash(directory: str = _C) -> str:
+    """sha256 of the C sources, in the order of SOURCES."""
+    h = hashlib.sha256()
+    for name in SOURCES:
+        with open(os.path.join(directory, name), "rb") as fh:
+            h.update(fh.read())
+    return h.hexdigest()
+
+
 ffibuilder = FFI()
-ffibuilder.cdef(CDEF)
+ffibuilder.cdef(CDEF + "const char *gs_source_hash(void);\n")
 ffibuilder.set_source(
-    "gs_cstep._cstep", '#include "gs_step.h"',
+    "gs_cstep._cstep",
+    '#include "gs_step.h"\n'
+    f'const char *gs_source_hash(void) {{ return "{source_hash()}"; }}\n',
     sources=[os.path.relpath(os.path.join(_C, "gs_step.c"))],
     include_dirs=[os.path.relpath(_C)],
     extra_compile_args=CFLAGS,

@@ -116,7 +116,12 @@ class CController(Controller):
         why = unsupported(table, feedback, scheduler)
         if why:
             raise ValueError(why)
-        from . import _cstep  # ImportError when not built
+        from . import _module_problem
+
+        problem = _module_problem()  # not built, no cffi, or built from other sources
+        if problem:
+            raise ImportError(f"C step backend unavailable: {problem}")
+        from . import _cstep
 
         self._ffi, self._lib = _cstep.ffi, _cstep.lib
         self._c = None

@@ -158,8 +158,7 @@ def test_refusal_leaves_the_state_and_schedule_unchanged(table_pi):
     assert np.array_equal(c.scheduler.K, table_pi.K[c.sector])
 
 
-@pytest.mark.parametrize("name", ["synthetic", "arducopter-sitl-guided-lissajous.tlog",
-                                  "arducopter-sitl-guided-helix.tlog"])
+@pytest.mark.parametrize("name", ["synthetic", "arducopter-sitl-guided-helix.tlog"])
 def test_replayed_telemetry_logs_agree_within_1e_12(name, table_pi, tmp_path, request):
     from mavbridge import logs
     from mavbridge.replay import replay

@@ -91,3 +91,19 @@ def test_c_controller_runs_the_core_constructor_checks(table_pi):
     assert "fixed gain" in c.schedule_warning
     c.step(np.array([0.0, 0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0, 0.0]))
     assert c.sector == 0 and c.switches == 0 and c.psi_star == table_pi.meta.get("psi_fixed", 0.0)
+
+
+@needs_c
+def test_a_module_built_from_other_sources_is_refused(table_pi, monkeypatch):
+    monkeypatch.setattr(gs_cstep, "_source_hash", lambda: "0" * 64)
+    gs_cstep._module_problem.cache_clear()
+    try:
+        assert gs_cstep.available().startswith("the compiled C step is stale")
+        with pytest.raises(ImportError, match="stale"):
+            CController(table_pi)
+        ctl, note = make_controller(table_pi, backend="auto")
+        assert type(ctl) is Controller and "stale" in note
+    finally:
+        monkeypatch.undo()
+        gs_cstep._module_problem.cache_clear()
+    assert gs_cstep.available() == ""
