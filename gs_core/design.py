@@ -4,11 +4,12 @@ For each linearisation yaw psi* the core's fixed step dt is designed for directl
 
 1. ZOH discretisation Ad, Bd of A(psi*), B (4.9)-(4.10).
 2. P control: discrete LQR of (Ad, Bd) with Q, R of (5.1).
-   PI control: discrete LQR of the sampled integral-augmented system (2.16)/(5.4),
+   PI control: discrete LQR of the sampled integral-augmented system (2.16)/(5.3) with the
+   cost (5.4),
    sigma[k+1] = sigma[k] + dt (y[k] - r[k]), with Q_xi = diag(Q, w_sigma I4).
 3. Observer gain L in current-estimator form (x^ = x^- + L (y - C x^-), predict with the
-   nonlinear model between samples): steady-state discrete Kalman gain (6.5) or pole placement
-   ``factor`` times faster than the P-design's closed-loop poles (2.4).
+   nonlinear model between samples): steady-state discrete Kalman gain (§6.5) or pole placement
+   ``factor`` times faster than the P-design's closed-loop poles (observer (2.4)).
 4. Checks and margins: controllability and observability ranks, the rank condition (2.17),
    stability of the continuous LQR closed loop and of the discrete closed loop with and without
    the observer (spectral radius), and delta_crit, the largest frozen yaw deviation
@@ -39,13 +40,12 @@ import json
 
 from .model import C_OUT, NU, NX, NY, T_yaw, ThesisModel, augment_pi
 from .profile_model import ProfileModel
-from .schedule import Scheduler
 from .table import GainTable
 from .vehicle_profile import VehicleProfile
 
 __all__ = [
     "discretise", "PointDesign", "design_point", "closed_loop", "spectral_radius",
-    "structural_checks", "critical_yaw_deviation", "build_table", "OnlineSwitchScheduler",
+    "structural_checks", "critical_yaw_deviation", "build_table",
     "SectorReport", "design_model", "delay_margin",
 ]
 
@@ -306,7 +306,7 @@ def _pbh_rank(A: np.ndarray, B: np.ndarray) -> int:
 
 
 def _continuous_abscissa(psi: float, cfg: Config, profile: VehicleProfile | None = None) -> float:
-    """Spectral abscissa of the continuous LQR closed loop with the same Q, R (thesis 2.4;
+    """Spectral abscissa of the continuous LQR closed loop with the same Q, R (thesis §2.4;
     delay-free)."""
     d = cfg.design
     A, B = design_model(cfg, profile).linearise(psi)
@@ -503,27 +503,3 @@ def build_table(cfg: Config, sector_width: float | None = None, *, psi_fixed: fl
     table = GainTable(psi_star=centres, K=np.array(Ks), L=np.array(Ls),
                       K_fixed=fixed.K, L_fixed=fixed.L, meta=meta)
     return table, reports
-
-
-class OnlineSwitchScheduler(Scheduler):
-    """The thesis' switching rule exactly as it ran: at every switch, solve the Riccati
-    equation at the current yaw (``switch`` with ``online``). For comparison and benchmarks;
-    it needs scipy/python-control at run time."""
-
-    name = "switch-online"
-
-    def __init__(self, table: GainTable, psi_tol: float | None = None) -> None:
-        self.cfg = table.config
-        self.psi_tol = float(self.cfg.design.psi_tol if psi_tol is None else psi_tol)
-        self.worst_deviation = self.psi_tol
-        super().__init__(table)
-
-    def update(self, psi: float) -> None:
-        if self.sector >= 0 and abs(psi - self.psi_star) <= self.psi_tol:
-            return
-        if self.sector >= 0:
-            self.switches += 1
-        pd = design_point(psi, self.cfg)
-        self.K, self.L = pd.K, pd.L
-        self.sector = self.table.sector_of(psi)
-        self.psi_star = float(psi)

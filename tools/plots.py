@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from gs_core.angles import wrap_pi_array
+from gs_core.model import IPOS, IPSI
 
 __all__ = ["plot_result", "plot_flight", "plot_identification", "sector_colours"]
 
@@ -144,7 +145,7 @@ def _draw_main(fig, gs, result, *, state_name: str = "state", phases=None) -> No
     t = result.t
     _path_panel(fig, gs[0:2, 0:2], result)
 
-    # states against the reference (5.7, 5.9)
+    # states against the reference (figures 5.7, 5.9)
     for i, (row, col, si, ri) in enumerate(((0, 2, 0, 0), (0, 3, 1, 1), (1, 2, 2, 2), (1, 3, 5, 3))):
         ax = fig.add_subplot(gs[row, col])
         _time_panel(ax, t, result.x[:, si], result.r[:, ri], _STATE_LABELS[si],
@@ -154,7 +155,7 @@ def _draw_main(fig, gs, result, *, state_name: str = "state", phases=None) -> No
             ax.legend(fontsize=8, loc="best")
         ax.set_xlabel("t (s)")
 
-    # inputs coloured by sector, broken at switches (5.23-5.27)
+    # inputs coloured by sector, broken at switches (figures 5.23-5.27)
     from matplotlib.collections import LineCollection
 
     for i in range(4):
@@ -172,8 +173,8 @@ def _draw_main(fig, gs, result, *, state_name: str = "state", phases=None) -> No
             ax.set_title("inputs, coloured by sector", fontsize=10, loc="left")
 
     # position error and yaw error: what the metrics summarise
-    e = np.linalg.norm(result.x[:, :3] - result.r[:, :3], axis=1)
-    e_psi = wrap_pi_array(result.x[:, 5] - result.r[:, 3])
+    e = np.linalg.norm(result.x[:, IPOS] - result.r[:, :3], axis=1)
+    e_psi = wrap_pi_array(result.x[:, IPSI] - result.r[:, 3])
     ax = fig.add_subplot(gs[3, 0:2])
     _mark_phases(ax, phases, label=True)
     ax.plot(t, e, color=_STATE_COLOUR, lw=1.2)
@@ -240,7 +241,7 @@ def plot_result(result, path, *, metrics: dict | None = None, observer_window: f
     _draw_main(fig, gs, result)
     t = result.t
 
-    # observer against the state for the first seconds (5.15, 5.17)
+    # observer against the state for the first seconds (figures 5.15, 5.17)
     if obs:
         m = t <= observer_window + 1e-9
         for j, si in enumerate(_OBSERVER_STATES):
@@ -293,7 +294,7 @@ def plot_flight(log, path, *, title: str | None = None, dpi: int = 90) -> Path:
     r = np.column_stack([col(c) for c in ("ref_x", "ref_y", "ref_z", "ref_psi")]) if n else \
         np.zeros((0, 4))
     if n:  # telemetry yaw is wrapped: draw it next to the (unwrapped) reference
-        x[:, 5] = r[:, 3] + wrap_pi_array(x[:, 5] - r[:, 3])
+        x[:, IPSI] = r[:, 3] + wrap_pi_array(x[:, IPSI] - r[:, 3])
     u = np.column_stack([col(c) for c in ("u1", "u2", "u3", "u4")]) if n else np.zeros((0, 4))
     sector = np.nan_to_num(col("sector"), nan=-1.0).astype(int) if n else np.zeros(0, int)
     sw = col("switches")
