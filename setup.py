@@ -1,8 +1,12 @@
 """Only the install-time build of the C step backend (everything else is in pyproject.toml).
 
 The extension is optional: without a C compiler (or cffi) the install still succeeds, with a
-warning, and the controller runs on the numpy core (docs/backend.md).
+warning, and the controller runs on the numpy core (docs/backend.md). ``GSQ_CSTEP_BUILD=0``
+in the environment leaves it out altogether: a pure-Python wheel (``py3-none-any``) for another
+platform (docs/deploy.md).
 """
+import os
+
 from setuptools import setup
 from setuptools.command.build_ext import build_ext
 
@@ -28,4 +32,7 @@ class OptionalBuildExt(build_ext):
               "gsq runs the numpy core (docs/backend.md)")
 
 
-setup(cmdclass={"build_ext": OptionalBuildExt}, cffi_modules=["gs_cstep/_build.py:ffibuilder"])
+if os.environ.get("GSQ_CSTEP_BUILD", "1") == "0":
+    setup()
+else:
+    setup(cmdclass={"build_ext": OptionalBuildExt}, cffi_modules=["gs_cstep/_build.py:ffibuilder"])
