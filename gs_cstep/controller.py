@@ -71,6 +71,11 @@ class _CScheduler(Scheduler):
     def update(self, psi: float) -> None:
         raise TypeError("the C step updates its schedule inside CController.step")
 
+    def snapshot(self) -> dict:
+        raise TypeError("the C step restores its schedule itself when it refuses a step")
+
+    restore = snapshot
+
     @property
     def sector(self) -> int:
         return int(self._ctl._c.sector)

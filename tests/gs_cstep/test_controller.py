@@ -38,8 +38,7 @@ def record(table, n=1000, *, feedback="output", scheduler="sector", limits=None,
     gain: at a constant yaw, its design's)."""
     yaw0, yaw_rate = (table.meta.get("psi_fixed", 0.0), 0.0) if scheduler == "fixed" else (2.2, 0.16)
     ctl = Controller(table, feedback=feedback, scheduler=scheduler, limits=limits, force=True)
-    free = Controller(table, feedback=feedback, scheduler=scheduler, force=True,
-                      limits=Limits(**{**(limits or table.limits).__dict__, "max_tilt": math.inf}))
+    box = np.array((limits or table.limits).u_ang_max[:2])
     p, dt = table.params, table.dt
     rng = np.random.default_rng(seed)
     helix = make_scenario("helix")
@@ -63,8 +62,8 @@ def record(table, n=1000, *, feedback="output", scheduler="sector", limits=None,
         if k and k % 5 == 3:
             y = None
         u = ctl.step(y, r)
-        braked |= not np.array_equal(u, free.step(y, r))
-        free.reset(ctl.x_hat) if feedback == "output" else None
+        # the tilt limit braked: u2 or u3 clipped, but to a bound inside the box of (6.4)
+        braked |= bool(np.any(ctl.saturated[1:3] & (np.abs(u[1:3]) < box)))
         for _ in range(10):
             x = rk4_step(x, u, p, dt / 10)
         ys.append(y)
@@ -109,7 +108,8 @@ def test_recorded_closed_loop_replays_within_1e_12(case, table_pi, table_p):
     b = run(CController(table, force=True, **kw), ys, rs)
     # the flight exercises what it must
     assert sum(y is None for y in ys) > 150
-    assert braked, "the tilt limit never braked"
+    if not case.get("full"):  # the position steps tilt to the limit; the helix does not
+        assert braked, "the tilt limit never braked"
     assert a["saturated"].any(axis=1).sum() >= 10, "no saturated stretch"
     if case.get("scheduler") != "fixed":
         assert a["switches"][-1] >= 3
@@ -156,6 +156,9 @@ def test_refusal_leaves_the_state_and_schedule_unchanged(table_pi):
         assert np.abs(py.step(None, r) - c.step(None, r)).max() <= TOL
     assert c.scheduler.name == "sector" and c.scheduler.sector == c.sector
     assert np.array_equal(c.scheduler.K, table_pi.K[c.sector])
+    assert np.array_equal(c.scheduler.L, table_pi.L[c.sector])
+    with pytest.raises(TypeError, match="inside CController.step"):
+        c.scheduler.update(0.0)
 
 
 @pytest.mark.parametrize("name", ["synthetic", "arducopter-sitl-guided-helix.tlog"])
