@@ -6,7 +6,7 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("gs_core", "mavbridge", "sim", "tools")
+PACKAGES = ("gs_core", "gs_cstep", "mavbridge", "sim", "tools")
 DESIGN = ROOT / "docs" / "design.md"
 #: an equation label of the thesis' chapters 2 and 4-6 as the code writes it, e.g. "(5.2)"
 EQUATION = re.compile(r"\(([2456]\.[1-9][0-9]?)\)")

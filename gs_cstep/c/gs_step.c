@@ -234,8 +234,8 @@ void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[GS_NX])
     c->initialised = 1;
 }
 
-/* Controller._saturate (thesis model): u1 and the box of (6.4); the tilt limit brakes u2, u3
- * on att = (theta, theta', phi, phi') */
+/* Controller._saturate (thesis model): u1 and the box of section 6.4; the tilt limit brakes
+ * u2, u3 on att = (theta, theta', phi, phi') */
 static void saturate(const gs_table_t *t, const double *u_raw, const double *att, double *u)
 {
     const double *lo = t->u_lo, *hi = t->u_hi;
@@ -308,7 +308,7 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
         return GS_E_NOINIT;
     }
 
-    /* 1. measurement: unwrap yaw; initialise, replace (state feedback) or correct (5.4) */
+    /* 1. measurement: unwrap yaw; initialise, replace (state feedback) or correct (2.4) */
     if (y != NULL) {
         const int iy = (ny == GS_NX) ? 5 : 3;
         if (c->initialised) {

@@ -4,11 +4,11 @@
  * A line-by-line port of gs_core/controller.py (Controller.step) for the thesis model (4.4):
  * output feedback y = (x, y, z, psi) with the observer, or state feedback y = x (12); the
  * "sector" scheduler of gs_core/schedule.py (eq. 6.1 with its hysteresis) or the "fixed" one;
- * P (5.2) or PI (2.19 with + u_ss) control; input saturation with the tilt limit (braking u2,
- * u3 on the commanded attitude, docs/design.md "Tilt limit"); anti-windup by conditional
- * integration; the observer: current-estimator correction with the L active since the
- * previous step, prediction by one RK4 step of the model (4.4) with the consistent gravity
- * term (zdd = u1 cos(theta) cos(phi) - g - k3/m zd).
+ * P (sections 5.1, 5.2) or PI ((2.18), sigma_ss = 0) control; input saturation with the tilt
+ * limit (braking u2, u3 on the commanded attitude, docs/design.md "Tilt limit"); anti-windup by
+ * conditional integration; the observer (2.4): current-estimator correction with the L active
+ * since the previous step, prediction by one RK4 step of the model (4.4) with the consistent
+ * gravity term (zdd = u1 cos(theta) cos(phi) - g - k3/m zd).
  *
  * One source, two uses: `gsq export` copies it beside a generated gs_table.h (firmware), and
  * the runtime backend gs_cstep compiles it once at install time and passes the table as data
@@ -64,7 +64,7 @@ enum {
 /* gs_table_t.scheduler */
 enum { GS_SCHED_SECTOR = 0, GS_SCHED_FIXED = 1 };
 
-/* gs_table_t.max_tilt without a tilt limit (the box of (6.4) alone) */
+/* gs_table_t.max_tilt without a tilt limit (the box of section 6.4 alone) */
 #define GS_NO_TILT_LIMIT INFINITY
 
 /* A gain table and the controller's options (see gsq export). Arrays are row-major. */

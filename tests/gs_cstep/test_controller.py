@@ -24,8 +24,11 @@ from gs_core.model import rk4_step
 from gs_core.reference import make_scenario
 
 gs_cstep = pytest.importorskip("gs_cstep")
-if gs_cstep.available():
-    pytest.skip(f"C step backend unavailable: {gs_cstep.available()}", allow_module_level=True)
+#: why the C step cannot run here (no compiler or cffi, GSQ_CSTEP_DISABLE): the tests skip; a
+#: stale build is no reason to skip (the tests then fail on it)
+WHY = "" if gs_cstep.available().startswith("the compiled C step is stale") else gs_cstep.available()
+if WHY:
+    pytest.skip(f"C step backend unavailable: {WHY}", allow_module_level=True)
 from gs_cstep import CController  # noqa: E402
 
 TOL = 1e-12

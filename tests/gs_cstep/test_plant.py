@@ -13,7 +13,10 @@ from gs_core.params import Params
 from gs_cstep.plant import integrator, rk4_steps
 from sim.plant import Plant
 
-pytestmark = pytest.mark.skipif(bool(gs_cstep.available()), reason=f"C step: {gs_cstep.available()}")
+#: why the C step cannot run here (no compiler or cffi, GSQ_CSTEP_DISABLE): the tests skip; a
+#: stale build is no reason to skip (the tests then fail on it)
+WHY = "" if gs_cstep.available().startswith("the compiled C step is stale") else gs_cstep.available()
+pytestmark = pytest.mark.skipif(bool(WHY), reason=f"C step: {WHY}")
 
 
 @pytest.mark.parametrize("wind", [None, np.array([0.3, -0.2, 0.05])])

@@ -13,7 +13,10 @@ from gs_core.config import Config
 from gs_core.controller import Controller
 from gs_cstep import CController, make_controller
 
-needs_c = pytest.mark.skipif(bool(gs_cstep.available()), reason=f"C step: {gs_cstep.available()}")
+#: why the C step cannot run here (no compiler or cffi, GSQ_CSTEP_DISABLE): the tests skip; a
+#: stale build is no reason to skip (the tests then fail on it)
+WHY = "" if gs_cstep.available().startswith("the compiled C step is stale") else gs_cstep.available()
+needs_c = pytest.mark.skipif(bool(WHY), reason=f"C step: {WHY}")
 
 
 @needs_c
