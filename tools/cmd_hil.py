@@ -6,7 +6,7 @@ select() on the MAVLink socket taking telemetry as it comes and spins the last m
 ``Controller.step`` on position/yaw telemetry (by default the compiled C step of gs_cstep, the
 firmware's own source, where it was built: ``--step-backend``), u mapped to four rotor forces by inverting (4.3)
 (:class:`gs_core.mixer.Mixer`), normalised commands sent as DroneCAN
-``uavcan.equipment.esc.RawCommand`` on the CAN bus (:mod:`mavbridge.can_bus`). It flies a
+``uavcan.equipment.esc.RawCommand`` on the CAN bus (:mod:`mavwire.can_bus`). It flies a
 take-off / mission / landing plan (:func:`gs_core.reference.flight_plan`) and stops the motors.
 
 Run the vehicle in motor-input mode first::
@@ -99,7 +99,7 @@ class Firmware:
     def __init__(self, args, ctl, mission, link, bus, mixer, echo=print) -> None:
         import numpy as np
 
-        from mavbridge.can_bus import MotorCommandSender
+        from mavwire.can_bus import MotorCommandSender
         from mavbridge.telemetry import Telemetry
 
         self.args, self.ctl, self.mission, self.link, self.bus = args, ctl, mission, link, bus
@@ -318,7 +318,7 @@ def _report_lines(m: dict) -> list[str]:
 
 
 def run(args) -> int:
-    from mavbridge.can_bus import open_bus
+    from mavwire.can_bus import open_bus
     from mavbridge.link import Link
     from sim.vehicle.motor_input import hil_mixer
     from tools.cli import UserError

@@ -171,7 +171,7 @@ def log_reference(log, name: str, anchor_us, max_age_us: int):
     the first segment's start, else the first target sample); without one (``auto`` only), the
     first sample held and why. Raises ValueError for a named target the log lacks.
     """
-    from mavbridge import frames
+    from mavwire import frames
     from mavbridge.logs.flight_state import flight_segments
     from mavbridge.logs.targets import pick_target
     from mavbridge.replay.reference import target_reference

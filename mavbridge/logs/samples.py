@@ -1,6 +1,6 @@
 """Sample validation shared by the log readers: rejections counted by stream and reason, finite
 and strictly increasing times, unit quaternions, the frame conversions of whole streams (all
-through :mod:`mavbridge.frames`), and the errors for a log with nothing usable."""
+through :mod:`mavwire.frames`), and the errors for a log with nothing usable."""
 from __future__ import annotations
 
 import math
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import frames
+from mavwire import frames
 from .records import AttitudeSamples
 
 __all__ = ["Rejects", "validate", "unit_rows", "psi_from_quat", "psi_from_mavlink",

@@ -2,7 +2,7 @@
 
 Where a log holds the position target the vehicle was flying, replay uses it as the reference by
 default and compares commands only over the stretches where the vehicle was flying it. Per
-format (read by the readers of :mod:`mavbridge.logs`, converted here with :mod:`mavbridge.frames`):
+format (read by the readers of :mod:`mavbridge.logs`, converted here with :mod:`mavwire.frames`):
 
 =========  ==================================================  ===================================
 format     target (what is read)                               flying it (the flight state)
@@ -35,7 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import frames
+from mavwire import frames
 from .samples import validate
 
 __all__ = ["PositionTargets", "PositionTargetRow", "TLOG_TARGETS", "FIELD_NAMES",

@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
+from mavwire.modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
 from .geodesy import geodetic_to_local_enu
 from .records import (FLAG_GLOBAL, MERGED, LogData, PositionSamples, Targets, YawSamples)
 from .samples import (Rejects, attitude_samples, mavlink_euler_from_quat, ned_to_enu, no_position,

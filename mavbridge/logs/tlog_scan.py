@@ -8,8 +8,10 @@ logs (``tests/mavbridge/logs/test_tlog_scan.py``).
 from __future__ import annotations
 
 import re
-import struct
+
 from typing import TYPE_CHECKING, NamedTuple
+
+from mavwire.tlog import RECORD_STAMP
 
 if TYPE_CHECKING:  # pragma: no cover
     from .samples import Rejects
@@ -62,7 +64,7 @@ def scan_tlog(data: bytearray, rej: Rejects, progress):
     known = mavlink.mavlink_map
     crc = mavlink.x25crc
     L = len(data)
-    ts_at = struct.Struct(">Q").unpack_from
+    ts_at = RECORD_STAMP.unpack_from
     state = {"last": None, "skipped": 0}
 
     def valid_at(q: int) -> bool:

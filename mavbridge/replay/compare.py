@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import frames
+from mavwire import frames
 from .steps import Steps
 
 __all__ = ["compare_targets", "measured_as_targets"]

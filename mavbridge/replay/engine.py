@@ -43,6 +43,7 @@ from collections import Counter
 import numpy as np
 
 from gs_core.loop import ControlLoop, LoopBounds
+from mavwire import frames
 
 from ..setpoint import TYPE_MASK_ALL, TYPE_MASK_NO_RATES, SetpointMapping
 from .setpoints import attitude_setpoints, euler_of

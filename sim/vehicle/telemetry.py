@@ -1,5 +1,5 @@
 """Telemetry out: a snapshot of the vehicle at one simulated instant, and the MAVLink
-messages built from it. Every frame conversion goes through :mod:`mavbridge.frames`.
+messages built from it. Every frame conversion goes through :mod:`mavwire.frames`.
 
 Contents (all times are simulated time since start):
 
@@ -31,7 +31,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from gs_core.model import IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, IVEL
-from mavbridge import frames
+from mavwire import frames
 
 __all__ = ["Snapshot", "Telemetry", "R_EARTH"]
 

@@ -67,7 +67,7 @@ def _tlog(path, *, ext_state: bool = False, frame_body: bool = False, px4: bool 
     second half, everything ignored in one, BODY_NED in one, x NaN (not ignored) in one."""
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-    from mavbridge.modes import px4_mode
+    from mavwire.modes import px4_mode
 
     veh = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)

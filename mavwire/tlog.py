@@ -11,9 +11,11 @@ import struct
 import time
 from pathlib import Path
 
-__all__ = ["TlogWriter"]
+__all__ = ["TlogWriter", "RECORD_STAMP"]
 
-_TS = struct.Struct(">Q")
+#: the tlog record stamp: microseconds since the Unix epoch, 8 bytes big-endian
+RECORD_STAMP = struct.Struct(">Q")
+_TS = RECORD_STAMP
 
 
 class TlogWriter:
