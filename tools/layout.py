@@ -26,7 +26,7 @@ __all__ = ["LAYERS", "PACKAGES", "Layout", "scan", "violations", "render", "main
 #: bottom first; a package may import packages of lower layers only
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("gs_core",),
-    ("mavwire",),
+    ("mavwire", "gs_cstep"),
     ("mavbridge", "sim"),
     ("tools",),
 )
