@@ -82,6 +82,9 @@ class Plant:
         Seed of the noise generator (``None``: fresh entropy, not reproducible).
     wrap_yaw : bool
         Report measured yaw wrapped to (-pi, pi] (default True, like telemetry).
+    input_gain : array (4,), optional
+        Multiplies every input after the limits (a model error: the vehicle's true mass and
+        inertia differ from the ones the input is computed for; :mod:`sim.model_error`).
 
     Attributes
     ----------
@@ -95,7 +98,8 @@ class Plant:
 
     def __init__(self, params: Params | None = None, *, rate: float = 1000.0, x0=None,
                  limits: Limits | None = None, wind=None, output_noise=None, state_noise=None,
-                 seed: int | None = None, wrap_yaw: bool = True) -> None:
+                 seed: int | None = None, wrap_yaw: bool = True, input_gain=None) -> None:
+        self.input_gain = None if input_gain is None else _vec("input_gain", input_gain, NU)
         self.params = Params() if params is None else params
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) \
                 or rate <= 0:
@@ -151,6 +155,8 @@ class Plant:
         u = _vec("u", u, NU)
         if self._lo is not None:
             np.clip(u, self._lo, self._hi, out=u)
+        if self.input_gain is not None:
+            u *= self.input_gain
         return u
 
     def steps_for(self, duration: float) -> int:

@@ -20,7 +20,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 #: subcommand -> module; a module that is not there yet (a later issue) is skipped
 COMMANDS = ("design", "bench", "simulate", "report", "vehicle", "fly", "demo", "replay", "hil", "export",
-            "identify", "autopilot")
+            "identify", "autopilot", "sweep")
 
 
 class UserError(Exception):

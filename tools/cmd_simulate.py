@@ -26,7 +26,7 @@ import argparse
 import math
 import sys
 
-__all__ = ["register", "run", "add_scenario_options", "add_controller_options",
+__all__ = ["register", "run", "simulate_case", "make_plant", "add_scenario_options", "add_controller_options",
            "trajectory_from_args", "table_and_config"]
 
 _CONFIG_IGNORE = ("vehicle", "bridge", "hil", "sim")
@@ -149,6 +149,10 @@ def register(subparsers) -> None:
     g.add_argument("--x-hat-error", metavar="POS,YAW",
                    help="initial estimate error (output feedback): 'pos,yaw' adds pos m to x, y, "
                         "z and yaw rad to psi; or 12 values")
+    g.add_argument("--model-error", metavar="KEY=FRAC,...",
+                   help="the plant's true parameters off the design's by a fraction: mass, "
+                        "inertia (I1, I2, I3), drag (k1..k6), e.g. mass=0.1,drag=-0.2 "
+                        "(sim.model_error)")
     g.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     g = p.add_argument_group("output")
     g.add_argument("--json", metavar="PATH", help="write the metrics JSON ('-' for stdout)")
@@ -197,6 +201,30 @@ def _x_hat_error(text: str | None):
     if len(v) == 12:
         return v
     return [v[0], v[0], v[0], 0.0, 0.0, v[1]] + [0.0] * 6
+
+
+def _model_error(text: str | None) -> dict:
+    """{key: fraction} of --model-error ('' or None: {})."""
+    from sim.model_error import KEYS
+
+    from tools.cli import UserError
+
+    if not text:
+        return {}
+    out: dict = {}
+    for item in text.replace(" ", "").split(","):
+        key, sep, val = item.partition("=")
+        if not sep or key not in KEYS:
+            raise UserError(f"--model-error {text!r}: expected KEY=FRAC with KEY one of "
+                            f"{', '.join(KEYS)}")
+        try:
+            v = float(val)
+        except ValueError:
+            raise UserError(f"--model-error {item!r}: {val!r} is not a number") from None
+        if not (math.isfinite(v) and v > -1.0):
+            raise UserError(f"--model-error {item!r}: a fraction must be finite and > -1")
+        out[key] = v
+    return out
 
 
 def _toml_value(opt: str, key: str, text: str):
@@ -384,11 +412,26 @@ def _summary(m: dict, res) -> list[str]:
     return lines
 
 
-def run(args) -> int:
+def simulate_case(args, design=None, *, progress: bool = True):
+    """Run the closed loop that ``gsq simulate`` with ``args`` runs, without printing or writing.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        As parsed by the ``gsq simulate`` parser.
+    design : tuple, optional
+        The ``(table, scheduler, switch_tol, force)`` of :func:`table_and_config` for these
+        ``args`` (``gsq sweep`` designs each table once); default: designed here.
+    progress : bool
+        A progress bar on long runs in a terminal.
+
+    Returns
+    -------
+    (trajectory, table, SimResult, metrics dict)
+    """
     from gs_core.controller import Controller
     from sim.closed_loop import simulate
-    from sim.metrics import dumps, metrics
-    from sim.plant import Plant
+    from sim.metrics import metrics
 
     from tools.cli import UserError
 
@@ -396,52 +439,83 @@ def run(args) -> int:
         raise UserError(f"--duration must be > 0, got {args.duration}")
     if not (math.isfinite(args.plant_rate) and args.plant_rate > 0):
         raise UserError(f"--plant-rate must be > 0 Hz, got {args.plant_rate}")
-    from pathlib import Path
-
-    for opt, path in (("--json", args.json), ("--plot", args.plot)):
-        if path and path != "-" and not Path(path).resolve().parent.is_dir():
-            raise UserError(f"{opt} {path}: directory {Path(path).parent} does not exist")
     out_noise, state_noise = _noise(args.noise)
     wind = _floats("--wind", args.wind, (3,)) if args.wind else None
     x_err = _x_hat_error(args.x_hat_error)
-    if x_err is not None and args.feedback == "state":
-        print("gsq simulate: note: --x-hat-error has no effect with state feedback",
-              file=sys.stderr)
+    model_error = _model_error(getattr(args, "model_error", None))
     trajectory = _trajectory(args)  # cheap checks before the table design
 
-    table, scheduler, switch_tol, force = _table_and_config(args, profile_ok=True)
+    table, scheduler, switch_tol, force = design if design is not None else \
+        _table_and_config(args, profile_ok=True)
     profile = profile_from_args(args)
     if table.model_kind == "profile" and profile is None:
         profile = table.profile  # fly the vehicle the table was designed for
+    if model_error and profile is not None:
+        raise UserError("--model-error applies to the thesis plant (4.4); with a vehicle "
+                        "profile the inner loop's own response is the model (drop one)")
     try:
         controller = Controller(table, feedback=args.feedback, scheduler=scheduler,
                                 psi_tol=switch_tol, force=force)
     except ValueError as e:
         hint = " (--force runs it anyway)" if "delta_crit" in str(e) else ""
         raise UserError(f"{e}{hint}") from None
-    kw = dict(rate=args.plant_rate, wind=wind, output_noise=out_noise, state_noise=state_noise,
-              seed=args.seed)
-    if profile is None:
-        plant = Plant(table.params, **kw)
-    else:
-        from sim.inner_loop import InnerLoopPlant, thesis_bridge_setpoint
-
-        thesis = table.model_kind == "thesis"
-        # measured roll and pitch: the noise of the attitude in --noise (as the state's)
-        att_noise = None if state_noise is None else [state_noise[3], state_noise[4]]
-        plant = InnerLoopPlant(table.params, profile, measure_attitude=not thesis,
-                               attitude_noise=att_noise,
-                               setpoint_of=thesis_bridge_setpoint(controller) if thesis else None,
-                               **kw)
+    plant = make_plant(table, controller, profile, rate=args.plant_rate, wind=wind,
+                       output_noise=out_noise, state_noise=state_noise, seed=args.seed,
+                       model_error=model_error)
     duration = trajectory.duration if args.duration is None else args.duration
     n_steps = int(math.floor(duration / controller.dt + 1e-9))
     res = simulate(controller, trajectory, duration=duration, plant=plant,
                    feedforward=args.feedforward, start=args.start,
                    x_hat0_error=x_err if args.feedback == "output" else None,
-                   progress=_progress(n_steps))
+                   progress=_progress(n_steps) if progress else None)
+    extra = {"model_error": model_error} if model_error else {}
     m = metrics(res, seed=args.seed, scenario=trajectory.name,
                 scenario_params=trajectory.params_dict(), table_hash=table.content_hash,
-                delta_crit=table.delta_crit[args.feedback])
+                delta_crit=table.delta_crit[args.feedback], **extra)
+    return trajectory, table, res, m
+
+
+def make_plant(table, controller, profile, *, rate, wind, output_noise, state_noise, seed,
+               model_error=None):
+    """The plant ``gsq simulate`` flies: :class:`sim.plant.Plant` of the table's params (with
+    the ``model_error`` fractions of :mod:`sim.model_error`), or the inner-loop plant of
+    ``profile``."""
+    from sim.plant import Plant
+
+    kw = dict(rate=rate, wind=wind, output_noise=output_noise, state_noise=state_noise,
+              seed=seed)
+    if profile is None:
+        if model_error:
+            from sim.model_error import perturbed
+
+            params, gain = perturbed(table.params, **model_error)
+            return Plant(params, input_gain=gain, **kw)
+        return Plant(table.params, **kw)
+    from sim.inner_loop import InnerLoopPlant, thesis_bridge_setpoint
+
+    thesis = table.model_kind == "thesis"
+    # measured roll and pitch: the noise of the attitude in --noise (as the state's)
+    att_noise = None if state_noise is None else [state_noise[3], state_noise[4]]
+    return InnerLoopPlant(table.params, profile, measure_attitude=not thesis,
+                          attitude_noise=att_noise,
+                          setpoint_of=thesis_bridge_setpoint(controller) if thesis else None,
+                          **kw)
+
+
+def run(args) -> int:
+    from sim.metrics import dumps
+
+    from tools.cli import UserError
+
+    from pathlib import Path
+
+    for opt, path in (("--json", args.json), ("--plot", args.plot)):
+        if path and path != "-" and not Path(path).resolve().parent.is_dir():
+            raise UserError(f"{opt} {path}: directory {Path(path).parent} does not exist")
+    if args.x_hat_error is not None and args.feedback == "state":
+        print("gsq simulate: note: --x-hat-error has no effect with state feedback",
+              file=sys.stderr)
+    trajectory, table, res, m = simulate_case(args)
     if not args.quiet:
         for line in _summary(m, res):
             print(line)
