@@ -28,6 +28,8 @@ def register(sub) -> None:
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT|inline",
                    help="a Dask scheduler to run on (default: a local cluster of --workers "
                         "processes); 'inline' runs in this process without Dask")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                   help="seconds to wait for the --scheduler (default 30)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes of the local cluster (default: every core)")
     p.add_argument("--no-batch", action="store_true",
@@ -67,7 +69,8 @@ def run(args) -> int:
     store = sweep.Store(out)
     try:
         rows = sweep.execute(cases, store, scheduler=sch, workers=args.workers,
-                             batch=not args.no_batch, progress=not args.quiet)
+                             batch=not args.no_batch, progress=not args.quiet,
+                             connect_timeout=args.connect_timeout)
     except OSError as e:
         if sch not in (None, "inline"):
             raise UserError(f"cannot reach the Dask scheduler {sch}: {e}") from None

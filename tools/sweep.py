@@ -152,7 +152,8 @@ def _tasks(cases, batch: bool) -> list:
 
 
 def execute(cases, store: Store, *, scheduler: str | None = None, workers: int | None = None,
-            batch: bool = True, progress: bool = True) -> dict:
+            batch: bool = True, progress: bool = True,
+            connect_timeout: float = 30.0) -> dict:
     """Run every case not yet in ``store``; returns every row by key (stored and new).
 
     Parameters
@@ -167,6 +168,8 @@ def execute(cases, store: Store, *, scheduler: str | None = None, workers: int |
         Run batchable cases with :mod:`sim.batch` (default) or every case one at a time.
     progress : bool
         A tqdm progress bar on stderr.
+    connect_timeout : float
+        Seconds to wait for the scheduler of ``"tcp://..."`` (``OSError`` after that).
     """
     done = store.load()
     todo = [c for c in cases if c.key not in done]
@@ -175,7 +178,7 @@ def execute(cases, store: Store, *, scheduler: str | None = None, workers: int |
     tasks = _tasks(todo, batch)
     bar = _bar(len(cases), len(cases) - len(todo), progress)
     try:
-        for pairs in _results(tasks, scheduler, workers):
+        for pairs in _results(tasks, scheduler, workers, connect_timeout):
             store.append(pairs)
             done.update(pairs)
             if bar is not None:
@@ -195,7 +198,7 @@ def _bar(total: int, initial: int, on: bool):
                 mininterval=0.5, smoothing=0.1)
 
 
-def _results(tasks, scheduler, workers):
+def _results(tasks, scheduler, workers, connect_timeout):
     """Yield each task's ``[(key, row), ...]`` as it finishes."""
     if scheduler == "inline":
         for t in tasks:
@@ -210,7 +213,7 @@ def _results(tasks, scheduler, workers):
                                host="127.0.0.1", dashboard_address=None)
         client = Client(cluster)
     else:
-        client = Client(scheduler, timeout=30)
+        client = Client(scheduler, timeout=connect_timeout)
     try:
         futures = [client.submit(run_task, t, pure=False) for t in tasks]
         for fut in as_completed(futures):
