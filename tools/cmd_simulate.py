@@ -26,7 +26,7 @@ import argparse
 import math
 import sys
 
-__all__ = ["register", "run", "simulate_case", "make_plant", "add_scenario_options", "add_controller_options",
+__all__ = ["register", "run", "simulate_case", "prepare_case", "case_metrics", "make_plant", "add_scenario_options", "add_controller_options",
            "trajectory_from_args", "table_and_config"]
 
 _CONFIG_IGNORE = ("vehicle", "bridge", "hil", "sim")
@@ -412,26 +412,15 @@ def _summary(m: dict, res) -> list[str]:
     return lines
 
 
-def simulate_case(args, design=None, *, progress: bool = True):
-    """Run the closed loop that ``gsq simulate`` with ``args`` runs, without printing or writing.
+def prepare_case(args, design=None) -> dict:
+    """Everything ``gsq simulate`` builds from ``args`` before it flies: ``trajectory``,
+    ``table``, ``controller``, ``plant`` and the keyword arguments ``sim_kw`` of
+    :func:`sim.closed_loop.simulate` (duration, feedforward, start, x_hat0_error).
 
-    Parameters
-    ----------
-    args : argparse.Namespace
-        As parsed by the ``gsq simulate`` parser.
-    design : tuple, optional
-        The ``(table, scheduler, switch_tol, force)`` of :func:`table_and_config` for these
-        ``args`` (``gsq sweep`` designs each table once); default: designed here.
-    progress : bool
-        A progress bar on long runs in a terminal.
-
-    Returns
-    -------
-    (trajectory, table, SimResult, metrics dict)
+    ``design``: the ``(table, scheduler, switch_tol, force)`` of :func:`table_and_config` for
+    these ``args`` (``gsq sweep`` designs each table once); default: designed here.
     """
     from gs_core.controller import Controller
-    from sim.closed_loop import simulate
-    from sim.metrics import metrics
 
     from tools.cli import UserError
 
@@ -463,16 +452,46 @@ def simulate_case(args, design=None, *, progress: bool = True):
                        output_noise=out_noise, state_noise=state_noise, seed=args.seed,
                        model_error=model_error)
     duration = trajectory.duration if args.duration is None else args.duration
-    n_steps = int(math.floor(duration / controller.dt + 1e-9))
-    res = simulate(controller, trajectory, duration=duration, plant=plant,
-                   feedforward=args.feedforward, start=args.start,
-                   x_hat0_error=x_err if args.feedback == "output" else None,
-                   progress=_progress(n_steps) if progress else None)
-    extra = {"model_error": model_error} if model_error else {}
-    m = metrics(res, seed=args.seed, scenario=trajectory.name,
-                scenario_params=trajectory.params_dict(), table_hash=table.content_hash,
-                delta_crit=table.delta_crit[args.feedback], **extra)
-    return trajectory, table, res, m
+    sim_kw = dict(duration=duration, feedforward=args.feedforward, start=args.start,
+                  x_hat0_error=x_err if args.feedback == "output" else None)
+    return dict(trajectory=trajectory, table=table, controller=controller, plant=plant,
+                sim_kw=sim_kw, model_error=model_error)
+
+
+def case_metrics(args, case: dict, res) -> dict:
+    """The metrics ``gsq simulate`` reports for the run ``res`` of a :func:`prepare_case`."""
+    from sim.metrics import metrics
+
+    trajectory, table = case["trajectory"], case["table"]
+    extra = {"model_error": case["model_error"]} if case["model_error"] else {}
+    return metrics(res, seed=args.seed, scenario=trajectory.name,
+                   scenario_params=trajectory.params_dict(), table_hash=table.content_hash,
+                   delta_crit=table.delta_crit[args.feedback], **extra)
+
+
+def simulate_case(args, design=None, *, progress: bool = True):
+    """Run the closed loop that ``gsq simulate`` with ``args`` runs, without printing or writing.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        As parsed by the ``gsq simulate`` parser.
+    design : tuple, optional
+        As :func:`prepare_case`.
+    progress : bool
+        A progress bar on long runs in a terminal.
+
+    Returns
+    -------
+    (trajectory, table, SimResult, metrics dict)
+    """
+    from sim.closed_loop import simulate
+
+    case = prepare_case(args, design)
+    n_steps = int(math.floor(case["sim_kw"]["duration"] / case["controller"].dt + 1e-9))
+    res = simulate(case["controller"], case["trajectory"], plant=case["plant"],
+                   progress=_progress(n_steps) if progress else None, **case["sim_kw"])
+    return case["trajectory"], case["table"], res, case_metrics(args, case, res)
 
 
 def make_plant(table, controller, profile, *, rate, wind, output_noise, state_noise, seed,

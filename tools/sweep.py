@@ -106,12 +106,13 @@ def run_case(argv) -> dict:
     return {"engine": "single", "error": None, **row_of_metrics(m)}
 
 
-def run_task(items) -> list:
-    """A Dask task: ``[(key, argv), ...]`` -> ``[(key, row), ...]`` (:mod:`sim.batch` runs the
-    cases it can batch together, the others run one at a time)."""
+def run_task(task) -> list:
+    """A Dask task ``(batch, [(key, argv), ...])`` -> ``[(key, row), ...]`` (with ``batch``
+    :mod:`sim.batch` runs the cases it can batch together, the others run one at a time)."""
     from tools import sweep_batch
 
-    return sweep_batch.run_items(items)
+    batch, items = task
+    return sweep_batch.run_items(items, batch=batch)
 
 
 class Store:
@@ -143,12 +144,12 @@ class Store:
             os.fsync(fh.fileno())
 
 
-def _tasks(cases, batch: bool) -> list:
+def _tasks(cases, batch: bool, workers: int) -> list:
     """The cases to run as tasks: batchable cases of one family together, the others in
     groups of :data:`TASK_CASES` (:func:`tools.sweep_batch.plan`)."""
     from tools import sweep_batch
 
-    return sweep_batch.plan([(c.key, c.argv) for c in cases], batch=batch)
+    return sweep_batch.plan([(c.key, c.argv) for c in cases], batch=batch, workers=workers)
 
 
 def execute(cases, store: Store, *, scheduler: str | None = None, workers: int | None = None,
@@ -175,7 +176,7 @@ def execute(cases, store: Store, *, scheduler: str | None = None, workers: int |
     todo = [c for c in cases if c.key not in done]
     if not todo:
         return done
-    tasks = _tasks(todo, batch)
+    tasks = _tasks(todo, batch, workers or (1 if scheduler == "inline" else os.cpu_count() or 1))
     bar = _bar(len(cases), len(cases) - len(todo), progress)
     try:
         for pairs in _results(tasks, scheduler, workers, connect_timeout):

@@ -1,24 +1,115 @@
 """Which cases of a sweep run together: the task plan of ``gsq sweep`` and the task body.
 
-:func:`plan` splits the cases into tasks; :func:`run_items` runs one task. Cases that
-:mod:`sim.batch` can step together (same family: table, scenario, duration, rates, feedback,
-control, scheduler) share a task and run as one batch; every other case runs one at a time
-through :func:`tools.sweep.run_case` (its row says ``engine = single``).
+:func:`plan` splits the cases into tasks: cases of one family (the same design, scenario and
+its parameters, duration, start, feedforward, plant rate, and whether an initial estimate error
+is given) share a task of up to :data:`BATCH_MAX` runs; cases that name a vehicle profile,
+and every case with ``batch=False``, go in small tasks of one-at-a-time runs.
+
+:func:`run_items` runs one task. It builds every case exactly as ``gsq simulate`` does
+(:func:`tools.cmd_simulate.prepare_case`), steps the cases :func:`sim.batch.batchable`
+accepts together with :func:`sim.batch.simulate_batch` (row ``engine = batch``) and runs the
+others, and any run the batch marks ``redo``, one at a time (``engine = single``). Both give
+the same metrics for the same case (tests/tools/test_sweep_batch.py).
 """
 from __future__ import annotations
 
-__all__ = ["plan", "run_items"]
+import math
+
+__all__ = ["plan", "run_items", "BATCH_MAX"]
+
+#: most runs stepped together in one task (memory: about 0.15 MB per run per simulated 1 s)
+BATCH_MAX = 256
+#: fewest runs per batched task when a family is split for parallelism
+BATCH_MIN = 16
 
 
-def plan(items, *, batch: bool = True) -> list:
-    """``[(key, argv), ...]`` -> a list of tasks, each a list of ``(key, argv)``."""
-    from tools.sweep import TASK_CASES
+def _family(args) -> tuple | None:
+    """The batch family of parsed ``gsq simulate`` args, or None (one at a time)."""
+    from tools.sweep import _design_key
 
-    return [items[i:i + TASK_CASES] for i in range(0, len(items), TASK_CASES)]
+    if args.vehicle_profile or args.design_model:
+        return None
+    return (_design_key(args), args.scenario, tuple(args.overrides), args.scenario_file,
+            args.reference, args.duration, args.start, args.feedforward, args.plant_rate,
+            args.feedback == "output" and args.x_hat_error is not None)
 
 
-def run_items(items) -> list:
-    """Run one task: ``[(key, argv), ...]`` -> ``[(key, row), ...]``."""
-    from tools.sweep import run_case
+def plan(items, *, batch: bool = True, workers: int = 1) -> list:
+    """``[(key, argv), ...]`` -> a list of tasks ``(batch, [(key, argv), ...])``; a family is
+    split into at least ``2 * workers`` tasks when it has enough runs (every worker busy, and
+    a resume loses little)."""
+    from tools.sweep import TASK_CASES, parse_case
 
-    return [(key, run_case(argv)) for key, argv in items]
+    singles, families = [], {}
+    for key, argv in items:
+        fam = None
+        if batch:
+            try:
+                fam = _family(parse_case(argv))
+            except ValueError:
+                fam = None  # reported by the one-at-a-time run
+        if fam is None:
+            singles.append((key, argv))
+        else:
+            families.setdefault(fam, []).append((key, argv))
+    tasks = []
+    for runs in families.values():
+        size = max(BATCH_MIN, math.ceil(len(runs) / (2 * max(1, workers))))
+        size = min(size, BATCH_MAX)
+        tasks += [(True, runs[i:i + size]) for i in range(0, len(runs), size)]
+    tasks += [(False, singles[i:i + TASK_CASES]) for i in range(0, len(singles), TASK_CASES)]
+    return tasks
+
+
+def run_items(items, batch: bool = True) -> list:
+    """Run one task: ``[(key, argv), ...]`` -> ``[(key, row), ...]`` in the same order; with
+    ``batch`` the batchable cases of each family run together, else all one at a time."""
+    from sim.batch import batchable
+
+    from tools.cli import UserError
+    from tools.cmd_simulate import prepare_case
+    from tools.sweep import _design, parse_case, run_case
+
+    rows: dict = {}
+    families: dict = {}
+    for key, argv in items:
+        if not batch:
+            rows[key] = run_case(argv)
+            continue
+        try:
+            args = parse_case(argv)
+            case = prepare_case(args, _design(args))
+        except (UserError, ValueError, FileNotFoundError):
+            rows[key] = run_case(argv)  # the same error, as the one-at-a-time row
+            continue
+        fam = _family(args)
+        if fam is None or batchable(case["controller"], case["plant"]):
+            rows[key] = run_case(argv)
+        else:
+            families.setdefault(fam, []).append((key, argv, args, case))
+    for runs in families.values():
+        _run_family(runs, rows)
+    return [(key, rows[key]) for key, _ in items]
+
+
+def _run_family(batch: list, rows: dict) -> None:
+    """Step the runs ``[(key, argv, args, case), ...]`` of one family together into ``rows``."""
+    from sim.batch import simulate_batch
+
+    from tools.cmd_simulate import case_metrics
+    from tools.sweep import row_of_metrics, run_case
+
+    if batch:
+        first = batch[0][3]
+        kw = first["sim_kw"]
+        errs = [c["sim_kw"]["x_hat0_error"] for *_, c in batch]
+        results = simulate_batch(first["controller"], first["trajectory"],
+                                 [c["plant"] for *_, c in batch], duration=kw["duration"],
+                                 feedforward=kw["feedforward"], start=kw["start"],
+                                 x_hat0_errors=None if errs[0] is None else errs, full=False)
+        for (key, argv, args, case), res in zip(batch, results):
+            if res.extra.get("redo"):
+                rows[key] = run_case(argv)
+            else:
+                rows[key] = {"engine": "batch", "error": None,
+                             **row_of_metrics(case_metrics(args, case, res))}

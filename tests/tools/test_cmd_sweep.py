@@ -94,11 +94,11 @@ def test_an_interrupted_sweep_resumes_where_it_stopped(tmp_path, monkeypatch):
     calls = []
     real = sweep.run_task
 
-    def counting(items):
-        calls.append(len(items))
+    def counting(task):
+        calls.append(len(task[1]))
         if len(calls) == 2:
             raise KeyboardInterrupt
-        return real(items)
+        return real(task)
 
     monkeypatch.setattr(sweep, "run_task", counting)
     assert main(["sweep", str(spec), "--out", str(out), "--scheduler", "inline", "--quiet"]) == 130
@@ -109,7 +109,7 @@ def test_an_interrupted_sweep_resumes_where_it_stopped(tmp_path, monkeypatch):
     calls.clear()
     monkeypatch.setattr(sweep, "run_task", real)
     ran = []
-    monkeypatch.setattr(sweep, "run_task", lambda items: ran.append(len(items)) or real(items))
+    monkeypatch.setattr(sweep, "run_task", lambda task: ran.append(len(task[1])) or real(task))
     assert main(["sweep", str(spec), "--out", str(out), "--scheduler", "inline", "--quiet"]) == 0
     assert sum(ran) == 4 - len(lines)
     fresh = tmp_path / "fresh"

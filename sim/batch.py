@@ -1,0 +1,561 @@
+"""Batched offline closed loop: many runs of one family stepped together as arrays, each run
+bit-identical to :func:`sim.closed_loop.simulate` with the same inputs.
+
+A family shares the controller's table, scheduler, feedback and control mode, the trajectory,
+the duration, the plant rate, the start and whether an initial estimate is given; each run has
+its own :class:`sim.plant.Plant` (parameters, so model error; input gain; wind; noise and its
+seed) and initial estimate error.
+
+How it stays bit-identical (docs/sweep.md): every quantity is computed with the same IEEE
+operations in the same order as the scalar path, elementwise over the runs:
+
+- the dynamics (4.4) and RK4 of :func:`gs_core.model.rk4_lists` / ``_f`` term by term
+  (``u1 * (cps * sth * cph + sps * sph) - d1 * vx`` ...), ``np.cos``/``np.sin`` for
+  ``math.cos``/``math.sin`` (both correctly rounded libm calls on the machines tested; the
+  test ``tests/sim/test_batch.py`` checks it on the machine it runs on);
+- the gains' products ``K @ xi``, ``L @ innov``, ``K[:, 12:] @ d_sigma`` as a stacked
+  ``np.matmul`` over the runs, which calls the same BLAS kernel per run as the scalar
+  2-D @ 1-D product;
+- Python's ``min``/``max``/``%``/``//``/``round`` as ``np.where`` comparisons,
+  ``np.remainder``, ``np.floor_divide``, ``np.rint`` (the same rules);
+- the noise of each run from its own generator, drawn in blocks of steps (the same stream as one
+  draw per step);
+- the divergence checks through :func:`sim.closed_loop._check` itself, for every run a cheap
+  vectorised test flags as close to a bound.
+
+What is not batched (:func:`batchable` says why; ``gsq sweep`` runs those one at a time): the
+inner-loop plant of a vehicle profile (and profile-model tables), a plant with actuator limits
+or without yaw wrapping, a plant that is not exactly :class:`sim.plant.Plant`. A run whose yaw
+estimate becomes non-finite before the schedule (where the scalar scheduler raises) is marked
+``redo`` in :attr:`SimResult.extra` and must be rerun one at a time.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from gs_core.model import C_OUT, IPHI, IPSI, ITHETA, NU, NX, NY
+
+from .closed_loop import SimResult, _check, _scheduler_tol, initial_state, MAX_POS_ERR, MAX_TILT
+from .plant import Plant
+
+__all__ = ["simulate_batch", "batchable", "BATCH_SCHEDULERS"]
+
+TWO_PI = 2.0 * math.pi
+#: schedulers the batch mirrors
+BATCH_SCHEDULERS = ("fixed", "switch", "sector", "interp", "exact")
+#: steps of noise drawn per generator call
+_NOISE_BLOCK = 256
+#: time constant of the tilt limit's commanded attitude, s (gs_core.controller._ATT_TAU)
+from gs_core.controller import _ATT_TAU  # noqa: E402
+
+
+def batchable(controller, plant) -> str:
+    """'' when a run of ``controller`` against ``plant`` can be batched, else why not."""
+    if type(plant) is not Plant:
+        return f"plant {type(plant).__name__} (an inner loop) is not batched"
+    if plant.limits is not None:
+        return "a plant with actuator limits is not batched"
+    if not plant.wrap_yaw:
+        return "a plant without yaw wrapping is not batched"
+    if getattr(controller, "profile_model", False):
+        return "a profile-model controller is not batched"
+    if controller.scheduler.name not in BATCH_SCHEDULERS:
+        return f"scheduler {controller.scheduler.name!r} is not batched"
+    if getattr(controller, "preview", False):
+        return "preview is not batched"
+    return ""
+
+
+def _wrap(a):
+    """:func:`gs_core.angles.wrap_pi` elementwise (math.fmod, then the same branch)."""
+    a = np.fmod(a + math.pi, TWO_PI)
+    a = np.where(a <= 0.0, a + TWO_PI, a)
+    return a - math.pi
+
+
+def _where_max(v, lo):
+    """Python's ``max(v, lo)``: lo if lo > v else v."""
+    return np.where(lo > v, lo, v)
+
+
+def _where_min(v, hi):
+    """Python's ``min(v, hi)``: hi if hi < v else v."""
+    return np.where(hi < v, hi, v)
+
+
+def _f(x, u, d, g, w):
+    """(4.4) of ``gs_core.model._f`` over runs: x (12, N), u (4, N), d (6, N) or (6, 1),
+    w None or (3, N). The same operations in the same order, row-blocks at once where the
+    scalar path does the same operation on each element (drag, wind, the angular rows)."""
+    c = np.cos(x[3:6])
+    s = np.sin(x[3:6])
+    cth, cph, cps = c[0], c[1], c[2]
+    sth, sph, sps = s[0], s[1], s[2]
+    u1 = u[0]
+    out = np.empty_like(x)
+    out[0:6] = x[6:12]
+    ax, ay, az = out[6], out[7], out[8]
+    # ax = u1 * (cps * sth * cph + sps * sph) - d1 * vx
+    np.multiply(cps, sth, out=ax)
+    ax *= cph
+    ax += sps * sph
+    ax *= u1
+    # ay = u1 * (sps * sth * cph - cps * sph) - d2 * vy
+    np.multiply(sps, sth, out=ay)
+    ay *= cph
+    ay -= cps * sph
+    ay *= u1
+    # az = u1 * (cth * cph) - g - d3 * vz
+    np.multiply(cth, cph, out=az)
+    az *= u1
+    az -= g
+    out[6:9] -= d[0:3] * x[6:9]
+    if w is not None:
+        out[6:9] += w
+    np.subtract(u[1:4], d[3:6] * x[9:12], out=out[9:12])
+    return out
+
+
+def _rk4(x, u, h, d, g, w):
+    """:func:`gs_core.model.rk4_lists` of :func:`_f` over runs."""
+    hh = 0.5 * h
+    k1 = _f(x, u, d, g, w)
+    k2 = _f(x + hh * k1, u, d, g, w)
+    k3 = _f(x + hh * k2, u, d, g, w)
+    k4 = _f(x + h * k3, u, d, g, w)
+    h6 = h / 6.0
+    return x + h6 * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+class _Schedule:
+    """The controller's scheduler over runs (gs_core.schedule, rule by rule)."""
+
+    def __init__(self, sched, n: int) -> None:
+        self.s = sched
+        self.name = sched.name
+        t = sched.table
+        self.t = t
+        self.sector = np.full(n, -1)
+        self.psi_star = np.full(n, np.nan)
+        self.switches = np.zeros(n, dtype=int)
+        self.K = np.broadcast_to(t.K_fixed, (n,) + t.K_fixed.shape).copy()
+        self.L = np.broadcast_to(t.L_fixed, (n,) + t.L_fixed.shape).copy()
+
+    def update(self, psi):
+        """The new (sector, psi_star, switches, K, L) for yaw ``psi`` (N,), not committed."""
+        s, t = self.s, self.t
+        sector, psi_star, switches, K, L = self.sector, self.psi_star, self.switches, self.K, self.L
+        if self.name == "fixed":
+            n = psi.shape[0]
+            return (np.zeros(n, dtype=int), np.full(n, float(t.meta.get("psi_fixed", 0.0))),
+                    switches, K, L)
+        if self.name in ("sector", "switch"):
+            keep_band = s._keep if self.name == "sector" else s.psi_tol
+            keep = (sector >= 0) & (np.abs(psi - psi_star) <= keep_band)
+            k = np.minimum(np.floor_divide(np.remainder(psi, TWO_PI), t.sector_width).astype(int),
+                           t.n_sectors - 1)
+            k = np.where(keep, sector, k)
+            if self.name == "sector":
+                sw = switches + ((sector >= 0) & (k != sector) & ~keep)
+            else:
+                sw = switches + ((sector >= 0) & ~keep)
+            c = t.psi_star[k]
+            ps = np.where(keep, psi_star, c + TWO_PI * np.rint((psi - c) / TWO_PI))
+            return k, ps, sw, t.K[k], t.L[k]
+        if self.name == "interp":
+            n_sec = t.n_sectors
+            x = np.remainder(psi, TWO_PI) / t.sector_width - 0.5
+            i0 = np.floor(x)
+            a = x - i0
+            i0 = i0.astype(int)
+            i, j = i0 % n_sec, (i0 + 1) % n_sec
+            a3 = a[:, None, None]
+            Kn = t.K[i] * (1.0 - a3)
+            Kn += a3 * t.K[j]
+            Ln = t.L[i] * (1.0 - a3)
+            Ln += a3 * t.L[j]
+            return np.where(a < 0.5, i, j), psi.copy(), switches, Kn, Ln
+        # exact
+        d = psi - s._psi_f
+        c = np.cos(d)[:, None, None]
+        sn = np.sin(d)[:, None, None]
+        Kn = s._Ka * c
+        Kn += s._Kc
+        Kn += sn * s._Kb
+        L0, L1, L2, L3, L4 = s._Lcoef
+        Ln = L1 * c
+        Ln += L0
+        Ln += sn * L2
+        Ln += np.cos(2 * d)[:, None, None] * L3
+        Ln += np.sin(2 * d)[:, None, None] * L4
+        k = np.minimum(np.floor_divide(np.remainder(psi, 2.0 * math.pi), t.sector_width)
+                       .astype(int), t.n_sectors - 1)
+        return k, psi.copy(), switches, Kn, Ln
+
+    def commit(self, ok, new) -> None:
+        sector, psi_star, switches, K, L = new
+        self.sector = np.where(ok, sector, self.sector)
+        self.psi_star = np.where(ok, psi_star, self.psi_star)
+        self.switches = np.where(ok, switches, self.switches)
+        self.K = np.where(ok[:, None, None], K, self.K)
+        self.L = np.where(ok[:, None, None], L, self.L)
+
+
+def simulate_batch(controller, trajectory, plants, *, duration: float | None = None,
+                   feedforward: bool = False, start: str = "auto", x_hat0_errors=None,
+                   full: bool = True) -> list[SimResult]:
+    """Run ``controller``'s design against every plant of ``plants`` along ``trajectory``.
+
+    Parameters
+    ----------
+    controller : gs_core.Controller
+        The family's controller (its table, scheduler, feedback, limits); not stepped here.
+    trajectory, duration, feedforward, start
+        As :func:`sim.closed_loop.simulate` (shared by every run).
+    plants : list of Plant
+        One per run, as :func:`sim.closed_loop.simulate` would get it (reset here).
+    x_hat0_errors : list of (12,) arrays or None, optional
+        Per run, as ``x_hat0_error`` of :func:`simulate`; all given or all None.
+    full : bool
+        Record every sample (default); ``False`` keeps only what :func:`sim.metrics.metrics`
+        reads (``x`` and ``x_hat`` hold the first 6 states, shape (n, 6)), for sweeps.
+
+    Returns
+    -------
+    list of SimResult
+        One per plant, equal array for array to :func:`simulate`'s (``wall_s`` is the batch's
+        wall time over its runs). ``extra["redo"]`` is True for a run that must be rerun
+        one at a time (module docstring).
+
+    Raises
+    ------
+    ValueError
+        A run that cannot be batched (:func:`batchable`), mixed plant rates, or the checks of
+        :func:`simulate` (duration, x0, x_hat0_error).
+    """
+    N = len(plants)
+    if N == 0:
+        return []
+    for pl in plants:
+        why = batchable(controller, pl)
+        if why:
+            raise ValueError(f"cannot batch: {why}")
+    if len({pl.rate for pl in plants}) != 1:
+        raise ValueError("cannot batch plants of different rates")
+    params = controller.params
+    dt = float(controller.dt)
+    n_sub = plants[0].steps_for(dt)
+    h = plants[0].h
+    if duration is None:
+        duration = getattr(trajectory, "duration", None)
+        if duration is None:
+            raise ValueError("no duration given and the trajectory has none")
+    duration = float(duration)
+    if not math.isfinite(duration) or duration <= 0:
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    n_steps = int(math.floor(duration / dt + 1e-9))
+    if n_steps < 1:
+        raise ValueError(f"duration {duration} s is shorter than one control step ({dt} s)")
+    if start not in ("auto", "reference", "hover"):
+        raise ValueError(f"start must be 'auto', 'reference' or 'hover', got {start!r}")
+    if start == "auto":
+        start = "reference" if feedforward else "hover"
+    x0 = initial_state(trajectory, params) if start == "reference" else \
+        C_OUT.T @ np.asarray(trajectory.output(0.0), dtype=float)
+    if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"x0 must be 12 finite numbers, got {x0.tolist()}")
+    errs = [None] * N if x_hat0_errors is None else list(x_hat0_errors)
+    if len(errs) != N or len({e is None for e in errs}) != 1:
+        raise ValueError("x_hat0_errors: one per plant, all given or all None")
+    given = errs[0] is not None
+    if given:
+        errs = [np.array(e, dtype=float) for e in errs]
+        for e in errs:
+            if e.shape != (NX,) or not np.all(np.isfinite(e)):
+                raise ValueError(f"x_hat0_error must be 12 finite numbers, got {e.tolist()}")
+
+    feedback = controller.feedback
+    output_fb = feedback == "output"
+    ny = NY if output_fb else NX
+    table = controller.table
+    pi = controller.pi
+    nk = NX + NY if pi else NX
+    limits = controller.limits
+    lo, hi = list(limits.lower), list(limits.upper)
+    tilt = float(limits.max_tilt)
+    brake = [0.5 * a for a in limits.u_ang_max[:2]]
+    g = params.g
+    d_nom = np.array(params.drag)[:, None]
+    k_att = dt / _ATT_TAU
+
+    # per run plant data
+    for pl in plants:
+        pl.reset(x0)
+    d_pl = np.array([pl.params.drag for pl in plants]).T.copy()       # (6, N)
+    g_pl = np.array([pl.params.g for pl in plants])
+    g_pl = float(g_pl[0]) if np.all(g_pl == g_pl[0]) else g_pl
+    winds = [pl.wind for pl in plants]
+    w_pl = None if all(w is None for w in winds) else \
+        np.array([np.zeros(3) if w is None else w for w in winds]).T.copy()
+    gains = [pl.input_gain for pl in plants]
+    gain = None if all(gn is None for gn in gains) else \
+        np.array([np.ones(NU) if gn is None else gn for gn in gains]).T.copy()
+    std = np.array([pl.output_noise if output_fb else pl.state_noise for pl in plants]).T.copy()
+    noisy = [bool(np.any(s)) for s in std.T]
+    rngs = [pl.rng for pl in plants]
+    Z = np.zeros((_NOISE_BLOCK, ny, N))
+
+    X = np.tile(x0[:, None], (1, N))                 # true state (12, N)
+    xh = np.zeros((NX, N))                            # controller x_hat
+    if given:
+        xh = (x0[None, :] + np.array(errs)).T.copy()
+    initialised = given
+    sigma = np.zeros((NY, N))
+    att = xh[[ITHETA, ITHETA + 6, IPHI, IPHI + 6]].copy() if given else None
+    sched = _Schedule(controller.scheduler, N)
+    x_prior = xh.copy() if given else None
+    iy = 3 if output_fb else IPSI
+
+    ncol = NX if full else 6
+    T = np.arange(n_steps) * dt
+    REC_X = np.empty((n_steps, N, ncol))
+    REC_XH = np.empty((n_steps, N, ncol))
+    R = np.empty((n_steps, NY))
+    REC_U = np.empty((n_steps, N, NU))
+    REC_SEC = np.empty((n_steps, N), dtype=int)
+    REC_PSI = np.empty((n_steps, N))
+    REC_SAT = np.zeros((n_steps, N, NU), dtype=bool)
+    alive = np.ones(N, dtype=bool)
+    nrec = np.zeros(N, dtype=int)
+    reason = [""] * N
+    redo = np.zeros(N, dtype=bool)
+    refused = np.zeros(N, dtype=bool)
+    out = trajectory.output
+    fullref = trajectory.full if feedforward else None
+    cos_lim = math.cos(MAX_TILT) + 1e-12
+    pos2 = (MAX_POS_ERR * (1.0 - 1e-9)) ** 2
+
+    def check(r4, prior, kk):
+        """Set ``reason`` (scalar :func:`_check`) for every live run near a bound."""
+        fin = np.all(np.isfinite(X), axis=0)
+        c = np.cos(X[ITHETA]) * np.cos(X[IPHI])
+        e2 = (X[0] - r4[0]) ** 2 + (X[1] - r4[1]) ** 2 + (X[2] - r4[2]) ** 2
+        near = ~fin | (c <= cos_lim + 1e-9) | (np.abs(X[ITHETA]) >= math.pi - 1e-9) \
+            | (np.abs(X[IPHI]) >= math.pi - 1e-9) | ~(e2 <= pos2)
+        if prior is not None:
+            eh2 = (X[0] - prior[0]) ** 2 + (X[1] - prior[1]) ** 2 + (X[2] - prior[2]) ** 2
+            near |= ~np.all(np.isfinite(prior), axis=0) | ~(eh2 <= pos2)
+        for r in np.flatnonzero(near & alive):
+            why = _check(X[:, r].copy(), r4, None if prior is None else prior[:, r].copy())
+            if why:
+                reason[r] = why
+                alive[r] = False
+
+    wall0 = time.perf_counter()
+    with np.errstate(all="ignore"):
+        for k in range(n_steps):
+            if not alive.any():
+                break
+            t = k * dt
+            r4 = np.asarray(out(t), dtype=float)
+            check(r4, x_prior if output_fb else None, k)
+            if not alive.any():
+                break
+            # measurement (Plant.measure_output / measure_state)
+            b = k % _NOISE_BLOCK
+            if b == 0:
+                nb = min(_NOISE_BLOCK, n_steps - k)
+                for r in range(N):
+                    if noisy[r]:
+                        Z[:nb, :, r] = rngs[r].standard_normal((nb, ny))
+            if output_fb:
+                y = X[[0, 1, 2, IPSI]].copy()
+            else:
+                y = X.copy()
+            if any(noisy):
+                y += std * Z[b]
+            y[iy] = np.where(np.isfinite(y[iy]), _wrap(y[iy]), y[iy])
+            r = np.asarray(fullref(t, params), dtype=float) if fullref is not None else r4
+            rl = r
+            # 1. the measurement: unwrap yaw; initialise, replace or correct
+            yl = y.copy()
+            if initialised:
+                psi_prev = xh[IPSI]
+                yl[iy] = psi_prev + _wrap(yl[iy] - psi_prev)
+            if not output_fb:
+                x_hat = yl.copy()
+            elif not initialised:
+                x_hat = np.zeros((NX, N))
+                x_hat[[0, 1, 2, IPSI]] = yl
+            else:
+                innov = np.empty((N, NY))
+                innov[:, 0] = yl[0] - xh[0]
+                innov[:, 1] = yl[1] - xh[1]
+                innov[:, 2] = yl[2] - xh[2]
+                innov[:, 3] = yl[3] - xh[IPSI]
+                x_hat = xh + np.matmul(sched.L, innov[:, :, None])[:, :, 0].T
+            y_out = (yl[0], yl[1], yl[2], yl[iy])
+            if att is None or not output_fb:
+                att_k = x_hat[[ITHETA, ITHETA + 6, IPHI, IPHI + 6]].copy()
+            else:
+                att_k = att
+            # 2. schedule
+            psi = x_hat[IPSI].copy()
+            bad_psi = ~np.isfinite(psi) & alive
+            if bad_psi.any():  # the scalar scheduler raises here: rerun those one at a time
+                redo |= bad_psi
+                alive &= ~bad_psi
+                for rr in np.flatnonzero(bad_psi):
+                    reason[rr] = "batch: non-finite yaw estimate (rerun one at a time)"
+                psi = np.where(np.isfinite(psi), psi, 0.0)
+            new = sched.update(psi)
+            K = new[3]
+            # 4. control law
+            xi = np.empty((N, nk))
+            if rl.shape[0] == NY:
+                u_ref = (g, 0.0, 0.0, 0.0)
+                xi[:, :NX] = x_hat.T
+                xi[:, 0] -= rl[0]
+                xi[:, 1] -= rl[1]
+                xi[:, 2] -= rl[2]
+                xi[:, IPSI] = _wrap(x_hat[IPSI] - rl[3])
+            else:
+                x_ref = rl[:NX]
+                u_ref = tuple(rl[NX:].tolist())
+                xi[:, :NX] = (x_hat - x_ref[:, None]).T
+                xi[:, IPSI] = _wrap(x_hat[IPSI] - x_ref[IPSI])
+            if pi:
+                xi[:, NX:] = sigma.T
+                Kxi = np.matmul(K, xi[:, :, None])[:, :, 0].T
+            else:
+                Kxi = np.matmul(K, xi[:, :NX, None])[:, :, 0].T
+            u_raw = np.array([u_ref[i] - Kxi[i] for i in range(NU)])
+            u = _saturate(u_raw, att_k, lo, hi, tilt, brake, dt)
+            bad_u = ~np.all(np.isfinite(u), axis=0)
+            saturated = u != u_raw
+            # 5. integrator with anti-windup
+            if pi:
+                d_sigma = np.array([dt * (y_out[0] - rl[0]), dt * (y_out[1] - rl[1]),
+                                    dt * (y_out[2] - rl[2]), dt * _wrap(y_out[3] - rl[IPSI if rl.shape[0] != NY else 3])])
+                du = -np.matmul(K[:, :, NX:], d_sigma.T[:, :, None])[:, :, 0].T
+                push = saturated & ((u_raw - u) * du > 0.0)
+                integrate = ~np.any(push, axis=0)
+                sigma_new = np.where(integrate, sigma + d_sigma, sigma)
+            else:
+                sigma_new = sigma
+            # 6. the observer's prediction and the commanded attitude
+            x_next = _rk4(x_hat, u, dt, d_nom, g, None)
+            a_th = u[1] - d_nom[3] * att_k[1]
+            a_ph = u[2] - d_nom[4] * att_k[3]
+            att_n = np.array([att_k[0] + dt * (att_k[1] + 0.5 * dt * a_th), att_k[1] + dt * a_th,
+                              att_k[2] + dt * (att_k[3] + 0.5 * dt * a_ph), att_k[3] + dt * a_ph])
+            att_n[0] += k_att * (x_next[ITHETA] - att_n[0])
+            att_n[1] += k_att * (x_next[ITHETA + 6] - att_n[1])
+            att_n[2] += k_att * (x_next[IPHI] - att_n[2])
+            att_n[3] += k_att * (x_next[IPHI + 6] - att_n[3])
+            bad_x = ~np.all(np.isfinite(x_next), axis=0)
+            ref = alive & (bad_u | bad_x)
+            for rr in np.flatnonzero(ref):
+                why = ("controller produced a non-finite input (diverged estimate?); state "
+                       "unchanged") if bad_u[rr] else \
+                    "observer prediction is non-finite (diverged); state unchanged"
+                reason[rr] = f"controller refused the step: {why}"
+            refused |= ref
+            alive &= ~ref
+            # commit (the scalar path commits only a step that succeeds)
+            sched.commit(alive, new)
+            if x_prior is None:
+                x_prior = x_hat0_from(y, output_fb)
+            # record
+            xh_rec = x_prior.copy()
+            xh_rec[IPSI] = X[IPSI] + _wrap(xh_rec[IPSI] - X[IPSI])
+            idx = np.flatnonzero(alive)
+            REC_X[k, idx] = X[:ncol, idx].T
+            REC_XH[k, idx] = xh_rec[:ncol, idx].T
+            R[k] = r4
+            REC_U[k, idx] = u[:, idx].T
+            REC_SEC[k, idx] = sched.sector[idx]
+            REC_PSI[k, idx] = sched.psi_star[idx]
+            REC_SAT[k, idx] = saturated[:, idx].T
+            nrec[idx] = k + 1
+            xh = np.where(alive, x_next, xh)
+            x_prior = xh.copy()
+            sigma = np.where(alive, sigma_new, sigma)
+            att = np.where(alive, att_n, att_k if att is None else att)
+            initialised = True
+            # plant: Plant.advance (input gain after the limits), RK4 at its rate
+            ua = u * gain if gain is not None else u
+            fin = np.all(np.isfinite(X), axis=0)
+            Xn = X
+            for _ in range(n_sub):
+                Xn = _rk4(Xn, ua, h, d_pl, g_pl, w_pl)
+            ok = fin & np.all(np.isfinite(Xn), axis=0)
+            X = np.where(alive, np.where(ok, Xn, np.nan), X)
+        else:
+            check(np.asarray(out(n_steps * dt), dtype=float), x_prior if output_fb else None,
+                  n_steps)
+    wall = (time.perf_counter() - wall0) / N
+
+    scheduler_name = controller.scheduler.name
+    tol = _scheduler_tol(controller)
+    results = []
+    for r, pl in enumerate(plants):
+        n = int(nrec[r])
+        psi_star = REC_PSI[:n, r].copy()
+        psi_star[~np.isfinite(psi_star)] = 0.0
+        # ControlLoop resets the controller after a refusal: its switches are then 0
+        switches = 0 if refused[r] else int(sched.switches[r])
+        res = SimResult(
+            t=T[:n].copy(), x=REC_X[:n, r].copy(), x_hat=REC_XH[:n, r].copy(), r=R[:n].copy(),
+            u=REC_U[:n, r].copy(), sector=REC_SEC[:n, r].copy(), psi_star=psi_star,
+            saturated=REC_SAT[:n, r].copy(), switches=switches, diverged=bool(reason[r]),
+            reason=reason[r], t_end=float(n * dt), duration=duration, dt=dt,
+            plant_rate=pl.rate, feedback=feedback, scheduler=scheduler_name,
+            control=table.control, psi_tol=tol, n_sectors=int(table.n_sectors),
+            feedforward=bool(feedforward), scenario=getattr(trajectory, "name", None),
+            wall_s=wall, schedule_warning=controller.schedule_warning, start=start,
+            x_hat0_error=errs[r] if given else None,
+            wind=None if pl.wind is None else pl.wind.copy(),
+            output_noise=pl.output_noise.copy(), state_noise=pl.state_noise.copy(),
+            extra={"redo": bool(redo[r]), "engine": "batch"})
+        results.append(res)
+    return results
+
+
+def x_hat0_from(y, output_fb: bool):
+    """The estimate a controller initialises from its first measurement (C^T y or y)."""
+    if output_fb:
+        x = np.zeros((NX, y.shape[1]))
+        x[[0, 1, 2, IPSI]] = y
+        return x
+    return y.copy()
+
+
+def _saturate(u_raw, att, lo, hi, tilt, brake, dt):
+    """``Controller._saturate`` of the thesis model over runs: u_raw (4, N), att (4, N)."""
+    u = np.empty_like(u_raw)
+    u[0] = _where_min(_where_max(u_raw[0], lo[0]), hi[0])
+    if tilt == math.inf:
+        for i in (1, 2, 3):
+            u[i] = _where_min(_where_max(u_raw[i], lo[i]), hi[i])
+        return u
+    for i in (0, 1):
+        a2 = 2.0 * brake[i]
+        ang, rate = att[2 * i], att[2 * i + 1]
+        ahead = ang + rate * dt
+        lo_i, hi_i = lo[1 + i], hi[1 + i]
+        m = tilt - ahead
+        w = np.where(m > 0.0, np.sqrt(a2 * m), -np.sqrt(-a2 * m))
+        b = (w - rate) / dt
+        h_ = np.where(b < hi_i, np.where(b > lo_i, b, lo_i), hi_i)
+        m = tilt + ahead
+        w = np.where(m > 0.0, -np.sqrt(a2 * m), np.sqrt(-a2 * m))
+        b = (w - rate) / dt
+        l_ = np.where(b > lo_i, np.where(b < h_, b, h_), lo_i)
+        v = u_raw[1 + i]
+        u[1 + i] = np.where(v > h_, h_, np.where(v < l_, l_, v))
+    u[3] = _where_min(_where_max(u_raw[3], lo[3]), hi[3])
+    return u

@@ -1,0 +1,54 @@
+"""``gsq sweep`` batched vs one at a time: the same table but for the engine column; what cannot
+be batched runs one at a time and says so."""
+from __future__ import annotations
+
+import csv
+
+from tools.cli import main
+
+SPEC = """
+[sweep]
+seed = 11
+repeat = 3
+[fixed]
+scenario = "lissajous"
+duration = 0.6
+[grid]
+scheduler = ["sector", "exact"]
+feedback = ["output", "state"]
+[random]
+wind_x = { dist = "uniform", low = -3.0, high = 3.0 }
+mass_error = { dist = "normal", mean = 0.0, std = 0.3 }
+noise_pos = { dist = "choice", values = [0.0, 0.05] }
+x_hat_error_pos = { dist = "uniform", low = 0.0, high = 1.0 }
+"""
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_batched_sweep_equals_one_at_a_time(tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC)
+    for d, extra in (("b", []), ("s", ["--no-batch"])):
+        assert main(["sweep", str(spec), "--out", str(tmp_path / d), "--scheduler", "inline",
+                     "--quiet", *extra]) == 0
+    b, s = _rows(tmp_path / "b" / "sweep.csv"), _rows(tmp_path / "s" / "sweep.csv")
+    assert len(b) == 12
+    assert {r["engine"] for r in b} == {"batch"} and {r["engine"] for r in s} == {"single"}
+    for rb, rs in zip(b, s):
+        rb.pop("engine"), rs.pop("engine")
+        assert rb == rs
+
+
+def test_a_vehicle_profile_runs_one_at_a_time_and_the_table_says_so(tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text('[fixed]\nscenario = "hover"\nduration = 0.3\n'
+                    '[grid]\nvehicle_profile = ["gsq-vehicle-ideal"]\nwind_y = [0.0, 0.5]\n')
+    out = tmp_path / "o"
+    assert main(["sweep", str(spec), "--out", str(out), "--scheduler", "inline", "--quiet"]) == 0
+    rows = _rows(out / "sweep.csv")
+    assert [r["engine"] for r in rows] == ["single", "single"]
+    assert all(r["error"] == "" for r in rows)
