@@ -195,8 +195,12 @@ class _Schedule:
                        .astype(int), t.n_sectors - 1)
         return k, psi.copy(), switches, Kn, Ln
 
-    def commit(self, ok, new) -> None:
+    def commit(self, ok, new, every: bool = False) -> None:
+        """Take ``new`` for the runs ``ok`` (``every``: all of them)."""
         sector, psi_star, switches, K, L = new
+        if every:
+            self.sector, self.psi_star, self.switches, self.K, self.L = new
+            return
         self.sector = np.where(ok, sector, self.sector)
         self.psi_star = np.where(ok, psi_star, self.psi_star)
         self.switches = np.where(ok, switches, self.switches)
@@ -466,25 +470,38 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
             refused |= ref
             alive &= ~ref
             # commit (the scalar path commits only a step that succeeds)
-            sched.commit(alive, new)
+            every = bool(alive.all())  # the common case: plain assignments
+            sched.commit(alive, new, every)
             if x_prior is None:
                 x_prior = x_hat0_from(y, output_fb)
             # record
-            xh_rec = x_prior.copy()
+            xh_rec = x_prior
             xh_rec[IPSI] = X[IPSI] + _wrap(xh_rec[IPSI] - X[IPSI])
-            idx = np.flatnonzero(alive)
-            REC_X[k, idx] = X[:ncol, idx].T
-            REC_XH[k, idx] = xh_rec[:ncol, idx].T
             R[k] = r4
-            REC_U[k, idx] = u[:, idx].T
-            REC_SEC[k, idx] = sched.sector[idx]
-            REC_PSI[k, idx] = sched.psi_star[idx]
-            REC_SAT[k, idx] = saturated[:, idx].T
-            nrec[idx] = k + 1
-            xh = np.where(alive, x_next, xh)
+            if every:
+                REC_X[k] = X[:ncol].T
+                REC_XH[k] = xh_rec[:ncol].T
+                REC_U[k] = u.T
+                REC_SEC[k] = sched.sector
+                REC_PSI[k] = sched.psi_star
+                REC_SAT[k] = saturated.T
+                nrec[:] = k + 1
+                xh = x_next
+                sigma = sigma_new
+                att = att_n
+            else:
+                idx = np.flatnonzero(alive)
+                REC_X[k, idx] = X[:ncol, idx].T
+                REC_XH[k, idx] = xh_rec[:ncol, idx].T
+                REC_U[k, idx] = u[:, idx].T
+                REC_SEC[k, idx] = sched.sector[idx]
+                REC_PSI[k, idx] = sched.psi_star[idx]
+                REC_SAT[k, idx] = saturated[:, idx].T
+                nrec[idx] = k + 1
+                xh = np.where(alive, x_next, xh)
+                sigma = np.where(alive, sigma_new, sigma)
+                att = np.where(alive, att_n, att_k if att is None else att)
             x_prior = xh.copy()
-            sigma = np.where(alive, sigma_new, sigma)
-            att = np.where(alive, att_n, att_k if att is None else att)
             initialised = True
             # plant: Plant.advance (input gain after the limits), RK4 at its rate
             ua = u * gain if gain is not None else u
@@ -493,7 +510,10 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
             for _ in range(n_sub):
                 Xn = _rk4(Xn, ua, h, d_pl, g_pl, w_pl)
             ok = fin & np.all(np.isfinite(Xn), axis=0)
-            X = np.where(alive, np.where(ok, Xn, np.nan), X)
+            if every and ok.all():
+                X = Xn
+            else:
+                X = np.where(alive, np.where(ok, Xn, np.nan), X)
         else:
             check(np.asarray(out(n_steps * dt), dtype=float), x_prior if output_fb else None,
                   n_steps)

@@ -11,7 +11,8 @@ import json
 import platform
 import sys
 
-GROUPS = ("core", "sim", "vehicle", "bridge", "latency", "replay", "hil", "faults", "autopilots")
+GROUPS = ("core", "sim", "vehicle", "bridge", "latency", "replay", "hil", "faults", "autopilots",
+          "sweep")
 
 
 def register(sub) -> None:

@@ -17,8 +17,8 @@ import math
 
 __all__ = ["plan", "run_items", "BATCH_MAX"]
 
-#: most runs stepped together in one task (memory: about 0.15 MB per run per simulated 1 s)
-BATCH_MAX = 256
+#: most runs stepped together in one task (memory: about 20 kB per run per simulated 1 s)
+BATCH_MAX = 512
 #: fewest runs per batched task when a family is split for parallelism
 BATCH_MIN = 16
 
@@ -36,8 +36,8 @@ def _family(args) -> tuple | None:
 
 def plan(items, *, batch: bool = True, workers: int = 1) -> list:
     """``[(key, argv), ...]`` -> a list of tasks ``(batch, [(key, argv), ...])``; a family is
-    split into at least ``2 * workers`` tasks when it has enough runs (every worker busy, and
-    a resume loses little)."""
+    split into at least ``workers`` tasks of at least :data:`BATCH_MIN` runs (every worker
+    busy) and at most :data:`BATCH_MAX` (memory, and what an interruption loses)."""
     from tools.sweep import TASK_CASES, parse_case
 
     singles, families = [], {}
@@ -54,7 +54,7 @@ def plan(items, *, batch: bool = True, workers: int = 1) -> list:
             families.setdefault(fam, []).append((key, argv))
     tasks = []
     for runs in families.values():
-        size = max(BATCH_MIN, math.ceil(len(runs) / (2 * max(1, workers))))
+        size = max(BATCH_MIN, math.ceil(len(runs) / max(1, workers)))
         size = min(size, BATCH_MAX)
         tasks += [(True, runs[i:i + size]) for i in range(0, len(runs), size)]
     tasks += [(False, singles[i:i + TASK_CASES]) for i in range(0, len(singles), TASK_CASES)]
