@@ -71,6 +71,8 @@ def run(args) -> int:
         rows = sweep.execute(cases, store, scheduler=sch, workers=args.workers,
                              batch=not args.no_batch, progress=not args.quiet,
                              connect_timeout=args.connect_timeout)
+    except sweep.TaskFailed as e:
+        raise UserError(str(e)) from None
     except OSError as e:
         if sch not in (None, "inline"):
             raise UserError(f"cannot reach the Dask scheduler {sch}: {e}") from None

@@ -20,12 +20,14 @@ Execution (:func:`execute`): tasks of a few cases each, on
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import sys
 from pathlib import Path
 
-__all__ = ["run_case", "run_task", "Store", "execute", "row_of_metrics", "TASK_CASES"]
+__all__ = ["run_case", "run_task", "Store", "execute", "row_of_metrics", "TASK_CASES",
+           "TaskFailed"]
 
 #: one-at-a-time cases per Dask task (small: a finished task is what a resume keeps)
 TASK_CASES = 2
@@ -36,9 +38,15 @@ _SKIP = ("scenario_params", "x_hat0_error", "wind", "output_noise", "state_noise
          "model_error")
 
 _DESIGNS: dict = {}
+
+
+class TaskFailed(RuntimeError):
+    """A task raised on a worker (e.g. gsq missing or of another version there)."""
+
 _MAX_DESIGNS = 16
 
 
+@functools.lru_cache(maxsize=1)
 def _parser():
     import argparse
 
@@ -218,7 +226,13 @@ def _results(tasks, scheduler, workers, connect_timeout):
     try:
         futures = [client.submit(run_task, t, pure=False) for t in tasks]
         for fut in as_completed(futures):
-            yield fut.result()
+            try:
+                pairs = fut.result()
+            except Exception as e:  # noqa: BLE001 - reported, the finished runs are kept
+                raise TaskFailed(f"a task failed on a Dask worker ({type(e).__name__}: {e}); "
+                                 f"the runs finished so far are kept (run again to resume)") \
+                    from e
+            yield pairs
             fut.release()
     finally:
         client.close()

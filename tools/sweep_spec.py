@@ -47,6 +47,7 @@ Pure: no I/O beyond reading the spec file; errors are :class:`SpecError` (a ``Va
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -90,15 +91,16 @@ class Param:
     flag: str = ""
 
 
+@functools.lru_cache(maxsize=1)
 def parameters() -> dict[str, Param]:
     """Every sweepable parameter by name (from the ``gsq simulate`` parser, module docstring)."""
     import argparse
 
     from tools import cmd_simulate
 
-    p = argparse.ArgumentParser()
-    cmd_simulate.register(p.add_subparsers())
-    sim = p._subparsers._group_actions[0].choices["simulate"]
+    sub = argparse.ArgumentParser().add_subparsers()
+    cmd_simulate.register(sub)
+    sim = sub.choices["simulate"]
     out: dict[str, Param] = {}
     for a in sim._actions:
         if not a.option_strings or a.dest in _NOT_SWEPT:
@@ -195,7 +197,7 @@ def parse_spec(d: dict, where: str = "spec") -> Spec:
     for s in _SECTIONS:
         if not isinstance(d.get(s, {}), dict):
             raise SpecError(f"{where}: [{s}] must be a table")
-    known = parameters()
+    known = dict(parameters())
     sw = dict(d.get("sweep", {}))
     seed = sw.pop("seed", 0)
     repeat = sw.pop("repeat", 1)
