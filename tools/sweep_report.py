@@ -138,14 +138,14 @@ def heatmaps(recs: list[dict], x: str, y: str, bins: int, out_dir: str | Path) -
     for name, data, title, cmap in (
             ("success_rate.png", succ, "success rate", "RdYlGn"),
             ("rmse.png", rmse, "median position RMSE, m (runs that did not diverge)", "viridis")):
-        fig, ax = plt.subplots(figsize=(1.2 + 0.9 * len(xl), 1.2 + 0.6 * len(yl)),
+        fig, ax = plt.subplots(figsize=(max(5.0, 1.6 + 0.9 * len(xl)), max(3.0, 1.2 + 0.6 * len(yl))),
                                constrained_layout=True)
         kw = {"vmin": 0.0, "vmax": 1.0} if name == "success_rate.png" else {}
         im = ax.imshow(data, origin="lower", cmap=cmap, aspect="auto", **kw)
         for (j, i), n in np.ndenumerate(count):
             if n:
                 v = data[j, i]
-                ax.text(i, j, f"{v:.2g}\n(n={n})" if math.isfinite(v) else f"-\n(n={n})",
+                ax.text(i, j, f"{v:.3g}\n(n={n})" if math.isfinite(v) else f"-\n(n={n})",
                         ha="center", va="center", fontsize=7)
         ax.set_xticks(range(len(xl)), xl, rotation=45, ha="right", fontsize=7)
         ax.set_yticks(range(len(yl)), yl, fontsize=7)

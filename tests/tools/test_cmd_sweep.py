@@ -154,3 +154,14 @@ def test_a_case_that_cannot_run_is_an_error_row_and_exit_1(tmp_path, capsys):
     assert rows[0]["error"] == "" and rows[0]["success"] == "True"
     assert rows[1]["error"] and rows[1]["success"] == "False"
     assert "could not run" in capsys.readouterr().err
+
+
+def test_the_example_spec_of_the_docs_expands():
+    from pathlib import Path
+
+    from tools.sweep_spec import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parents[2] / "docs" / "sweep.example.toml")
+    cases = spec.cases()
+    assert len(cases) == 1000 and len({c.key for c in cases}) == 1000
+    assert spec.plot["x"] == "psi_tol" and spec.success == {"rmse_pos_m": 2.55}
