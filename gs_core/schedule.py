@@ -8,15 +8,16 @@ arithmetic needs.
 =========  ====================================================================  ==============
 name       rule                                                                  worst |psi-psi*|
 =========  ====================================================================  ==============
-fixed      one design at psi* = psi_fixed (thesis 5.1)                            unbounded
+fixed      one design at psi* = psi_fixed (thesis §5.1)                           unbounded
 switch     re-linearise when |psi - psi*| > psi_tol, psi* = psi at the switch    psi_tol
-           (thesis 5.2), taken from a fine table
+           (thesis §5.2), taken from a fine table
 sector     the sector design of (6.1): psi* = (k - 1/2) psi_tol, with a small   psi_tol / 2 + h
            hysteresis h against chattering at the boundaries
 interp     linear interpolation between the two neighbouring sector centres      psi_tol / 2
-           (6.2), continuous in psi
+           (§6.2), continuous in psi
 exact      K(psi) = K(psi_f) T(psi - psi_f), L(psi) = T^-1 L(psi_f) T_y           0
-           (DESIGN.md; needs k1 == k2, wx == wy and x/y-symmetric noise)
+           (docs/design.md §The yaw rotation T(psi); needs k1 == k2, wx == wy,
+           x/y-symmetric noise)
 =========  ====================================================================  ==============
 """
 from __future__ import annotations
@@ -28,7 +29,7 @@ import numpy as np
 from .table import GainTable
 
 __all__ = ["Scheduler", "FixedScheduler", "SwitchScheduler", "SectorScheduler",
-           "InterpScheduler", "ExactScheduler", "make_scheduler", "TWO_PI"]
+           "InterpScheduler", "ExactScheduler", "OnlineSwitchScheduler", "make_scheduler", "TWO_PI"]
 
 TWO_PI = 2.0 * math.pi
 
@@ -95,7 +96,7 @@ class _ContinuousScheduler(Scheduler):
 
 
 class FixedScheduler(Scheduler):
-    """One design for all yaw angles (5.1)."""
+    """One design for all yaw angles (§5.1)."""
 
     name = "fixed"
     worst_deviation = math.inf
@@ -141,7 +142,7 @@ class SectorScheduler(Scheduler):
 
 
 class SwitchScheduler(Scheduler):
-    """The thesis' rule of 5.2: switch when |psi - psi*| > psi_tol, re-linearising at the
+    """The thesis' rule of §5.2: switch when |psi - psi*| > psi_tol, re-linearising at the
     current yaw. The design at the current yaw is the entry of a fine table (its sector
     width is the resolution, e.g. 1 degree) whose centre is nearest to psi."""
 
@@ -174,7 +175,7 @@ class SwitchScheduler(Scheduler):
 
 
 class InterpScheduler(_ContinuousScheduler):
-    """Linear interpolation of K and L between neighbouring sector centres (6.2)."""
+    """Linear interpolation of K and L between neighbouring sector centres (§6.2)."""
 
     name = "interp"
 
@@ -201,7 +202,9 @@ class InterpScheduler(_ContinuousScheduler):
 
 
 class ExactScheduler(_ContinuousScheduler):
-    """The exact continuous schedule K(psi) = K(psi_f) T(psi - psi_f) of DESIGN.md.
+    """The exact continuous schedule K(psi) = K(psi_f) T(psi - psi_f).
+
+    See docs/design.md §The yaw rotation T(psi).
 
     T rotates the horizontal position, velocity (and integrator) errors into the frame of
     the design yaw; the observer gain transforms as L(psi) = T^-1 L(psi_f) T_y where T_y
@@ -269,6 +272,33 @@ class ExactScheduler(_ContinuousScheduler):
         self.K, self.L = K, L
         self.sector = self.table.sector_of(psi)  # for display; the schedule is continuous
         self.psi_star = psi
+
+
+class OnlineSwitchScheduler(Scheduler):
+    """The thesis' switching rule exactly as it ran: at every switch, solve the Riccati
+    equation at the current yaw (``switch`` with ``online``). For comparison and benchmarks;
+    it needs scipy/python-control at run time (the design module, imported on first use, so
+    this module stays numpy-only for the other schedulers)."""
+
+    name = "switch-online"
+
+    def __init__(self, table: GainTable, psi_tol: float | None = None) -> None:
+        self.cfg = table.config
+        self.psi_tol = float(self.cfg.design.psi_tol if psi_tol is None else psi_tol)
+        self.worst_deviation = self.psi_tol
+        super().__init__(table)
+
+    def update(self, psi: float) -> None:
+        if self.sector >= 0 and abs(psi - self.psi_star) <= self.psi_tol:
+            return
+        if self.sector >= 0:
+            self.switches += 1
+        from .design import design_point  # offline design: scipy, python-control
+
+        pd = design_point(psi, self.cfg)
+        self.K, self.L = pd.K, pd.L
+        self.sector = self.table.sector_of(psi)
+        self.psi_star = float(psi)
 
 
 _SCHEDULERS = {c.name: c for c in (FixedScheduler, SwitchScheduler, SectorScheduler,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from mavbridge import frames
+from mavwire import frames
 from sim.vehicle.config import VehicleConfig, load_config
 from sim.vehicle.core import Vehicle
 from sim.vehicle.personality import ARDUPILOT, PX4, px4_custom_mode
@@ -320,6 +320,13 @@ def test_config_toml(tmp_path):
     assert cfg.rates == {"ATTITUDE": 20.0} and cfg.noise == (0.1, 0.01)
     p.write_text("[vehicle]\nbogus = 1\n")
     with pytest.raises(ValueError, match="bogus"):
+        load_config(p)
+    # the file, the table and the key are named (gs_core.config's one table check)
+    p.write_text("[vehicle.limits]\nu1_maxx = 1\n")
+    with pytest.raises(ValueError, match=rf"{p.name}: unknown key\(s\) \['u1_maxx'\] in \[vehicle.limits\]"):
+        load_config(p)
+    p.write_text("[vehicle]\nsysid = 1.5\n")
+    with pytest.raises(ValueError, match=f"{p.name}: vehicle.sysid must be an integer"):
         load_config(p)
     with pytest.raises(ValueError, match="lockstep_period"):
         VehicleConfig(lockstep_period=0.0105)

@@ -1,4 +1,4 @@
-"""mavbridge.signing: key files, set-up, and the guard against forged future timestamps."""
+"""mavwire.signing: key files, set-up, and the guard against forged future timestamps."""
 from __future__ import annotations
 
 import hashlib
@@ -7,7 +7,7 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from mavbridge.signing import (guard_signature_check, key_from_passphrase, load_key, setup_signing,
+from mavwire.signing import (guard_signature_check, key_from_passphrase, load_key, setup_signing,
                                share_signing)
 
 KEY = bytes(range(32))
@@ -93,7 +93,7 @@ def test_allow_unsigned_by_name():
 
 
 def test_stock_pymavlink_is_blocked_by_one_forged_packet():
-    """Documents the weakness the guard exists for (DESIGN.md)."""
+    """Documents the weakness the guard exists for (docs/design.md §Conventions, "Signing")."""
     r, s = receiver(guard=False), sender()
     assert parse(r, hb(s)) == [("HEARTBEAT", "")]
     assert parse(r, forge_future(hb(s))) == [("BAD_DATA", "Invalid signature")]

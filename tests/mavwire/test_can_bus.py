@@ -1,4 +1,4 @@
-"""CAN transport and DroneCAN RawCommand framing (mavbridge.can_bus)."""
+"""CAN transport and DroneCAN RawCommand framing (mavwire.can_bus)."""
 from __future__ import annotations
 
 import json
@@ -11,12 +11,13 @@ from pathlib import Path
 
 import pytest
 
-import mavbridge  # noqa: F401  first: selects MAVLink 2 before dronecan imports pymavlink
+import mavwire  # noqa: F401  (selects MAVLink 2; also when dronecan came first)
+from tools.procs import OutputWatcher, stop_process
 
 can = pytest.importorskip("can")
 pytest.importorskip("dronecan")
 
-from mavbridge.can_bus import (  # noqa: E402
+from mavwire.can_bus import (  # noqa: E402
     DEFAULT_PRIORITY, RAW_COMMAND_DTID, LoopbackMulticastBus, MotorCommandReader,
     MotorCommandSender, encode_raw_command, open_bus, send_motor_command, socketcan_available,
 )
@@ -242,7 +243,7 @@ def test_udp_multicast_is_pinned_to_loopback():
 _CHILD = textwrap.dedent("""
     import json, sys, time
     sys.path.insert(0, {root!r})
-    from mavbridge.can_bus import open_bus, MotorCommandReader, MotorCommandSender
+    from mavwire.can_bus import open_bus, MotorCommandReader, MotorCommandSender
     bus = open_bus({spec!r})
     r = MotorCommandReader(bus)
     back = MotorCommandSender(bus, node_id=42)
@@ -268,8 +269,9 @@ def test_two_processes_over_loopback_multicast():
     child = subprocess.Popen([sys.executable, "-c", _CHILD.format(root=str(ROOT), spec=spec)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     bus = open_bus(spec)
+    out_lines = OutputWatcher(child.stdout)  # bounded waits: a silent child cannot hang the test
     try:
-        assert child.stdout.readline().strip() == "ready"
+        out_lines.wait_for("ready", timeout=20)
         dev = _default_interface()
         tx0 = _tx_packets(dev) if dev else None
         s = MotorCommandSender(bus, node_id=10)
@@ -279,7 +281,8 @@ def test_two_processes_over_loopback_multicast():
             s.send([0.5, k / n, 0.25, 0.75])
             echo.poll(timeout=0.002)
         s.send([1.0, 1.0, 1.0, 1.0])
-        out, err = child.communicate(timeout=20)
+        child.wait(timeout=20)
+        out, err = out_lines.text(timeout=10), child.stderr.read()
         while echo.poll(timeout=0.2) is not None:
             pass
         res = json.loads(out.strip().splitlines()[-1])
@@ -292,9 +295,7 @@ def test_two_processes_over_loopback_multicast():
         if tx0 is not None:  # 2 n frames crossed the bus; a leak would show >= that many
             assert _tx_packets(dev) - tx0 < n, f"{dev} sent packets while the test ran"
     finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
+        stop_process(child)
         bus.shutdown()
 
 
@@ -304,7 +305,7 @@ _NETNS = textwrap.dedent("""
     subprocess.run(["ip", "route", "add", "224.0.0.0/4", "dev", "lo"], check=True)
     sys.path.insert(0, {root!r})
     import can
-    from mavbridge.can_bus import open_bus, MotorCommandReader, encode_raw_command, send_motor_command
+    from mavwire.can_bus import open_bus, MotorCommandReader, encode_raw_command, send_motor_command
     stock = can.Bus(interface="udp_multicast", channel="239.74.163.23", port=43123, fd=False)
     ours = open_bus("udp_multicast:239.74.163.23:43123")
     send_motor_command(ours, [0.1, 0.2, 0.3, 0.4], 10, 1)
