@@ -36,7 +36,8 @@ import time
 
 import numpy as np
 
-from gs_core.model import C_OUT, IPHI, IPSI, ITHETA, NU, NX, NY
+from gs_core.controller import _ATT_TAU  # the tilt limit's time constant, s
+from gs_core.model import C_OUT, IPHI, IPHID, IPSI, ITHETA, ITHETAD, IX, IY, IZ, NU, NX, NY
 
 from .closed_loop import SimResult, _check, _scheduler_tol, initial_state, MAX_POS_ERR, MAX_TILT
 from .plant import Plant
@@ -48,8 +49,6 @@ TWO_PI = 2.0 * math.pi
 BATCH_SCHEDULERS = ("fixed", "switch", "sector", "interp", "exact")
 #: steps of noise drawn per generator call
 _NOISE_BLOCK = 256
-#: time constant of the tilt limit's commanded attitude, s (gs_core.controller._ATT_TAU)
-from gs_core.controller import _ATT_TAU  # noqa: E402
 
 
 def batchable(controller, plant) -> str:
@@ -318,7 +317,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
         xh = (x0[None, :] + np.array(errs)).T.copy()
     initialised = given
     sigma = np.zeros((NY, N))
-    att = xh[[ITHETA, ITHETA + 6, IPHI, IPHI + 6]].copy() if given else None
+    att = xh[[ITHETA, ITHETAD, IPHI, IPHID]].copy() if given else None
     sched = _Schedule(controller.scheduler, N)
     x_prior = xh.copy() if given else None
     iy = 3 if output_fb else IPSI
@@ -376,7 +375,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
                     if noisy[r]:
                         Z[:nb, :, r] = rngs[r].standard_normal((nb, ny))
             if output_fb:
-                y = X[[0, 1, 2, IPSI]].copy()
+                y = X[[IX, IY, IZ, IPSI]].copy()
             else:
                 y = X.copy()
             if any(noisy):
@@ -393,7 +392,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
                 x_hat = yl.copy()
             elif not initialised:
                 x_hat = np.zeros((NX, N))
-                x_hat[[0, 1, 2, IPSI]] = yl
+                x_hat[[IX, IY, IZ, IPSI]] = yl
             else:
                 innov = np.empty((N, NY))
                 innov[:, 0] = yl[0] - xh[0]
@@ -403,7 +402,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
                 x_hat = xh + np.matmul(sched.L, innov[:, :, None])[:, :, 0].T
             y_out = (yl[0], yl[1], yl[2], yl[iy])
             if att is None or not output_fb:
-                att_k = x_hat[[ITHETA, ITHETA + 6, IPHI, IPHI + 6]].copy()
+                att_k = x_hat[[ITHETA, ITHETAD, IPHI, IPHID]].copy()
             else:
                 att_k = att
             # 2. schedule
@@ -457,9 +456,9 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
             att_n = np.array([att_k[0] + dt * (att_k[1] + 0.5 * dt * a_th), att_k[1] + dt * a_th,
                               att_k[2] + dt * (att_k[3] + 0.5 * dt * a_ph), att_k[3] + dt * a_ph])
             att_n[0] += k_att * (x_next[ITHETA] - att_n[0])
-            att_n[1] += k_att * (x_next[ITHETA + 6] - att_n[1])
+            att_n[1] += k_att * (x_next[ITHETAD] - att_n[1])
             att_n[2] += k_att * (x_next[IPHI] - att_n[2])
-            att_n[3] += k_att * (x_next[IPHI + 6] - att_n[3])
+            att_n[3] += k_att * (x_next[IPHID] - att_n[3])
             bad_x = ~np.all(np.isfinite(x_next), axis=0)
             ref = alive & (bad_u | bad_x)
             for rr in np.flatnonzero(ref):
@@ -549,7 +548,7 @@ def x_hat0_from(y, output_fb: bool):
     """The estimate a controller initialises from its first measurement (C^T y or y)."""
     if output_fb:
         x = np.zeros((NX, y.shape[1]))
-        x[[0, 1, 2, IPSI]] = y
+        x[[IX, IY, IZ, IPSI]] = y
         return x
     return y.copy()
 
