@@ -161,6 +161,8 @@ class _Schedule:
                 sw = switches + ((sector >= 0) & (k != sector) & ~keep)
             else:
                 sw = switches + ((sector >= 0) & ~keep)
+            if keep.all():  # no run left its sector: the gains stay (no gather)
+                return k, psi_star, sw, K, L
             c = t.psi_star[k]
             ps = np.where(keep, psi_star, c + TWO_PI * np.rint((psi - c) / TWO_PI))
             return k, ps, sw, t.K[k], t.L[k]
