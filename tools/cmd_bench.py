@@ -11,8 +11,8 @@ import json
 import platform
 import sys
 
-GROUPS = ("core", "backend", "sim", "vehicle", "bridge", "latency", "replay", "hil", "faults",
-          "autopilots")
+GROUPS = ("core", "backend", "sim", "vehicle", "bridge", "latency", "replay", "faults",
+          "autopilots", "sweep")
 
 
 def register(sub) -> None:
