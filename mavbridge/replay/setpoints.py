@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from gs_core.model import IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD
 from mavwire import frames
 from ..setpoint import TYPE_MASK_ALL, TYPE_MASK_NO_RATES, SetpointMapping
 
@@ -38,12 +39,12 @@ def attitude_setpoints(u: np.ndarray, x_next: np.ndarray, mapping: SetpointMappi
     if n == 0:
         return np.zeros((0, 4)), np.zeros((0, 3)), np.zeros(0), mask
     tilt = mapping.max_tilt
-    theta = np.minimum(np.maximum(x[:, 3], -tilt), tilt)
-    phi = np.minimum(np.maximum(x[:, 4], -tilt), tilt)
-    psi = x[:, 5]
+    theta = np.minimum(np.maximum(x[:, ITHETA], -tilt), tilt)
+    phi = np.minimum(np.maximum(x[:, IPHI], -tilt), tilt)
+    psi = x[:, IPSI]
     q = np.asarray(frames.quat_ned_frd_from_model(theta, phi, psi), dtype=float).reshape(n, 4)
     if mapping.send_rates:
-        p, qr, r = frames.body_rates_frd_from_model_euler_rates(theta, phi, psi, x[:, 9], x[:, 10], x[:, 11])
+        p, qr, r = frames.body_rates_frd_from_model_euler_rates(theta, phi, psi, x[:, ITHETAD], x[:, IPHID], x[:, IPSID])
         m = mapping.max_rate
         rates = np.minimum(np.maximum(np.column_stack([p, qr, r]), -m), m)
     else:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 
-from gs_core.model import IPHI, IPSI, ITHETA, IVX, IVY, IVZ
+from gs_core.model import IPHI, IPSI, ITHETA, IVX, IVY, IVZ, IZ
 
 from .attitude import AttitudeCommand
 
@@ -59,7 +59,7 @@ class Guidance:
 
     def hold(self, x, z_ref: float, psi: float) -> AttitudeCommand:
         """Brake horizontally and hold altitude ``z_ref`` (m, up)."""
-        vz = min(max(self.kz * (z_ref - x[2]), -self.vz_max), self.vz_max)
+        vz = min(max(self.kz * (z_ref - x[IZ]), -self.vz_max), self.vz_max)
         th, ph = self.brake(x)
         return AttitudeCommand(th, ph, psi, 0.0, 0.0, 0.0, self.u1_for_climb(x, vz))
 
