@@ -39,7 +39,8 @@ import numpy as np
 from gs_core.controller import _ATT_TAU  # the tilt limit's time constant, s
 from gs_core.model import C_OUT, IPHI, IPHID, IPSI, ITHETA, ITHETAD, IX, IY, IZ, NU, NX, NY
 
-from .closed_loop import SimResult, _check, _scheduler_tol, initial_state, MAX_POS_ERR, MAX_TILT
+from .closed_loop import (MAX_POS_ERR, MAX_TILT, SimResult, _check, _scheduler_tol, initial_state,
+                          run_length_and_start)
 from .plant import Plant
 
 __all__ = ["simulate_batch", "batchable", "BATCH_SCHEDULERS"]
@@ -254,20 +255,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     dt = float(controller.dt)
     n_sub = plants[0].steps_for(dt)
     h = plants[0].h
-    if duration is None:
-        duration = getattr(trajectory, "duration", None)
-        if duration is None:
-            raise ValueError("no duration given and the trajectory has none")
-    duration = float(duration)
-    if not math.isfinite(duration) or duration <= 0:
-        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
-    n_steps = int(math.floor(duration / dt + 1e-9))
-    if n_steps < 1:
-        raise ValueError(f"duration {duration} s is shorter than one control step ({dt} s)")
-    if start not in ("auto", "reference", "hover"):
-        raise ValueError(f"start must be 'auto', 'reference' or 'hover', got {start!r}")
-    if start == "auto":
-        start = "reference" if feedforward else "hover"
+    duration, n_steps, start = run_length_and_start(trajectory, duration, dt, start, feedforward)
     x0 = initial_state(trajectory, params) if start == "reference" else \
         C_OUT.T @ np.asarray(trajectory.output(0.0), dtype=float)
     if x0.shape != (NX,) or not np.all(np.isfinite(x0)):

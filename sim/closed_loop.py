@@ -157,6 +157,27 @@ def _check(x: np.ndarray, r4, x_hat: np.ndarray | None) -> str:
     return ""
 
 
+def run_length_and_start(trajectory, duration, dt: float, start: str, feedforward: bool):
+    """(duration s, number of control steps, start) of a closed-loop run, checked: the
+    duration defaults to the trajectory's; ``start`` "auto" is "reference" with feed-forward,
+    else "hover". Shared by :func:`simulate` and :func:`sim.batch.simulate_batch`."""
+    if duration is None:
+        duration = getattr(trajectory, "duration", None)
+        if duration is None:
+            raise ValueError("no duration given and the trajectory has none")
+    duration = float(duration)
+    if not math.isfinite(duration) or duration <= 0:
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    n_steps = int(math.floor(duration / dt + 1e-9))
+    if n_steps < 1:
+        raise ValueError(f"duration {duration} s is shorter than one control step ({dt} s)")
+    if start not in ("auto", "reference", "hover"):
+        raise ValueError(f"start must be 'auto', 'reference' or 'hover', got {start!r}")
+    if start == "auto":
+        start = "reference" if feedforward else "hover"
+    return duration, n_steps, start
+
+
 def simulate(controller, trajectory, *, duration: float | None = None, plant: Plant | None = None,
              feedforward: bool = False, x0=None, start: str = "auto", x_hat0=None,
              x_hat0_error=None, progress=None) -> SimResult:
@@ -207,21 +228,7 @@ def simulate(controller, trajectory, *, duration: float | None = None, plant: Pl
         plant = Plant(params)
     dt = float(controller.dt)
     plant.steps_for(dt)  # refuse a control period that is not a whole number of plant steps
-    if duration is None:
-        duration = getattr(trajectory, "duration", None)
-        if duration is None:
-            raise ValueError("no duration given and the trajectory has none")
-    duration = float(duration)
-    if not math.isfinite(duration) or duration <= 0:
-        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
-    n_steps = int(math.floor(duration / dt + 1e-9))
-    if n_steps < 1:
-        raise ValueError(f"duration {duration} s is shorter than one control step ({dt} s)")
-
-    if start not in ("auto", "reference", "hover"):
-        raise ValueError(f"start must be 'auto', 'reference' or 'hover', got {start!r}")
-    if start == "auto":
-        start = "reference" if feedforward else "hover"
+    duration, n_steps, start = run_length_and_start(trajectory, duration, dt, start, feedforward)
     if x0 is not None:
         start = "given"
         x0 = np.array(x0, dtype=float)

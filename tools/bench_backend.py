@@ -34,24 +34,14 @@ def bench_steps(tables: dict, backends: list[str], reps: int, block: int) -> lis
     from gs_core.controller import Controller
     from gs_cstep import CController
 
-    from tools.bench_core import _inputs, _percentiles
+    from tools.bench_core import _inputs, _percentiles, time_steps
 
     modes = [("pi", "output"), ("p", "output"), ("pi", "state")]
     klass = {"numpy": Controller, "c": CController}
     ctrls = {(c, fb, b): klass[b](tables[c], feedback=fb, scheduler="sector")
              for c, fb in modes for b in backends}
     inputs = {fb: _inputs(block, fb) for fb in ("state", "output")}
-    samples = {m: [] for m in ctrls}
-    clock = time.perf_counter_ns
-    for _ in range(reps):  # round robin: every case sees the same machine load
-        for m, ctl in ctrls.items():
-            ctl.reset()
-            ys, rs = inputs[m[1]]
-            out = samples[m]
-            for y, r in zip(ys, rs):
-                t0 = clock()
-                ctl.step(y, r)
-                out.append(clock() - t0)
+    samples = time_steps(ctrls, {m: inputs[m[1]] for m in ctrls}, reps)
     rows = []
     for m in ctrls:
         med, p99 = _percentiles(samples[m][10:])

@@ -7,6 +7,23 @@ import time
 import numpy as np
 
 
+def time_steps(ctrls: dict, inputs: dict, reps: int) -> dict:
+    """Per-step times (ns) of each controller of ``ctrls`` on its ``inputs[key] = (ys, rs)``,
+    ``reps`` times round robin (every case sees the same machine load), reset before each pass."""
+    samples = {m: [] for m in ctrls}
+    clock = time.perf_counter_ns
+    for _ in range(reps):
+        for m, ctl in ctrls.items():
+            ctl.reset()
+            ys, rs = inputs[m]
+            out = samples[m]
+            for y, r in zip(ys, rs):
+                t0 = clock()
+                ctl.step(y, r)
+                out.append(clock() - t0)
+    return samples
+
+
 def _percentiles(ns: list[int]) -> tuple[float, float]:
     a = np.array(ns) / 1000.0
     return float(np.median(a)), float(np.percentile(a, 99))
@@ -40,18 +57,7 @@ def bench_steps(tables: dict, reps: int, block: int) -> list[dict]:
         table = tables[(c, "fine" if s == "switch" else "sector")]
         ctrls[(c, fb, s)] = Controller(table, feedback=fb, scheduler=s, force=True)
     inputs = {fb: _inputs(block, fb) for fb in ("state", "output")}
-    samples = {m: [] for m in modes}
-    clock = time.perf_counter_ns
-    for _ in range(reps):  # round robin: every mode sees the same machine load
-        for m in modes:
-            ctl = ctrls[m]
-            ctl.reset()
-            ys, rs = inputs[m[1]]
-            out = samples[m]
-            for y, r in zip(ys, rs):
-                t0 = clock()
-                ctl.step(y, r)
-                out.append(clock() - t0)
+    samples = time_steps(ctrls, {m: inputs[m[1]] for m in modes}, reps)
     rows = []
     for m in modes:
         med, p99 = _percentiles(samples[m][10:])
@@ -112,17 +118,7 @@ def bench_profile_step(reps: int, block: int, delays=(0.2, 0.3)) -> list[dict]:
                 ys.append(np.array(y) + 0.001)
                 rs.append(full if ff else np.asarray(traj.output(t)))
             inputs[(name, ff)] = (ys, rs)
-    samples = {m: [] for m in ctrls}
-    clock = time.perf_counter_ns
-    for _ in range(reps):
-        for m, ctl in ctrls.items():
-            ctl.reset()
-            ys, rs = inputs[m]
-            out = samples[m]
-            for y, r in zip(ys, rs):
-                t0 = clock()
-                ctl.step(y, r)
-                out.append(clock() - t0)
+    samples = time_steps(ctrls, inputs, reps)
     rows = []
     for m in ctrls:
         med, p99 = _percentiles(samples[m][10:])
