@@ -24,9 +24,11 @@ demo: $(STAMP)
 	mkdir -p $(OUT)
 	$(GSQ) demo --out $(OUT) $(DEMO_ARGS)
 
-## every test (unit first, then integration); CI runs this
+## every test: the timing-sensitive ones alone first, then the rest on two workers; CI runs this
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -m serial --durations=15; a=$$?; \
+	$(PY) -m pytest -m "not serial" -n 2 --durations=15; b=$$?; \
+	test $$a -eq 0 -a $$b -eq 0
 
 test-unit: $(STAMP)
 	$(PY) -m pytest -m "not integration"

@@ -14,6 +14,22 @@ settings.register_profile("ci", derandomize=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
+#: test modules that run alone (marked ``serial``; ``make test`` runs them first, one at a time,
+#: then the rest on two workers): real autopilots, real-time vehicles and what measures time
+SERIAL = ("tests/autopilots/", "tests/tools/test_identify_real_stacks.py", "tests/tools/test_bench_latency.py",
+          "tests/sim/vehicle/test_wire_latency.py", "tests/mavbridge/test_fault_injection.py",
+          "tests/tools/test_hil.py", "tests/mavwire/test_can_bus.py", "tests/sim/vehicle/test_vehicle_lockstep.py",
+          "tests/sim/vehicle/test_real_peers.py")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        rel = Path(str(item.path)).resolve().relative_to(ROOT).as_posix()
+        if rel.startswith(SERIAL):
+            item.add_marker(pytest.mark.serial)
+
+
 #: the shared, read-only flight logs (never copied into the repository)
 SHARED_LOGS = Path(__file__).resolve().parents[2] / "shared" / "logs"
 

@@ -119,7 +119,9 @@ def test_repeatable_in_lockstep(tmp_path, vehicle):
     """Lockstep makes a closed-loop flight over UDP repeatable: the same outcome and the same
     tracking. Not row for row: the handshake's length on the ground depends on wall-clock
     HEARTBEATs, and with it the phase of the vehicle's 50 Hz position stream against the first
-    control tick (which ticks get a new sample), a difference that decays in flight."""
+    control tick (which ticks get a new sample), a difference that decays in flight; and the
+    touchdown is found when the vehicle has stood still for 0.5 s, so the flights may end a
+    step or two apart."""
     runs = []
     for _ in range(2):
         port = vehicle()
@@ -131,7 +133,7 @@ def test_repeatable_in_lockstep(tmp_path, vehicle):
     assert ma["outcome"] == mb["outcome"] == "landed"
     assert abs(ma["rmse_pos_m"] - mb["rmse_pos_m"]) < 1e-2, (ma["rmse_pos_m"], mb["rmse_pos_m"])
     assert abs(ma["max_pos_err_m"] - mb["max_pos_err_m"]) < 2e-2
-    assert a.shape == b.shape
+    assert abs(a.shape[0] - b.shape[0]) <= 5, (a.shape, b.shape)
     # the last second (at rest on the ground): the same to float32-telemetry precision
     assert np.max(np.abs(a[-100:, 1:4] - b[-100:, 1:4])) < 1e-3
 
