@@ -15,11 +15,11 @@ if os.environ.get("CI"):
     settings.load_profile("ci")
 
 #: test modules that run alone (marked ``serial``; ``make test`` runs them first, one at a time,
-#: then the rest on two workers): real autopilots, real-time vehicles and what measures time
+#: then the rest on two workers): the real autopilots and what measures latency. The fault
+#: probes, HIL, CAN and lockstep tests run in parallel: they judge outcomes on the vehicle's
+#: clock or with bounds measured under a loaded machine
 SERIAL = ("tests/autopilots/", "tests/tools/test_identify_real_stacks.py", "tests/tools/test_bench_latency.py",
-          "tests/sim/vehicle/test_wire_latency.py", "tests/mavbridge/test_fault_injection.py",
-          "tests/tools/test_hil.py", "tests/mavwire/test_can_bus.py", "tests/sim/vehicle/test_vehicle_lockstep.py",
-          "tests/sim/vehicle/test_real_peers.py")
+          "tests/sim/vehicle/test_wire_latency.py")
 ROOT = Path(__file__).resolve().parents[1]
 
 

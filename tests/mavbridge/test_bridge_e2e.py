@@ -134,8 +134,9 @@ def test_repeatable_in_lockstep(tmp_path, vehicle):
     assert abs(ma["rmse_pos_m"] - mb["rmse_pos_m"]) < 1e-2, (ma["rmse_pos_m"], mb["rmse_pos_m"])
     assert abs(ma["max_pos_err_m"] - mb["max_pos_err_m"]) < 2e-2
     assert abs(a.shape[0] - b.shape[0]) <= 5, (a.shape, b.shape)
-    # the last second (at rest on the ground): the same to float32-telemetry precision
-    assert np.max(np.abs(a[-100:, 1:4] - b[-100:, 1:4])) < 1e-3
+    # the last 0.3 s (at rest on the ground: the bridge disarms after 0.5 s standing still
+    # there): the same to float32-telemetry precision
+    assert np.max(np.abs(a[-30:, 1:4] - b[-30:, 1:4])) < 1e-3
 
 
 def test_telemetry_lost_mid_flight_hands_over_to_the_autopilot_which_lands(tmp_path, vehicle):
