@@ -1,0 +1,149 @@
+"""Certified region-of-attraction estimates (gs_core/roa.py): known values, shapes, and the
+certificate's own claims checked independently of how it was computed."""
+import math
+
+import numpy as np
+import pytest
+
+from gs_core import roa
+from gs_core.config import Config
+from gs_core.model import IPSI, IX, NX, T_yaw
+
+
+def test_two_state_level_set_by_hand():
+    # A = 0.5 I, Q = 0.75 I: A' P A - P = -Q has P = I
+    P = roa.lyapunov_matrix(0.5 * np.eye(2), 0.75 * np.eye(2))
+    assert np.allclose(P, np.eye(2))
+    # |z1| <= 2: the circle of radius 2, c = 4
+    assert roa.level_in_halfspaces(P, [[1.0, 0.0]], [2.0]) == pytest.approx(4.0)
+    # z1 + z2 <= 1: distance 1/sqrt(2) from the origin, c = 1/2
+    assert roa.level_in_halfspaces(P, [[1.0, 1.0], [1.0, 0.0]], [1.0, 2.0]) == pytest.approx(0.5)
+    along, extent = roa.axis_bounds(np.diag([4.0, 1.0]), 4.0)
+    assert np.allclose(along, [1.0, 2.0]) and np.allclose(extent, [1.0, 2.0])
+    # a tilted ellipse: along an axis is inside the projection's half width
+    Pt = np.array([[2.0, 1.0], [1.0, 2.0]])
+    along, extent = roa.axis_bounds(Pt, 3.0)
+    assert np.allclose(along, math.sqrt(1.5)) and np.allclose(extent, math.sqrt(2.0))
+    assert roa.along_direction(Pt, 3.0, [1.0, -1.0]) == pytest.approx(math.sqrt(1.5))
+
+
+def test_brake_box_value():
+    # max_tilt - r dt - (r + u dt)^2 / u  (a = u / 2)
+    assert roa.brake_box(0.6, 20.0, 0.01, 0.0) == pytest.approx(0.6 - 0.04 / 20.0)
+    assert roa.brake_box(0.6, 20.0, 0.01, 1.0) == pytest.approx(0.6 - 0.01 - 1.44 / 20.0)
+    assert roa.brake_box(math.inf, 20.0, 0.01, 1.0) == math.inf
+
+
+def test_shapes_and_errors():
+    with pytest.raises(ValueError, match="square"):
+        roa.lyapunov_matrix(np.zeros((2, 3)), np.eye(2))
+    with pytest.raises(ValueError, match="Schur"):
+        roa.lyapunov_matrix(np.diag([1.2, 0.1]), np.eye(2))
+    with pytest.raises(ValueError, match="positive definite"):
+        roa.lyapunov_matrix(0.5 * np.eye(2), -np.eye(2))
+    with pytest.raises(ValueError, match="shape"):
+        roa.level_in_halfspaces(np.eye(2), [[1.0, 0.0, 0.0]], [1.0])
+    with pytest.raises(ValueError, match="> 0"):
+        roa.level_in_halfspaces(np.eye(2), [[1.0, 0.0]], [0.0])
+    with pytest.raises(ValueError, match="positive definite"):
+        roa.level_in_halfspaces(-np.eye(2), [[1.0, 0.0]], [1.0])
+    with pytest.raises(ValueError, match="inside the limits"):
+        roa.input_halfspaces(np.zeros((4, 12)), [0, -1, -1, -1], [9.0, 1, 1, 1], [9.8, 0, 0, 0])
+    with pytest.raises(ValueError, match="non-zero"):
+        roa.along_direction(np.eye(2), 1.0, [0.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def table():
+    from gs_core.design import build_table
+
+    t, _ = build_table(Config(), math.pi / 4)
+    return t
+
+
+def test_frozen_P_is_the_lqr_cost_to_go_and_c_touches_a_limit(table):
+    import control
+    import scipy.linalg
+
+    from gs_core.design import _augment_discrete, discretise
+    from gs_core.model import linearise_hover
+
+    r = roa.frozen_roa(table, 3)
+    d = table.config.design
+    A, B = linearise_hover(float(table.psi_star[3]), table.params)
+    Ad, Bd = discretise(A, B, table.dt)
+    Aa, Ba = _augment_discrete(Ad, Bd, table.dt)
+    Qa = scipy.linalg.block_diag(np.diag(d.Q_diag), d.w_sigma * np.eye(4))
+    K, S, _ = control.dlqr(Aa, Ba, Qa, np.diag(d.wu))
+    assert np.allclose(r.P, S, rtol=1e-6)
+    # the ellipsoid's maximum of |u_i - u_ss_i| (support function) is exactly the binding limit
+    Pinv = np.linalg.inv(r.P)
+    lim = np.array([9.8, 20.0, 20.0, 10.0])
+    reach = np.sqrt(r.c * np.einsum("ij,jk,ik->i", table.K[3], Pinv, table.K[3]))
+    assert np.all(reach <= lim * (1 + 1e-9))
+    if r.binding.startswith("u"):
+        i = int(r.binding[1]) - 1
+        assert reach[i] == pytest.approx(lim[i], rel=1e-9)
+    # the brake box: inside it the controller's own saturation leaves u unchanged
+    a_b = roa.brake_box(table.limits.max_tilt, 20.0, table.dt, r.rate_box)
+    ext = r.bounds()
+    assert ext["theta"]["extent"] <= a_b + 1e-12 and ext["thetad"]["extent"] <= r.rate_box + 1e-12
+
+
+def test_points_of_the_frozen_set_stay_unsaturated_in_the_controller(table):
+    """Points drawn on the boundary of the certified set, stepped through the real
+    Controller (state feedback) against the linear discrete plant: never saturated, V falls."""
+    from gs_core.controller import Controller
+    from gs_core.design import discretise
+    from gs_core.model import linearise_hover
+
+    k = 0
+    r = roa.frozen_roa(table, k)
+    psi = float(table.psi_star[k])
+    Ad, Bd = discretise(*linearise_hover(psi, table.params), table.dt)
+    rng = np.random.default_rng(3)
+    L = np.linalg.cholesky(np.linalg.inv(r.x_block))
+    ref = np.array([0.0, 0.0, 0.0, psi])
+    x_ss = np.zeros(NX)
+    x_ss[IPSI] = psi
+    for _ in range(5):
+        v = rng.normal(size=NX)
+        z = L @ (v / np.linalg.norm(v)) * math.sqrt(r.c) * 0.999  # on the boundary, sigma 0
+        c = Controller(table, feedback="state", scheduler="sector")
+        x = z.copy()
+        V0 = float(np.concatenate([x, np.zeros(4)]) @ r.P @ np.concatenate([x, np.zeros(4)]))
+        for _step in range(50):
+            u = c.step(x_ss + x, ref)
+            assert not c.saturated.any()
+            x = Ad @ x + Bd @ (u - np.array([9.8, 0, 0, 0]))
+        zf = np.concatenate([x, c.sigma])
+        assert float(zf @ r.P @ zf) < V0
+
+
+def test_switched_estimate_is_verified_and_symmetric(table):
+    res = roa.table_roa(table, sectors=[0, 5])
+    s0, s5 = res["switched"]
+    assert s0.c > 0 and "verified" in s0.note
+    # P_5 = T' P_0 T: the same ellipsoid rotated; its own SDP agrees
+    T = T_yaw(float(table.psi_star[5] - table.psi_star[0]), 16)
+    assert np.allclose(s5.P, T.T @ s0.P @ T)
+    # the certificate's claim, checked here: V decreases on the loops of the keep band
+    from gs_core.design import closed_loop, discretise
+    from gs_core.model import linearise_hover
+
+    band = table.sector_width / 2 + 0.03
+    for psi in np.linspace(table.psi_star[0] - band, table.psi_star[0] + band, 5):
+        Ad, Bd = discretise(*linearise_hover(float(psi), table.params), table.dt)
+        for i in {0, table.sector_of(float(psi))}:
+            A = closed_loop(Ad, Bd, table.K[i], None, table.dt)
+            assert np.max(np.linalg.eigvalsh(A.T @ s0.P @ A - s0.P)) < 0
+    # the yaw band is respected
+    assert s0.bounds()["psi"]["extent"] <= band + 1e-9
+
+
+def test_profile_table_refused():
+    class T:
+        model_kind = "profile"
+
+    with pytest.raises(ValueError, match="thesis model"):
+        roa.frozen_roa(T(), 0)
