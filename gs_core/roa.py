@@ -489,7 +489,9 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
     worst = max(float(np.max(np.linalg.eigvalsh(
         (lambda A: A.T @ P @ A - P)(loop(p, i))))) for p, i in ver)
     if worst >= 0.0:
-        if retry:  # once more with the verification grid as the SDP's (bounded: one retry)
+        if retry and float(tau.value) > 1e-6:
+            # the SDP found a P but a yaw between its samples refuses it: once more with the
+            # verification grid as the SDP's (bounded: one retry; tau ~ 0 is infeasibility)
             return switched_roa(table, k, h, 3 * n_grid - 2, margin, retry=False)
         return SectorROA(k, fro.psi_star, "switched", P, 0.0, 0.0, "",
                          f"no verified common Lyapunov function (SDP {prob.status}, tau = "

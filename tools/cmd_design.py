@@ -59,6 +59,20 @@ def register(sub) -> None:
     p.add_argument("--feedback", choices=("state", "output"), default="output",
                    help="feedback mode the schedule check uses (default output)")
     p.add_argument("--quiet", action="store_true", help="no per-sector lines")
+    g = p.add_argument_group("region of attraction (docs/roa.md; thesis §6.1)")
+    g.add_argument("--roa", action="store_true",
+                   help="certified estimates per sector (frozen and switched; about 3 s), "
+                        "printed and stored in the table's metadata")
+    g.add_argument("--roa-sample", action="store_true",
+                   help="with --roa: also the sampled estimate (bisection of the nonlinear "
+                        "closed loop per direction, a few hundred 20 s runs) and the check "
+                        "that the certified set lies inside it")
+    g.add_argument("--roa-json", metavar="FILE", help="with --roa: the full report as JSON")
+    g.add_argument("--roa-plot", metavar="FILE",
+                   help="with --roa: plot the certified ellipses (and, with --roa-sample, the "
+                        "sampled boundary) in 2-D slices")
+    g.add_argument("--roa-workers", type=int, default=1, metavar="N",
+                   help="processes for --roa-sample (default 1)")
     p.set_defaults(func=run)
 
 
@@ -117,6 +131,51 @@ def run(args) -> int:
     warning = check_schedule(table, cfg, args.feedback)  # raises ValueError when refused
     if warning:
         print(f"warning: {warning}", file=sys.stderr)
+    if getattr(args, "roa", False):
+        table = _roa(args, table, out)
+    elif getattr(args, "roa_sample", False) or getattr(args, "roa_json", None) \
+            or getattr(args, "roa_plot", None):
+        raise UserError("--roa-sample, --roa-json and --roa-plot need --roa")
     digest = table.save(args.out)
     print(f"wrote {args.out} (sha256 {digest[:16]})", file=out)
     return 0
+
+
+def _roa(args, table, out):
+    """``--roa``: the region-of-attraction report (tools/roa_report.py); returns the table
+    with the report's summary in its metadata (``meta["roa"]``)."""
+    import dataclasses
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from tools.cli import UserError
+    from tools import roa_report
+
+    if table.model_kind != "thesis":
+        raise UserError("--roa: the thesis model only (not a --vehicle-profile table)")
+    if args.roa_workers < 1:
+        raise UserError(f"--roa-workers must be >= 1, got {args.roa_workers}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = None
+        if args.roa_sample and args.roa_workers > 1:
+            path = Path(tmp) / "table.npz"
+            table.save(path)
+        rep = roa_report.build_report(table, sample=args.roa_sample, workers=args.roa_workers,
+                                      table_path=path, plot_rays=8 if args.roa_plot else 0)
+    for line in roa_report.format_report(rep):
+        print(line, file=out)
+    data = roa_report.json_ready(rep)
+    if args.roa_json:
+        Path(args.roa_json).write_text(json.dumps(data, indent=1) + "\n")
+        print(f"wrote {args.roa_json}", file=out)
+    if args.roa_plot:
+        roa_report.plot_report(rep, args.roa_plot)
+        print(f"wrote {args.roa_plot}", file=out)
+    summary = {k: data[k] for k in ("feedback", "yaw_band", "frozen_c_min", "switched_c_min")}
+    summary["frozen"] = {k: data["frozen"][0][k] for k in ("c", "binding", "bounds")}
+    summary["switched"] = {k: data["switched"][0][k] for k in ("c", "binding", "bounds", "note")}
+    if "sampled" in data:
+        summary["sampled"] = {r["name"]: r["s"] for r in data["sampled"]["directions"]}
+        summary["certified_inside_sampled"] = data["sampled"]["certified_inside_sampled"]
+    return dataclasses.replace(table, meta={**table.meta, "roa": summary})

@@ -1,0 +1,165 @@
+"""The region-of-attraction report of ``gsq design --roa`` (docs/roa.md): the certified
+estimates of :mod:`gs_core.roa`, optionally the sampled one of :mod:`tools.roa_sample`, their
+comparison (the certified set must lie inside the sampled one), text, JSON and a plot."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["build_report", "format_report", "plot_report", "SLICES"]
+
+#: the 2-D slices of the plot (others zero, sigma = 0)
+SLICES = (("x", "vx"), ("theta", "thetad"), ("x", "psi"))
+_UNITS = {"x": "m", "y": "m", "z": "m", "theta": "rad", "phi": "rad", "psi": "rad",
+          "vx": "m/s", "vy": "m/s", "vz": "m/s", "thetad": "rad/s", "phid": "rad/s",
+          "psid": "rad/s"}
+_SHOWN = ("x", "z", "theta", "psi", "vx", "vz", "thetad", "psid")
+
+
+def build_report(table, *, sample: bool = False, workers: int = 1, table_path=None,
+                 duration: float = 20.0, plot_rays: int = 0) -> dict:
+    """The report as a JSON-able dict; ``sample`` adds the sampled estimate at sector 1's
+    centre (state feedback) and the containment check; ``plot_rays`` > 0 also bisects that
+    many rays per plot slice (:data:`SLICES`)."""
+    from gs_core import roa
+
+    from tools import roa_sample
+
+    cert = roa.table_roa(table)
+    h = float(table.meta.get("schedule", {}).get("hysteresis", 0.0))
+    fro, sw = cert["frozen"], cert["switched"]
+    rep = {
+        "feedback": "state", "control": table.control, "sector_width": table.sector_width,
+        "n_sectors": table.n_sectors, "hysteresis": h,
+        "yaw_band": 0.5 * table.sector_width + h,
+        "yaw_symmetric": bool(table.meta.get("yaw_symmetric", False)),
+        "frozen": [r.to_dict() for r in fro], "switched": [r.to_dict() for r in sw],
+        "frozen_c_min": min(r.c for r in fro), "switched_c_min": min(r.c for r in sw),
+    }
+    rep["_P"] = {"frozen": fro[0].P, "switched": sw[0].P}  # for the plot, not in the JSON
+    if not sample:
+        return rep
+    psi_ref = float(table.psi_star[0])
+    kw = dict(psi_ref=psi_ref, duration=duration)
+    res = roa_sample.sample_roa(table, workers=workers, table_path=table_path, **kw)
+    rows = []
+    for r in res:
+        d = np.asarray(r.d)
+        cf, cs = fro[0].along(d), sw[0].along(d)
+        rows.append({**r.to_dict(), "certified_frozen": cf, "certified_switched": cs,
+                     "inside": bool(max(cf, cs) <= r.s)})
+    rep["sampled"] = {"psi_ref": psi_ref, "duration": duration, "directions": rows,
+                      "runs": sum(r.runs for r in res),
+                      "certified_inside_sampled": all(x["inside"] for x in rows)}
+    if plot_rays > 0:
+        scale = {r.name: r.s for r in res}
+        rays = {}
+        for a_name, b_name in SLICES:
+            sa, sb = scale.get(a_name) or 1.0, scale.get(b_name) or 1.0
+            dirs = {}
+            for j in range(plot_rays):
+                ang = 2.0 * math.pi * j / plot_rays
+                dirs[f"{a_name}/{b_name}/{j}"] = roa_sample.direction(
+                    **{a_name: math.cos(ang) * sa, b_name: math.sin(ang) * sb})
+            got = roa_sample.sample_roa(table, dirs, workers=workers, table_path=table_path,
+                                        s0=0.25, n_bisect=5, s_max=4.0, **kw)
+            rays[f"{a_name}/{b_name}"] = [g.to_dict() for g in got]
+        rep["sampled"]["rays"] = rays
+        rep["sampled"]["runs"] += sum(g["runs"] for v in rays.values() for g in v)
+    return rep
+
+
+def _fmt_bounds(b: dict) -> str:
+    return ", ".join(f"{n} {b[n]['along']:.3g} {_UNITS[n]}" for n in _SHOWN)
+
+
+def format_report(rep: dict) -> list[str]:
+    """The lines ``gsq design --roa`` prints."""
+    f0, s0 = rep["frozen"][0], rep["switched"][0]
+    sym = "every sector the same up to the yaw rotation T(psi*)" if rep["yaw_symmetric"] \
+        else "sector 1 shown; minimum c over the sectors given"
+    lines = [
+        f"region of attraction (certified: level sets of V = z'Pz of the linearised discrete "
+        f"loop that stay unsaturated; state feedback, sigma = 0; {sym}):",
+        f"  frozen   sector 1: c = {f0['c']:.4g} (binding {f0['binding']}; min over sectors "
+        f"{rep['frozen_c_min']:.4g}); largest error along each axis: {_fmt_bounds(f0['bounds'])}",
+    ]
+    if s0["c"] > 0:
+        lines.append(
+            f"  switched (yaw free in psi*_k +- {rep['yaw_band']:.3f} rad, the neighbours' gains): "
+            f"c = {s0['c']:.4g} (binding {s0['binding']}; {s0['note']}); {_fmt_bounds(s0['bounds'])}")
+    else:
+        lines.append(f"  switched (yaw free in psi*_k +- {rep['yaw_band']:.3f} rad): none "
+                     f"certified: {s0['note']}")
+    smp = rep.get("sampled")
+    if smp:
+        lines.append(f"  sampled (nonlinear plant, saturated, hover at psi*_1 = "
+                     f"{smp['psi_ref']:.4f} rad, converged within {smp['duration']:g} s; "
+                     f"{smp['runs']} runs):")
+        for r in smp["directions"]:
+            lim = (f"fails at {r['s_fail']:.4g} ({r['fail_reason']})" if r["s_fail"] is not None
+                   else "no failure up to the search's end")
+            lines.append(f"    {r['name']:>8}: {r['s']:.4g} ({lim}); certified frozen "
+                         f"{r['certified_frozen']:.3g}, switched {r['certified_switched']:.3g}"
+                         f"{'' if r['inside'] else '  NOT INSIDE'}")
+        lines.append("  certified inside sampled: "
+                     + ("yes, along every direction" if smp["certified_inside_sampled"]
+                        else "NO (see the directions marked)"))
+    return lines
+
+
+def json_ready(rep: dict) -> dict:
+    """The report without its matrices, for JSON and the table's metadata."""
+    return {k: v for k, v in rep.items() if not k.startswith("_")}
+
+
+def plot_report(rep: dict, path: str) -> None:
+    """Certified ellipses (frozen, switched) against the sampled boundary in :data:`SLICES`:
+    top row at the sampled scale, bottom row zoomed to the certified sets."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gs_core.roa import STATE_NAMES
+
+    idx = {n: i for i, n in enumerate(STATE_NAMES)}
+    fig, axes = plt.subplots(2, len(SLICES), figsize=(4.6 * len(SLICES), 8.4))
+    smp = rep.get("sampled") or {}
+    ang = np.linspace(0.0, 2.0 * math.pi, 361)
+    for j, (a, b) in enumerate(SLICES):
+        ia, ib = idx[a], idx[b]
+        for row in (0, 1):
+            ax = axes[row, j]
+            for kind, style in (("frozen", "C0-"), ("switched", "C2--")):
+                c = rep[kind][0]["c"]
+                if c <= 0:
+                    continue
+                P = rep["_P"][kind][:12, :12]
+                S = P[np.ix_([ia, ib], [ia, ib])]  # the slice: others zero
+                L = np.linalg.cholesky(np.linalg.inv(S))
+                pts = L @ np.vstack([np.cos(ang), np.sin(ang)]) * math.sqrt(c)
+                ax.plot(pts[0], pts[1], style, label=f"certified {kind}")
+            rays = smp.get("rays", {}).get(f"{a}/{b}")
+            if rays:
+                pts = np.array([[r["s"] * r["d"][ia], r["s"] * r["d"][ib]] for r in rays])
+                pts = np.vstack([pts, pts[:1]])
+                ax.plot(pts[:, 0], pts[:, 1], "C3o-", ms=3, label="sampled boundary")
+            if row == 1:
+                ext = max((rep[k][0]["bounds"][n]["extent"] for k in ("frozen", "switched")
+                           for n in (a, b) if rep[k][0]["c"] > 0), default=1.0)
+                ax.set_xlim(-1.5 * ext, 1.5 * ext)
+                ax.set_ylim(-1.5 * ext, 1.5 * ext)
+                ax.set_title(f"zoom: certified sets ({a}, {b})", fontsize=9)
+            else:
+                ax.set_title(f"slice ({a}, {b}), other errors zero", fontsize=9)
+            ax.set_xlabel(f"{a} error [{_UNITS[a]}]")
+            ax.set_ylabel(f"{b} error [{_UNITS[b]}]")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"region of attraction, sector width {rep['sector_width']:.4f} rad, "
+                 f"{rep['control'].upper()}, state feedback", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
