@@ -359,8 +359,8 @@ def _plant(table, psi: float):
     return discretise(A, B, table.dt)
 
 
-def frozen_roa(table, k: int) -> SectorROA:
-    """The certified estimate of sector ``k``'s own loop at psi*_k (module docstring).
+def frozen_roa(table, k: int, psi: float | None = None) -> SectorROA:
+    """The certified estimate of sector ``k``'s frozen loop (module docstring).
 
     Parameters
     ----------
@@ -368,18 +368,30 @@ def frozen_roa(table, k: int) -> SectorROA:
         A thesis-model table (P or PI).
     k : int
         Sector index, 0 <= k < table.n_sectors.
+    psi : float, optional
+        Hover yaw the plant is linearised at, rad (default psi*_k): e.g. the sector's edge,
+        the largest frozen deviation of (6.1). A loop that is unstable there (|psi - psi*|
+        beyond delta_crit) gives c = 0 with a note.
     """
     _check_table(table)
     if not (isinstance(k, (int, np.integer)) and 0 <= k < table.n_sectors):
         raise ValueError(f"k must be a sector index in [0, {table.n_sectors}), got {k!r}")
-    psi = float(table.psi_star[k])
+    centre = float(table.psi_star[k])
+    psi = centre if psi is None else float(psi)
+    if not math.isfinite(psi):
+        raise ValueError(f"psi must be finite, got {psi!r}")
     K = table.K[k]
     Ad, Bd = _plant(table, psi)
     A_cl = _loop(Ad, Bd, K, table.dt)
-    P = lyapunov_matrix(A_cl, _stage_cost(table, K))
+    try:
+        P = lyapunov_matrix(A_cl, _stage_cost(table, K))
+    except ValueError as e:
+        return SectorROA(k, centre, "frozen", np.eye(A_cl.shape[0]), 0.0, 0.0, "",
+                         f"hover at psi = {psi:.4f}: {e}")
     u_ss = (table.params.g, 0.0, 0.0, 0.0)
     c, r, name = _constrained_level(P, [K], table.limits, u_ss, table.dt)
-    return SectorROA(k, psi, "frozen", P, float(c), r, name)
+    note = "" if psi == centre else f"plant at psi = {psi:.4f} rad ({psi - centre:+.4f} from psi*)"
+    return SectorROA(k, centre, "frozen", P, float(c), r, name, note)
 
 
 def _family(table, k: int, hysteresis: float, n_grid: int):

@@ -73,6 +73,9 @@ def register(sub) -> None:
                         "sampled boundary) in 2-D slices")
     g.add_argument("--roa-workers", type=int, default=1, metavar="N",
                    help="processes for --roa-sample (default 1)")
+    g.add_argument("--roa-at", choices=("centre", "edge"), default="centre",
+                   help="hover yaw of the report: sector 1's centre (default) or just inside "
+                        "its edge (the largest frozen yaw deviation of (6.1))")
     p.set_defaults(func=run)
 
 
@@ -162,7 +165,8 @@ def _roa(args, table, out):
             path = Path(tmp) / "table.npz"
             table.save(path)
         rep = roa_report.build_report(table, sample=args.roa_sample, workers=args.roa_workers,
-                                      table_path=path, plot_rays=8 if args.roa_plot else 0)
+                                      table_path=path, plot_rays=8 if args.roa_plot else 0,
+                                      at=args.roa_at)
     for line in roa_report.format_report(rep):
         print(line, file=out)
     data = roa_report.json_ready(rep)
@@ -172,7 +176,8 @@ def _roa(args, table, out):
     if args.roa_plot:
         roa_report.plot_report(rep, args.roa_plot)
         print(f"wrote {args.roa_plot}", file=out)
-    summary = {k: data[k] for k in ("feedback", "yaw_band", "frozen_c_min", "switched_c_min")}
+    summary = {k: data[k] for k in ("feedback", "yaw_band", "frozen_c_min", "switched_c_min",
+                                    "at", "psi_ref")}
     summary["frozen"] = {k: data["frozen"][0][k] for k in ("c", "binding", "bounds")}
     summary["switched"] = {k: data["switched"][0][k] for k in ("c", "binding", "bounds", "note")}
     if "sampled" in data:

@@ -18,17 +18,42 @@ _SHOWN = ("x", "z", "theta", "psi", "vx", "vz", "thetad", "psid")
 
 
 def build_report(table, *, sample: bool = False, workers: int = 1, table_path=None,
-                 duration: float = 20.0, plot_rays: int = 0) -> dict:
-    """The report as a JSON-able dict; ``sample`` adds the sampled estimate at sector 1's
-    centre (state feedback) and the containment check; ``plot_rays`` > 0 also bisects that
-    many rays per plot slice (:data:`SLICES`)."""
+                 duration: float = 20.0, plot_rays: int = 0, at: str = "centre") -> dict:
+    """The report as a JSON-able dict; ``sample`` adds the sampled estimate (state feedback)
+    and the containment check; ``plot_rays`` > 0 also bisects that many rays per plot slice
+    (:data:`SLICES`).
+
+    ``at``: the hover yaw of the comparison: ``"centre"`` (psi*_1) or ``"edge"`` (just inside
+    sector 1's upper edge, the largest frozen deviation psi_tol / 2 of (6.1)). At the edge
+    the frozen estimate is that of the plant linearised there under sector 1's gain, and the
+    switched one keeps the yaw within the hysteresis h past the edge (the band it was
+    certified on): c = min(c, h^2 / (P^-1)_psi,psi).
+    """
     from gs_core import roa
 
     from tools import roa_sample
 
+    if at not in ("centre", "edge"):
+        raise ValueError(f"at must be 'centre' or 'edge', got {at!r}")
     cert = roa.table_roa(table)
     h = float(table.meta.get("schedule", {}).get("hysteresis", 0.0))
     fro, sw = cert["frozen"], cert["switched"]
+    psi_ref = float(table.psi_star[0])
+    if at == "edge":
+        from gs_core.model import IPSI
+
+        off = 0.5 * table.sector_width - 1e-6
+        psi_ref += off
+        fro = [roa.frozen_roa(table, r.k, r.psi_star + off) for r in fro]
+
+        def at_edge(s):
+            if s.c <= 0:
+                return s
+            c = min(s.c, h * h / float(np.linalg.inv(s.P)[IPSI, IPSI])) if h > 0 else 0.0
+            return roa.SectorROA(s.k, s.psi_star, s.kind, s.P, c, s.rate_box,
+                                 s.binding if c == s.c else "yaw band (edge)", s.note)
+
+        sw = [at_edge(s) for s in sw]
     rep = {
         "feedback": "state", "control": table.control, "sector_width": table.sector_width,
         "n_sectors": table.n_sectors, "hysteresis": h,
@@ -36,11 +61,11 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
         "yaw_symmetric": bool(table.meta.get("yaw_symmetric", False)),
         "frozen": [r.to_dict() for r in fro], "switched": [r.to_dict() for r in sw],
         "frozen_c_min": min(r.c for r in fro), "switched_c_min": min(r.c for r in sw),
+        "at": at, "psi_ref": psi_ref,
     }
     rep["_P"] = {"frozen": fro[0].P, "switched": sw[0].P}  # for the plot, not in the JSON
     if not sample:
         return rep
-    psi_ref = float(table.psi_star[0])
     kw = dict(psi_ref=psi_ref, duration=duration)
     res = roa_sample.sample_roa(table, workers=workers, table_path=table_path, **kw)
     rows = []
@@ -79,12 +104,19 @@ def format_report(rep: dict) -> list[str]:
     f0, s0 = rep["frozen"][0], rep["switched"][0]
     sym = "every sector the same up to the yaw rotation T(psi*)" if rep["yaw_symmetric"] \
         else "sector 1 shown; minimum c over the sectors given"
+    where = "the centre psi*_1" if rep["at"] == "centre" else \
+        f"sector 1's edge, psi = {rep['psi_ref']:.4f} rad"
     lines = [
         f"region of attraction (certified: level sets of V = z'Pz of the linearised discrete "
-        f"loop that stay unsaturated; state feedback, sigma = 0; {sym}):",
-        f"  frozen   sector 1: c = {f0['c']:.4g} (binding {f0['binding']}; min over sectors "
-        f"{rep['frozen_c_min']:.4g}); largest error along each axis: {_fmt_bounds(f0['bounds'])}",
+        f"loop that stay unsaturated; state feedback, sigma = 0; hover at {where}; {sym}):",
     ]
+    if f0["c"] > 0:
+        lines.append(
+            f"  frozen   sector 1: c = {f0['c']:.4g} (binding {f0['binding']}; min over sectors "
+            f"{rep['frozen_c_min']:.4g}); largest error along each axis: "
+            f"{_fmt_bounds(f0['bounds'])}")
+    else:
+        lines.append(f"  frozen   sector 1: none: {f0['note']}")
     if s0["c"] > 0:
         lines.append(
             f"  switched (yaw free in psi*_k +- {rep['yaw_band']:.3f} rad, the neighbours' gains): "
@@ -94,7 +126,7 @@ def format_report(rep: dict) -> list[str]:
                      f"certified: {s0['note']}")
     smp = rep.get("sampled")
     if smp:
-        lines.append(f"  sampled (nonlinear plant, saturated, hover at psi*_1 = "
+        lines.append(f"  sampled (nonlinear plant, saturated, hover at psi = "
                      f"{smp['psi_ref']:.4f} rad, converged within {smp['duration']:g} s; "
                      f"{smp['runs']} runs):")
         for r in smp["directions"]:
