@@ -147,3 +147,12 @@ def test_profile_table_refused():
 
     with pytest.raises(ValueError, match="thesis model"):
         roa.frozen_roa(T(), 0)
+
+
+def test_frozen_beyond_delta_crit_is_empty(table):
+    dc = table.delta_crit["state"]
+    inside = roa.frozen_roa(table, 0, float(table.psi_star[0]) + 0.9 * dc)
+    beyond = roa.frozen_roa(table, 0, float(table.psi_star[0]) + 1.1 * dc)
+    assert inside.c > 0 and "from psi*" in inside.note
+    assert beyond.c == 0.0 and "Schur" in beyond.note
+    assert beyond.bounds()["x"]["along"] == 0.0
