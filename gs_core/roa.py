@@ -500,7 +500,8 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
     ver, _ = _family(table, k, h, 3 * n_grid - 2)
     worst = max(float(np.max(np.linalg.eigvalsh(
         (lambda A: A.T @ P @ A - P)(loop(p, i))))) for p, i in ver)
-    if worst >= 0.0:
+    # strictly negative beyond the rounding of A'PA - P (relative to |P|)
+    if worst >= -1e-12 * float(np.linalg.norm(P, 2)):
         if retry and float(tau.value) > 1e-6:
             # the SDP found a P but a yaw between its samples refuses it: once more with the
             # verification grid as the SDP's (bounded: one retry; tau ~ 0 is infeasibility)
@@ -508,7 +509,7 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
         return SectorROA(k, fro.psi_star, "switched", P, 0.0, 0.0, "",
                          f"no verified common Lyapunov function (SDP {prob.status}, tau = "
                          f"{float(tau.value):.3g}; on {len(ver)} loops max eig(A'PA - P) = "
-                         f"{worst:.3g} >= 0)")
+                         f"{worst:.3g}, not < 0)")
     c, r, name = _constrained_level(P, [table.K[i] for i in gains], table.limits, u_ss, dt,
                                     extra)
     note = f"SDP {prob.status}, tau = {float(tau.value):.4g}, {len(As)} loops, " \
