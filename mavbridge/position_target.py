@@ -268,6 +268,8 @@ class PositionTargetFlight:
         acquire(link, tm, streams, timeout=cfg.connect_timeout)
         for msg_id, hz in streams.items():  # acquire may return before it asked (position already streaming)
             link.set_message_interval(msg_id, hz)
+        # the autopilot's own attitude target, for the log only (its tilt spectrum: gsq bench)
+        link.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, cfg.telemetry_hz)
         v_start = tm.vehicle_time
         ground = tm.pos.copy()
         psi0 = float(tm.euler[2])

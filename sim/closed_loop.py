@@ -69,6 +69,9 @@ class SimResult:
     diverged : bool
     reason : str, why the run stopped early ("" when it did not)
     t_end : float, time reached (the requested duration unless diverged)
+    profile_model : bool, the controller's table was designed for a vehicle profile (its u2, u3
+        are the commanded pitch and roll; otherwise the command is the observer's next-step
+        attitude, as the bridge sends it)
     """
 
     t: np.ndarray
@@ -100,6 +103,7 @@ class SimResult:
     wind: np.ndarray | None = None
     output_noise: np.ndarray | None = None
     state_noise: np.ndarray | None = None
+    profile_model: bool = False
     extra: dict = field(default_factory=dict)
 
     @property
@@ -320,4 +324,5 @@ def simulate(controller, trajectory, *, duration: float | None = None, plant: Pl
         wall_s=wall, schedule_warning=controller.schedule_warning, start=start,
         x_hat0_error=err, wind=None if plant.wind is None else plant.wind.copy(),
         output_noise=cfg_noise[0], state_noise=cfg_noise[1],
+        profile_model=bool(getattr(controller, "profile_model", False)),
     )

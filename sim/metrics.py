@@ -26,6 +26,10 @@ observer_err_at_3s          output feedback: norm of the (x, y, z, psi) a-priori
                             at t = 3 s (psi shortest way); ``None`` for state feedback or runs
                             shorter than 3 s
 max_tilt_deg                largest tilt
+tilt_oscillation            the verdict of :func:`gs_core.spectrum.oscillation` on the tilt
+                            command (:func:`tilt_command`) against the reference's own tilt
+                            (``reference_tilt``, when given): oscillation (bool or None),
+                            axis, freq_hz, amp_deg, peak_frac, held_frac, windows, reason
 wall_s, realtime_factor     wall-clock time of the loop; simulated s per wall s
 feedforward, seed, ...      run options
 ==========================  ==================================================================
@@ -39,8 +43,9 @@ import numpy as np
 from gs_core.angles import wrap_pi_array
 from gs_core.metrics import json_safe, tracking_metrics
 from gs_core.model import IPHI, IPOS, IPSI, ITHETA, IX, IY, IZ
+from gs_core.spectrum import oscillation, world_tilt
 
-__all__ = ["metrics", "json_safe", "dumps", "observer_error_at", "OBSERVER_T"]
+__all__ = ["metrics", "json_safe", "dumps", "observer_error_at", "tilt_command", "OBSERVER_T"]
 
 #: time at which the observer error is reported, s (the thesis' figures 5.15, 5.17 span 0..3 s)
 OBSERVER_T = 3.0
@@ -51,7 +56,7 @@ def dumps(d: dict, **kw) -> str:
     return json.dumps(json_safe(d), allow_nan=False, **kw)
 
 
-def metrics(result, *, seed=None, scenario: str | None = None, **extra) -> dict:
+def metrics(result, *, seed=None, scenario: str | None = None, reference_tilt=None, **extra) -> dict:
     """Summarise a :class:`sim.closed_loop.SimResult` (see the module docstring for keys).
 
     Parameters
@@ -61,6 +66,9 @@ def metrics(result, *, seed=None, scenario: str | None = None, **extra) -> dict:
         Noise seed of the run, recorded as ``seed``.
     scenario : str, optional
         Scenario name (default: ``result.scenario``).
+    reference_tilt : ndarray, shape (M, 2), optional
+        The reference's own (pitch, roll), rad, every ``result.dt``
+        (:func:`gs_core.spectrum.reference_tilt`): its spectrum is not counted as oscillation.
     **extra
         Further JSON-able entries (e.g. scenario parameters), added as they are.
     """
@@ -96,6 +104,7 @@ def metrics(result, *, seed=None, scenario: str | None = None, **extra) -> dict:
             max_tilt_deg=float(np.degrees(np.arccos(np.min(cos_tilt)))),
             observer_err_at_3s=observer_error_at(res, OBSERVER_T),
         )
+    d["tilt_oscillation"] = oscillation(tilt_command(res), res.dt, reference=reference_tilt)
     d.update(
         switches=int(res.switches),
         wall_s=float(res.wall_s),
@@ -107,6 +116,17 @@ def metrics(result, *, seed=None, scenario: str | None = None, **extra) -> dict:
     )
     d.update(extra)
     return json_safe(d)
+
+
+def tilt_command(result) -> np.ndarray:
+    """The tilt the core commanded at each step (:func:`gs_core.spectrum.world_tilt` of the
+    commanded attitude), rad, shape (n, 2) (or (n - 1, 2)): for a profile-model table the
+    attitude setpoint u2..u4; for a thesis-model table the observer's next-step attitude,
+    x_hat(k + 1), which is what the bridge sends as the attitude setpoint
+    (:func:`mavbridge.setpoint.attitude_setpoint`, before its tilt clip)."""
+    res = result
+    att = res.u[:, 1:4] if res.profile_model else res.x_hat[1:][:, [ITHETA, IPHI, IPSI]]
+    return world_tilt(att)
 
 
 def observer_error_at(result, t: float) -> float | None:

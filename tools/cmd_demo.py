@@ -1,7 +1,8 @@
 """``gsq demo``: the main job. Starts ``gsq vehicle`` (the built-in simulated quadcopter) and
 ``gsq fly`` as two processes on loopback, takes off, flies the thesis' Lissajous (5.2: yaw
-tangent to the path, z steps of 2 -> 4 -> 8 m at 10 s and 20 s; the thesis starts at 0 m, which
-is the ground here), lands, prints the metrics and writes a plot; then ends both processes.
+tangent to the path, z steps of 2 -> 4 -> 8 m at 10 s and 20 s, raised: the thesis starts at
+0 m, which is the ground here), lands, prints the metrics (with the touchdown speed and the
+tilt command's verdict on sustained oscillation) and writes a plot; then ends both processes.
 
 ``--fast`` runs the vehicle in lockstep (simulated time advances one control period per
 setpoint) and the bridge in event timing: deterministic and faster than real time.
@@ -71,7 +72,9 @@ def run(args) -> int:
     rows = [("outcome", m["outcome"]), ("rmse_pos_m", m["rmse_pos_m"]), ("max_pos_err_m", m["max_pos_err_m"]),
             ("rmse_z_m", m["rmse_z_m"]), ("rmse_yaw_rad", m["rmse_yaw_rad"]), ("switches", m["switches"]),
             ("u_peak", m["u_peak"]), ("latency_us_median", m["latency_us_median"]),
-            ("latency_us_p99", m["latency_us_p99"]), ("realtime_factor", m["realtime_factor"])]
+            ("latency_us_p99", m["latency_us_p99"]), ("realtime_factor", m["realtime_factor"]),
+            ("touchdown_speed_mps", m["touchdown_speed_mps"]),
+            ("tilt command", (m.get("tilt_oscillation") or {}).get("reason", "-"))]
     print("\n| metric | value |\n|---|---|")
     for k, v in rows:
         if isinstance(v, float):

@@ -137,7 +137,7 @@ def run(args) -> int:
             m["error"] = str(error)
         print_summary(m, result)
         write_outputs(bridge, result, m, json_path=args.json, plot_path=args.plot,
-                      csv_path=f"{args.log}.csv" if args.log else None)
+                      csv_path=f"{args.log}.csv" if args.log else None, mission=mission)
     if error is not None:
         raise error
     return exit_code(result.outcome)

@@ -427,6 +427,7 @@ def _summary(m: dict, res) -> list[str]:
     ]
     if m["feedback"] == "output":
         lines.append(f"  observer error at 3 s: {_fmt(m['observer_err_at_3s'])}")
+    lines.append(f"  tilt command: {m['tilt_oscillation']['reason']}")
     if m.get("schedule_warning"):
         lines.append(f"  warning: {m['schedule_warning']}")
     rt = f"{m['wall_s']:.2f} s wall, {_fmt(m['realtime_factor'], '.0f')}x real time"
@@ -483,6 +484,25 @@ def prepare_case(args, design=None) -> dict:
                 sim_kw=sim_kw, model_error=model_error)
 
 
+#: the reference tilts of recent cases (a sweep flies one trajectory many times)
+_REF_TILT: dict = {}
+
+
+def _reference_tilt(trajectory, table, dt: float, duration: float):
+    """:func:`gs_core.spectrum.reference_tilt`, kept for the last few (trajectory, params)."""
+    import json
+
+    from gs_core.spectrum import reference_tilt
+
+    key = (trajectory.name, json.dumps(trajectory.params_dict(), sort_keys=True, default=str),
+           repr(table.params), dt, duration)
+    if key not in _REF_TILT:
+        if len(_REF_TILT) >= 8:
+            _REF_TILT.pop(next(iter(_REF_TILT)))
+        _REF_TILT[key] = reference_tilt(trajectory, table.params, dt, duration)
+    return _REF_TILT[key]
+
+
 def case_metrics(args, case: dict, res) -> dict:
     """The metrics ``gsq simulate`` reports for the run ``res`` of a :func:`prepare_case`."""
     from sim.metrics import metrics
@@ -491,7 +511,8 @@ def case_metrics(args, case: dict, res) -> dict:
     extra = {"model_error": case["model_error"]} if case["model_error"] else {}
     return metrics(res, seed=args.seed, scenario=trajectory.name,
                    scenario_params=trajectory.params_dict(), table_hash=table.content_hash,
-                   delta_crit=table.delta_crit[args.feedback], **extra)
+                   delta_crit=table.delta_crit[args.feedback],
+                   reference_tilt=_reference_tilt(trajectory, table, res.dt, res.duration), **extra)
 
 
 def simulate_case(args, design=None, *, progress: bool = True):
@@ -578,7 +599,8 @@ def run(args) -> int:
         from tools.plots import plot_result
 
         try:
-            plot_result(res, args.plot, metrics=m)
+            plot_result(res, args.plot, metrics=m,
+                        reference_tilt=_reference_tilt(trajectory, table, res.dt, res.duration))
         except OSError as e:
             raise UserError(f"cannot write {args.plot}: {e.strerror}") from None
     return 1 if res.diverged else 0

@@ -6,6 +6,41 @@ import json
 import numpy as np
 
 
+def flight_tilt(log, mission, params, dt: float):
+    """(command, reference) tilts of a flight's mission leg for :func:`gs_core.spectrum.oscillation`:
+    the attitude setpoints the bridge sent (the log's q_w..q_z, NED/FRD) as
+    :func:`gs_core.spectrum.world_tilt`, shape (N, 2), rad, and the mission's own flatness tilt
+    every ``dt`` (:func:`gs_core.spectrum.reference_tilt`). ``(None, None)`` without mission rows."""
+    from gs_core.spectrum import reference_tilt, world_tilt
+    from mavwire.frames import model_euler_from_quat_ned_frd
+
+    if not log.rows:
+        return None, None
+    sel = log.column("phase") == "mission"
+    if not np.any(sel):
+        return None, None
+    q = np.column_stack([log.column(c) for c in ("q_w", "q_x", "q_y", "q_z")])[sel]
+    theta, phi, psi = model_euler_from_quat_ned_frd(q)
+    return (world_tilt(np.column_stack([theta, phi, psi])),
+            reference_tilt(mission, params, dt))
+
+
+def tilt_oscillation(log, mission, params, dt: float) -> dict:
+    """:func:`gs_core.spectrum.oscillation` of the flight's tilt commands (:func:`flight_tilt`);
+    no verdict (``oscillation`` None and the reason) without scipy, mission rows or a usable leg."""
+    from gs_core.spectrum import oscillation
+
+    try:
+        tilt, ref = flight_tilt(log, mission, params, dt)
+        if tilt is None:
+            return {"oscillation": None, "reason": "no mission leg flown"}
+        return oscillation(tilt, dt, reference=ref)
+    except ImportError as e:  # scipy is in the design extra, a companion computer may lack it
+        return {"oscillation": None, "reason": f"no spectrum: {e}"}
+    except ValueError as e:  # the metrics are written on every path: never fail them here
+        return {"oscillation": None, "reason": f"no spectrum: {e}"}
+
+
 def flight_metrics(bridge, result, mission, *, scheduler: str, feedforward: bool) -> dict:
     """The metrics JSON of a flight: tracking errors of the *mission* leg measured against the
     vehicle's telemetry (the steps at which a new position arrived), plus loop timing."""
@@ -38,7 +73,9 @@ def flight_metrics(bridge, result, mission, *, scheduler: str, feedforward: bool
         d["duration_s"] = float(t[-1] - t[0]) if t.size else 0.0
         d["mission_duration_s"] = float(mission.duration)
         d["diverged"] = result.outcome == "diverged"
+        d["tilt_oscillation"] = tilt_oscillation(log, mission, ctl.params, 1.0 / bridge.cfg.rate_hz)
     else:
+        d["tilt_oscillation"] = {"oscillation": None, "reason": "no mission leg flown"}
         d.update(tracking_metrics(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4))))
         d.update(switches=0, duration_s=0.0, diverged=result.outcome == "diverged")
     d["observer_err_at_3s"] = None  # the true state is unknown on a real vehicle
@@ -68,9 +105,11 @@ def print_summary(m: dict, result) -> None:
           f"(x{f(m['realtime_factor'], '.1f')} real time); latency median {f(m['latency_us_median'], '.0f')} us, "
           f"p99 {f(m['latency_us_p99'], '.0f')} us; jitter median {f(m['period_jitter_us_median'], '.0f')} us, "
           f"p99 {f(m['period_jitter_us_p99'], '.0f')} us")
+    print(f"tilt command: {m['tilt_oscillation']['reason']}")
 
 
-def write_outputs(bridge, result, m: dict, *, json_path=None, plot_path=None, csv_path=None) -> None:
+def write_outputs(bridge, result, m: dict, *, json_path=None, plot_path=None, csv_path=None,
+                  mission=None) -> None:
     if csv_path:
         result.log.write_csv(csv_path)
     if json_path:
@@ -83,4 +122,12 @@ def write_outputs(bridge, result, m: dict, *, json_path=None, plot_path=None, cs
     if plot_path and result.log.rows:
         from tools.plots import plot_flight
 
-        plot_flight(result.log, plot_path, title=f"{m['scenario']} flight ({m['outcome']})")
+        dt = 1.0 / bridge.cfg.rate_hz
+        cmd = ref = None
+        if mission is not None:
+            try:
+                cmd, ref = flight_tilt(result.log, mission, bridge.ctl.params, dt)
+            except ImportError:  # no scipy: no spectrum
+                pass
+        plot_flight(result.log, plot_path, title=f"{m['scenario']} flight ({m['outcome']})",
+                    tilt=None if cmd is None else (cmd, ref, dt, m.get("tilt_oscillation")))

@@ -9,11 +9,13 @@
 - the inputs u1..u4 against time coloured by the active sector, broken at every switch so the
   discontinuities show (figs 5.23-5.27);
 - output feedback only: the observer x^ (dashed green) against the state x (solid blue) for
-  the first 3 s, eight panels x, y, z, psi, xd, yd, theta, phi (figs 5.15, 5.17, 5.20).
+  the first 3 s, eight panels x, y, z, psi, xd, yd, theta, phi (figs 5.15, 5.17, 5.20);
+- when the tilt command is given: its spectrum (world x and y, :mod:`gs_core.spectrum`) against
+  the reference's own, the verdict on sustained oscillation in the title and its peak marked.
 
 :func:`plot_flight` draws the first four rows of the same figure from a ``gsq fly`` flight log
 (:class:`mavbridge.flightlog.FlightLog`: measured position and yaw instead of the true state,
-the flight phases marked).
+the flight phases marked), and the spectrum of the setpoints the bridge sent.
 
 matplotlib is imported inside the functions (``gsq`` on a companion computer never needs it)
 and only its object-oriented API with the Agg canvas is used: no pyplot, no global backend
@@ -197,8 +199,43 @@ def _mark_phases(ax, phases, label: bool = False) -> None:
                     va="top", ha="left", color="0.35")
 
 
+def _spectrum_row(fig, spec_gs, tilt, ref, dt: float, verdict: dict | None) -> None:
+    """One row: amplitude spectral density of the tilt command (x, y) against the reference's
+    own (dashed), the searched band shaded, the verdict's peak marked."""
+    from gs_core.spectrum import F_HI_HZ, F_LO_HZ, tilt_spectrum
+
+    ax = fig.add_subplot(spec_gs)
+    spec = tilt_spectrum(tilt, dt) if tilt is not None else None
+    if spec is None:
+        ax.text(0.5, 0.5, "tilt command: leg too short for a spectrum", ha="center", va="center")
+        ax.set_axis_off()
+        return
+    rs = tilt_spectrum(ref, dt) if ref is not None else None
+    f = spec.f
+    keep = f <= min(F_HI_HZ, 0.5 / dt)
+    for i, (name, colour) in enumerate((("x", "tab:blue"), ("y", "tab:orange"))):
+        ax.semilogy(f[keep], np.degrees(np.sqrt(spec.psd[keep, i])) + 1e-6, color=colour, lw=1.3,
+                    label=f"command {name}")
+        if rs is not None:
+            ax.semilogy(f[keep], np.degrees(np.sqrt(rs.psd[keep, i])) + 1e-6, "--", color=colour,
+                        lw=1.0, label=f"reference {name}")
+    ax.axvspan(0.0, F_LO_HZ, color="0.9", zorder=0)
+    if verdict and verdict.get("freq_hz") is not None:
+        ax.axvline(verdict["freq_hz"], color="red" if verdict.get("oscillation") else "0.4", ls=":")
+    ax.set_xlim(0.0, float(f[keep][-1]))
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel(r"tilt command (deg/$\sqrt{Hz}$)")
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(fontsize=8, loc="upper right", ncol=2)
+    head = f"tilt command spectrum (Welch, {spec.window_s:g} s windows)"
+    if verdict:
+        head += ": " + verdict.get("reason", "")
+    ax.set_title(head, fontsize=10, loc="left",
+                 color="red" if verdict and verdict.get("oscillation") else "black")
+
+
 def plot_result(result, path, *, metrics: dict | None = None, observer_window: float = 3.0,
-                dpi: int = 90) -> Path:
+                reference_tilt=None, dpi: int = 90) -> Path:
     """Write the figure of a :class:`sim.closed_loop.SimResult` as one PNG at ``path``.
 
     Parameters
@@ -207,9 +244,13 @@ def plot_result(result, path, *, metrics: dict | None = None, observer_window: f
     path : str or Path
         Output file (PNG; other extensions matplotlib knows work too).
     metrics : dict, optional
-        :func:`sim.metrics.metrics` of the run, shown in the title.
+        :func:`sim.metrics.metrics` of the run, shown in the title (and its
+        ``tilt_oscillation`` over the spectrum).
     observer_window : float
         Length of the observer-vs-state window from t = 0, s (output feedback).
+    reference_tilt : ndarray, shape (M, 2), optional
+        The reference's own tilt (:func:`gs_core.spectrum.reference_tilt`), drawn dashed in
+        the spectrum.
     dpi : int
 
     Returns
@@ -219,9 +260,11 @@ def plot_result(result, path, *, metrics: dict | None = None, observer_window: f
     """
     from matplotlib.figure import Figure
 
+    from sim.metrics import tilt_command
+
     path = Path(path)
     obs = result.feedback == "output" and result.n > 0
-    nrows = 4 + (2 if obs else 0)
+    nrows = 4 + (2 if obs else 0) + 1
     height = 3.0 * nrows + 0.8
     fig = Figure(figsize=(17, height), dpi=dpi)
     # fixed margins (constrained layout doubles the drawing time of these 20+ axes)
@@ -253,11 +296,13 @@ def plot_result(result, path, *, metrics: dict | None = None, observer_window: f
                 ax.legend(fontsize=8, loc="best")
                 ax.set_title(f"observer (dashed) vs state, first {observer_window:g} s",
                              fontsize=10, loc="left")
+    _spectrum_row(fig, gs[nrows - 1, :], tilt_command(result), reference_tilt, result.dt,
+                  (metrics or {}).get("tilt_oscillation"))
     fig.savefig(path)
     return path
 
 
-def plot_flight(log, path, *, title: str | None = None, dpi: int = 90) -> Path:
+def plot_flight(log, path, *, title: str | None = None, tilt=None, dpi: int = 90) -> Path:
     """Write the figure of a ``gsq fly`` flight log as one PNG at ``path``.
 
     Parameters
@@ -266,6 +311,10 @@ def plot_flight(log, path, *, title: str | None = None, dpi: int = 90) -> Path:
         Rows of the flight (``column(name)`` gives a column; names as in its ``COLUMNS``).
     path : str or Path
     title : str, optional
+    tilt : tuple, optional
+        ``(command, reference, dt, verdict)`` of the mission leg
+        (:func:`tools.flight_report.flight_tilt`, the ``tilt_oscillation`` of the metrics): the
+        spectrum row is drawn when given.
     dpi : int
 
     Returns
@@ -304,7 +353,7 @@ def plot_flight(log, path, *, title: str | None = None, dpi: int = 90) -> Path:
     res = SimpleNamespace(t=t, x=x, r=r, u=u, sector=sector, n=n, dt=dt, scenario=None,
                           switches=int(sw[-1] - sw[0]) if n else 0, diverged=False)
 
-    nrows = 4
+    nrows = 4 + (1 if tilt is not None else 0)
     height = 3.0 * nrows + 0.8
     fig = Figure(figsize=(17, height), dpi=dpi)
     gs = fig.add_gridspec(nrows, 4, left=0.05, right=0.99, bottom=0.65 / height,
@@ -316,6 +365,8 @@ def plot_flight(log, path, *, title: str | None = None, dpi: int = 90) -> Path:
         ax.set_axis_off()
     else:
         _draw_main(fig, gs, res, state_name="telemetry", phases=phases)
+        if tilt is not None:
+            _spectrum_row(fig, gs[4, :], *tilt)
     fig.savefig(path)
     return path
 

@@ -136,6 +136,29 @@ def test_repeatable_in_lockstep(tmp_path, vehicle):
     assert np.max(np.abs(a[-100:, 1:4] - b[-100:, 1:4])) < 1e-3
 
 
+def test_tilt_command_oscillation_verdict_on_a_clean_and_an_oscillating_flight(tmp_path, vehicle):
+    """The verdict of gs_core.spectrum in the metrics JSON and the printed summary: the thesis
+    table on the built-in vehicle's ideal attitude loop does not oscillate; behind a slow,
+    lightly damped attitude loop (wn 6 rad/s, zeta 0.3 instead of 25 rad/s, 0.8) the same
+    table oscillates at about 0.6 Hz and still lands. Lockstep: deterministic, about 10 s each
+    (the real-time --latency 0.2 flight of docs/bridge.md oscillates the same way)."""
+    cfg = tmp_path / "slow-attitude.toml"
+    cfg.write_text('[vehicle]\ninner_loop = "ideal"\natt_wn = 6.0\natt_zeta = 0.3\n')
+    verdicts = {}
+    for name, extra in (("clean", ("--inner-loop", "ideal")), ("slow", ("--config", str(cfg)))):
+        port = vehicle(*extra)
+        rc, m, out = fly(tmp_path, port, "--scenario", "circle-tangent", "--set", "duration=12",
+                         *(["--plot", str(tmp_path / "slow.png")] if name == "slow" else []), profile=None)
+        assert rc == 0, out
+        v = m["tilt_oscillation"]
+        assert f"tilt command: {v['reason']}" in out
+        verdicts[name] = v
+    assert verdicts["clean"]["oscillation"] is False, verdicts
+    slow = verdicts["slow"]
+    assert slow["oscillation"] is True and 0.3 <= slow["freq_hz"] <= 1.0 and slow["amp_deg"] > 5.0, verdicts
+    assert (tmp_path / "slow.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_telemetry_lost_mid_flight_hands_over_to_the_autopilot_which_lands(tmp_path, vehicle):
     from tools.faultproxy import FaultProxy
 

@@ -1,0 +1,45 @@
+"""tools.bench_autopilots without the stacks: the autopilot's own tilt command read from a tlog
+(ATTITUDE_TARGET over the mission leg of the position-target CSV) and its verdict."""
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from gs_core.reference import make_scenario
+from tools.bench_autopilots import TARGET_DT, _osc, _verdict_of, attitude_target_tilt
+from tools.synthlog import write_synthetic_tlog
+
+
+def _csv(path, t0, t1):
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t", "phase", "step_time"])
+        for t in np.arange(0.0, 30.0, 0.02):
+            w.writerow([t, "mission" if t0 <= t <= t1 else "hold", t])
+
+
+def test_own_tilt_command_of_a_circling_vehicle_is_its_bank_and_no_oscillation(tmp_path):
+    tlog, log_csv = tmp_path / "own.tlog", tmp_path / "own.csv"
+    # the thesis' circle: 5 m, 20 s, nose along the path; ATTITUDE_TARGET = its attitude
+    write_synthetic_tlog(tlog, duration=30.0, rate=50.0, radius=5.0, period=20.0, targets=True)
+    _csv(log_csv, 5.0, 25.0)
+    tilt = attitude_target_tilt(tlog, log_csv, make_scenario("circle-tangent"))
+    assert tilt.shape[0] == pytest.approx(20.0 / TARGET_DT, abs=3)
+    bank = np.degrees(np.hypot(tilt[:, 0], tilt[:, 1]))
+    assert bank == pytest.approx(math.degrees(math.atan(5.0 * (2 * math.pi / 20) ** 2 / 9.81)), abs=0.2)
+    v = _verdict_of(tilt, make_scenario("circle-tangent"), TARGET_DT)
+    assert v["oscillation"] is False, v
+    assert _osc(v).startswith("no; peak ")
+
+
+def test_no_attitude_target_no_verdict(tmp_path):
+    tlog, log_csv = tmp_path / "own.tlog", tmp_path / "own.csv"
+    write_synthetic_tlog(tlog, duration=30.0, rate=50.0, targets=False)
+    _csv(log_csv, 5.0, 25.0)
+    assert attitude_target_tilt(tlog, log_csv, make_scenario("circle-tangent")) is None
+    v = _verdict_of(None, make_scenario("circle-tangent"), TARGET_DT)
+    assert v["oscillation"] is None and _osc(v).startswith("- (no ATTITUDE_TARGET")
+    assert _osc({"oscillation": True, "axis": "x", "freq_hz": 0.34, "amp_deg": 21.0}) == "YES, x 0.34 Hz +-21.0 deg"
