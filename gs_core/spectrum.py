@@ -32,7 +32,8 @@ The rule (:func:`oscillation`), per axis (x, y), on the mission leg:
    the last window and in at least ``min_held_frac`` (3/4) of the windows from the first one
    where it does (its onset) to the end, at least two windows (1.5 window lengths). A
    transient (the approach's correction, a z step's kick) decays and is in one or two windows;
-   an oscillation that grows (a loop going unstable) holds from its onset on.
+   an oscillation that grows (a loop going unstable) holds from its onset on. (A kick of 3 deg
+   or more still ringing in the last window, its last 6 s, can pass as held.)
 
 The leg must span at least two windows (about 9 s with the default 6 s windows, half
 overlapping); a shorter one has no verdict (``None``).
