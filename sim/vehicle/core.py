@@ -14,7 +14,7 @@ import dataclasses
 from gs_core.params import Params
 
 from .attitude import AttitudeLoop
-from .inner_loop import SIH_KDV, InnerLoop, make_inner_loop
+from .inner_loop import SIH_DRAG, InnerLoop, make_inner_loop
 from .commander import Commander
 from .config import VehicleConfig
 from .dynamics import Airframe
@@ -48,10 +48,10 @@ class Vehicle:
         self.params: Params = cfg.params
         #: the inner loop's name (cfg.inner: ideal, ardupilot, px4)
         self.inner = cfg.inner
-        if self.inner == "px4":   # SIH's linear drag, not in the params the bridge designs with
-            p = self.params
-            self.params = dataclasses.replace(p, k1=p.k1 + SIH_KDV, k2=p.k2 + SIH_KDV,
-                                              k3=p.k3 + SIH_KDV)
+        if self.inner == "px4":   # SIH's linear drag, not in the params the bridge designs with:
+            p = self.params       # per unit mass as SIH's (1 N s/m on 1 kg), so k = m * 1.0 1/s
+            k = p.m * SIH_DRAG
+            self.params = dataclasses.replace(p, k1=p.k1 + k, k2=p.k2 + k, k3=p.k3 + k)
         self.tunables = Tunables.from_config(cfg)
         self.stats = Stats()
         tun = self.tunables

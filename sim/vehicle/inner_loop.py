@@ -44,8 +44,12 @@ rate, with the airframe's 20 ms motor lag after them.
     3. a PI rate loop (as above) gives the angular acceleration (yaw: 3 /s, tuned to PX4
        SIH's slow, underdamped yaw, wn 3.1 rad/s, zeta 0.40);
     4. thrust (raw): ``u1 = g thrust / 0.49``, SIH's true hover (MPC_THR_HOVER stays 0.5);
-       SIH's linear drag ``SIH_KDV`` 1 N s/m is added to the airframe's translational drag
-       (:data:`SIH_KDV`, applied by :class:`sim.vehicle.core.Vehicle`).
+       SIH's linear drag is added to the airframe's translational drag *per unit mass*:
+       ``SIH_KDV`` 1 N s/m on SIH's ``SIH_MASS`` 1 kg is 1.0 1/s, i.e. ``m SIH_KDV / SIH_MASS``
+       (2 N s/m on the 2 kg model; :data:`SIH_DRAG`, applied by
+       :class:`sim.vehicle.core.Vehicle`). Until December 2026 the 1 N s/m was added to the 2 kg
+       model as it was (0.5 1/s): half SIH's drag, and the built-in vehicle was easier to fly
+       than SIH (docs/autopilots.md, "Why SIH was harder").
 
 Both refuse to disarm in the air until the land detector has seen the vehicle on the ground
 for ``land_detect`` s (:attr:`InnerLoop.land_detect`, used by the commander: COMMAND_ACK
@@ -69,12 +73,16 @@ from gs_core.angles import wrap_pi
 from .attitude import AttitudeCommand, AttitudeLoop
 
 __all__ = ["INNER_LOOPS", "InnerLoop", "ArduCopterLoop", "PX4Loop", "make_inner_loop",
-           "SIH_KDV", "step_lag"]
+           "SIH_KDV", "SIH_MASS", "SIH_DRAG", "step_lag"]
 
 #: names accepted by ``gsq vehicle --inner-loop``
 INNER_LOOPS = ("ideal", "ardupilot", "px4")
 #: PX4 SIH linear drag coefficient, N s/m (SIH_KDV default)
 SIH_KDV = 1.0
+#: PX4 SIH vehicle mass, kg (SIH_MASS default)
+SIH_MASS = 1.0
+#: SIH's linear drag per unit mass, 1/s: what its airframe's velocity decays with
+SIH_DRAG = SIH_KDV / SIH_MASS
 
 
 def sqrt_controller(error: float, p: float, accel: float, dt: float) -> float:

@@ -123,3 +123,25 @@ def test_measurement_noise_does_not_make_the_tilt_setpoint_chatter(profile_table
     assert np.median(np.abs(np.diff(res.u[:, 1]))) < 0.02
     assert np.median(np.abs(np.diff(res.u[:, 2]))) < 0.02
     assert _rmse(res) < 0.5
+
+
+@pytest.mark.parametrize("designed_drag, lags", [(0.582, True), (0.998, False)])
+def test_a_profile_with_half_the_vehicles_drag_lags_on_the_circle(designed_drag, lags):
+    """What PX4 SIH showed (docs/autopilots.md, "Why SIH was harder"): px4-sih's manoeuvre
+    identified 0.58 1/s of drag where SIH has SIH_KDV / SIH_MASS = 1.0 1/s; the feed-forward
+    then lacks 0.4 1/s x 1.57 m/s along the track, the feedback supplies it from a position
+    error that turns with the circle (the integrator cannot hold it), and the vehicle lags.
+    Measured here: 0.73 m over the last quarter with 0.582, 7 mm with 0.998."""
+    import dataclasses
+
+    from gs_core.vehicle_profile import resolve_profile
+
+    true = resolve_profile("px4-sih")
+    assert true.drag == pytest.approx(1.0, abs=0.05)  # SIH_KDV / SIH_MASS - the params' 0.005
+    table = build_table(Config(), profile=dataclasses.replace(true, drag=designed_drag))[0]
+    res = simulate(Controller(table), make_scenario("circle-tangent"), duration=DURATION,
+                   plant=InnerLoopPlant(Config().params, true), feedforward=True)
+    assert not res.diverged, res.reason
+    q = 3 * res.n // 4
+    last = float(np.sqrt(np.mean(np.sum((res.x[q:, :3] - res.r[q:, :3]) ** 2, axis=1))))
+    assert (last > 0.5) if lags else (last < 0.05), last

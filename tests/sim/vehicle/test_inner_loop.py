@@ -16,7 +16,7 @@ from sim.vehicle.attitude import AttitudeCommand
 from sim.vehicle.config import VehicleConfig, vehicle_limits
 from sim.vehicle.core import Vehicle
 from sim.vehicle.dynamics import Airframe
-from sim.vehicle.inner_loop import (SIH_KDV, ArduCopterLoop, PX4Loop, make_inner_loop,
+from sim.vehicle.inner_loop import (SIH_DRAG, ArduCopterLoop, PX4Loop, make_inner_loop,
                                     step_lag)
 
 P = Params()
@@ -135,7 +135,10 @@ def test_true_hover_thrust(name):
 
 def test_px4_vehicle_has_sih_drag_and_land_detector():
     v = Vehicle(VehicleConfig(inner_loop="px4"))
-    assert v.params.k1 == pytest.approx(P.k1 + SIH_KDV)
+    # SIH's drag per unit mass (SIH_KDV 1 N s/m on SIH_MASS 1 kg = 1.0 1/s), not its N s/m on
+    # our 2 kg airframe: the circle on SIH showed 0.96-1.07 1/s (docs/autopilots.md)
+    assert SIH_DRAG == 1.0
+    assert v.params.k1 / v.params.m == pytest.approx(P.k1 / P.m + 1.0)
     assert v.cfg.params.k1 == P.k1                          # the design's params are untouched
     assert isinstance(v.airframe.loop, PX4Loop)
     assert v.commander.land_detect == 1.0
