@@ -29,7 +29,12 @@ def test_the_real_stacks_profiles_carry_their_facts():
     for ax in (ac.roll, ac.pitch):
         assert 0.28 <= step_time(ax.wn, ax.zeta, ax.delay, 0.5) <= 0.33
     assert px4.hover_thrust == pytest.approx(0.49, abs=0.01)     # README: true SIH hover 0.49
-    assert px4.drag > 0.3                                        # SIH_KDV: linear drag
+    # SIH's linear drag per unit mass SIH_KDV / SIH_MASS = 1.0 1/s, what circle flights on it
+    # measured (0.965-1.070 1/s total; the manoeuvre's doublets gave 0.58 and 0.76, and the
+    # design with 0.58 lagged 1.2 m on the circle: docs/autopilots.md)
+    assert px4.drag + 0.005 == pytest.approx(1.0, abs=0.05)
+    # the built-in PX4 personality has the same drag per unit mass (sim.vehicle.inner_loop.SIH_DRAG)
+    assert resolve_profile("gsq-vehicle-px4").drag + 0.005 == pytest.approx(1.005, rel=0.1)
 
 
 def test_resolve_by_path_and_refuse_unknown_names(tmp_path):
