@@ -71,7 +71,8 @@ def test_gsq_fly_hover_designed_for_px4_sih(start_stack, gsq_fly, tmp_path):
                                 "--vehicle-profile", "px4-sih")
     # measured: it lands (the touchdown leg presses it down; its EKF height is 0.2-0.5 m off
     # the ground); PX4 refuses the first disarm, so AUTO.LAND on the ground disarms it: landed.
-    # RMSE 0.31-0.55 m in five runs (the px4-sih design tracks slowly, issue 10)
+    # RMSE 0.31-0.55 m in five runs: an offset after the take-off that the integrator removes
+    # slowly, SIH's estimator (docs/autopilots.md, "Why SIH was harder", item 2)
     assert rc == 0 and m["outcome"] == "landed", out
     assert m["disarmed"] and m["touchdown_speed_mps"] is not None and m["touchdown_speed_mps"] < 1.0, out
     assert m["rmse_pos_m"] < 0.8, out
