@@ -155,6 +155,16 @@ def _quat(roll: float, pitch: float, yaw: float):
     return [float(v) for v in frames.quat_ned_frd_from_model(th, ph, ps)]
 
 
+def _increasing(rows):
+    """The rows whose time (column 0) is later than every earlier row's: the setpoints' times are
+    the vehicle clock extrapolated by the wall clock, which runs ahead of a loaded SITL and steps
+    back at its next stamp, by more than one sample (a filter against the previous row only
+    let such runs through, and the identification refused the times)."""
+    t = rows[:, 0]
+    before = np.maximum.accumulate(np.concatenate([[-np.inf], t[:-1]]))
+    return rows[t > before]
+
+
 def fly_manoeuvre(connect: str, cfg: ManoeuvreConfig, *, tlog: str | None = None,
                   say=print) -> tuple[IdentifyData, dict]:
     """Fly the manoeuvre (module docstring) and return the recorded data and a summary.
@@ -179,14 +189,13 @@ def fly_manoeuvre(connect: str, cfg: ManoeuvreConfig, *, tlog: str | None = None
                              f"{len(v.rec_att)} ATTITUDE): {summary.get('aborted') or 'no flight'}")
     s = np.array(sent, dtype=float)
     a = np.array(v.rec_att, dtype=float)
-    a = a[np.concatenate([[True], np.diff(a[:, 0]) > 0])]
-    s = s[np.concatenate([[True], np.diff(s[:, 0]) > 0])]
+    a, s = _increasing(a), _increasing(s)
     th_s, ph_s, ps_s = frames.model_euler_from_mavlink(s[:, 1], s[:, 2], s[:, 3])
     th_a, ph_a, ps_a = frames.model_euler_from_mavlink(a[:, 1], a[:, 2], a[:, 3])
     t_pos = pos = None
     if len(v.rec_pos) >= 20:
         p = np.array(v.rec_pos, dtype=float)
-        p = p[np.concatenate([[True], np.diff(p[:, 0]) > 0])]
+        p = _increasing(p)
         t_pos, pos = p[:, 0], frames.ned_to_enu(p[:, 1:4])
     win = summary.get("window")
     data = IdentifyData(t_att=a[:, 0], att=np.column_stack([th_a, ph_a, ps_a]), t_sp=s[:, 0],

@@ -178,3 +178,17 @@ def test_a_tlog_with_both_fits_what_was_sent(tmp_path):
     assert d.messages["ATTITUDE_TARGET"] > 0 and d.messages["SET_ATTITUDE_TARGET"] == 10
     assert d.targets.source.startswith("SET_ATTITUDE_TARGET")
     assert data.t_sp.shape[0] == 10
+
+
+def test_recorded_times_keep_only_rows_later_than_all_before():
+    """The manoeuvre's setpoint times step back by several samples on a loaded SITL (the
+    wall-clock extrapolation of the vehicle clock ran ahead): such runs are dropped whole."""
+    import numpy as np
+
+    from tools.identify_flight import _increasing
+
+    t = np.array([1.0, 2.0, 3.0, 1.5, 1.7, 2.9, 4.0, 4.0, 5.0])
+    rows = np.column_stack([t, np.arange(t.size)])
+    kept = _increasing(rows)
+    assert kept[:, 0].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert kept[:, 1].tolist() == [0, 1, 2, 6, 8]
