@@ -34,7 +34,7 @@ def bench_steps(tables: dict, backends: list[str], reps: int, block: int) -> lis
     from gs_core.controller import Controller
     from gs_cstep import CController
 
-    from tools.bench_core import _inputs, _percentiles, time_steps
+    from tools.bench_core import _inputs, step_rows, time_steps
 
     modes = [("pi", "output"), ("p", "output"), ("pi", "state")]
     klass = {"numpy": Controller, "c": CController}
@@ -42,11 +42,7 @@ def bench_steps(tables: dict, backends: list[str], reps: int, block: int) -> lis
              for c, fb in modes for b in backends}
     inputs = {fb: _inputs(block, fb) for fb in ("state", "output")}
     samples = time_steps(ctrls, {m: inputs[m[1]] for m in ctrls}, reps)
-    rows = []
-    for m in ctrls:
-        med, p99 = _percentiles(samples[m][10:])
-        rows.append({"control": m[0], "feedback": m[1], "backend": m[2],
-                     "median_us": round(med, 2), "p99_us": round(p99, 2)})
+    rows = step_rows(samples, ("control", "feedback", "backend"))
     base = {(r["control"], r["feedback"]): r["median_us"] for r in rows if r["backend"] == "numpy"}
     for r in rows:
         r["numpy_over_this"] = round(base[(r["control"], r["feedback"])] / r["median_us"], 1)

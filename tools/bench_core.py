@@ -24,6 +24,21 @@ def time_steps(ctrls: dict, inputs: dict, reps: int) -> dict:
     return samples
 
 
+def step_rows(samples: dict, names: tuple, extra=None) -> list[dict]:
+    """One row per case of :func:`time_steps`' ``samples``: its key's parts under ``names``,
+    ``extra(key)``'s fields, then the median and p99 step time in us (the first 10 steps of
+    each case, the warm-up, left out)."""
+    rows = []
+    for m, ns in samples.items():
+        med, p99 = _percentiles(ns[10:])
+        row = dict(zip(names, m))
+        if extra is not None:
+            row.update(extra(m))
+        row.update(median_us=round(med, 2), p99_us=round(p99, 2))
+        rows.append(row)
+    return rows
+
+
 def _percentiles(ns: list[int]) -> tuple[float, float]:
     a = np.array(ns) / 1000.0
     return float(np.median(a)), float(np.percentile(a, 99))
@@ -58,12 +73,7 @@ def bench_steps(tables: dict, reps: int, block: int) -> list[dict]:
         ctrls[(c, fb, s)] = Controller(table, feedback=fb, scheduler=s, force=True)
     inputs = {fb: _inputs(block, fb) for fb in ("state", "output")}
     samples = time_steps(ctrls, {m: inputs[m[1]] for m in modes}, reps)
-    rows = []
-    for m in modes:
-        med, p99 = _percentiles(samples[m][10:])
-        rows.append({"control": m[0], "feedback": m[1], "scheduler": m[2],
-                     "median_us": round(med, 2), "p99_us": round(p99, 2)})
-    return rows
+    return step_rows(samples, ("control", "feedback", "scheduler"))
 
 
 def bench_switch_cost(table_fine, n: int) -> dict:
@@ -119,11 +129,7 @@ def bench_profile_step(reps: int, block: int, delays=(0.2, 0.3)) -> list[dict]:
                 rs.append(full if ff else np.asarray(traj.output(t)))
             inputs[(name, ff)] = (ys, rs)
     samples = time_steps(ctrls, inputs, reps)
-    rows = []
-    for m in ctrls:
-        med, p99 = _percentiles(samples[m][10:])
-        rows.append({"model": m[0], "feedforward": m[1], "n_delay": ctrls[m].n_delay,
-                     "median_us": round(med, 2), "p99_us": round(p99, 2)})
+    rows = step_rows(samples, ("model", "feedforward"), lambda m: {"n_delay": ctrls[m].n_delay})
     base = {r["feedforward"]: r["median_us"] for r in rows if r["model"] == "thesis"}
     for r in rows:
         r["ratio"] = round(r["median_us"] / base[r["feedforward"]], 2)

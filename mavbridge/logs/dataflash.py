@@ -19,7 +19,7 @@ from .geodesy import geodetic_to_local_enu
 from .quiet import quiet
 from .records import (FLAG_GLOBAL, POSITION_SOURCES, LogData, PositionSamples, Targets,
                       YawSamples)
-from .samples import (Rejects, attitude_samples, ned_to_enu, no_position, psi_from_mavlink,
+from .samples import (Rejects, rejected_positions, attitude_samples, ned_to_enu, no_position, psi_from_mavlink,
                       validate)
 from .flight_state import dataflash_flight_state
 from .targets import dataflash_targets
@@ -137,9 +137,7 @@ def read_dataflash(path: Path, position_source: str) -> LogData:
         label = f"{src} (PN, PE, PD NED -> ENU{f', core {prow[0].extra}' if prow else ''})"
     position = PositionSamples(np.array([r.t_us for r in prow], dtype=np.int64), pos, flags)
     if not len(position):
-        reasons = rej.as_dict().get("position", {})
-        raise ValueError(f"{path}: no usable position samples: all {n_read} {src} records were "
-                         f"rejected ({', '.join(f'{k}: {v}' for k, v in sorted(reasons.items()))})")
+        raise rejected_positions(path, n_read, src, rej)
     if not len(yaw):
         raise ValueError(f"{path}: no yaw data: the log has {src} but no usable ATT records")
 

@@ -13,7 +13,8 @@ from mavwire import frames
 from .records import AttitudeSamples
 
 __all__ = ["Rejects", "validate", "unit_rows", "psi_from_quat", "psi_from_mavlink",
-           "mavlink_euler_from_quat", "attitude_samples", "ned_to_enu", "found", "no_position"]
+           "mavlink_euler_from_quat", "attitude_samples", "ned_to_enu", "found", "no_position",
+           "rejected_positions"]
 
 
 class Rejects:
@@ -111,3 +112,11 @@ def no_position(path: Path, names, messages: dict) -> ValueError:
     need = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " nor " + names[-1]
     lead = "has no" if len(names) == 1 else "has neither"
     return ValueError(f"{path}: no position data: the log {lead} {need} (found: {found(messages)})")
+
+
+def rejected_positions(path: Path, n_read: int, source: str, rej: Rejects) -> ValueError:
+    """The error for a log whose position records were all rejected, with the reasons counted."""
+    reasons = rej.as_dict().get("position", {})
+    why = ", ".join(f"{k}: {v}" for k, v in sorted(reasons.items()))
+    return ValueError(f"{path}: no usable position samples: all {n_read} {source} records were "
+                      f"rejected ({why})")

@@ -18,7 +18,7 @@ import numpy as np
 from mavwire.modes import MAV_AUTOPILOT_INVALID, NOT_VEHICLE_TYPES
 from .geodesy import geodetic_to_local_enu
 from .records import (FLAG_GLOBAL, MERGED, LogData, PositionSamples, Targets, YawSamples)
-from .samples import (Rejects, attitude_samples, mavlink_euler_from_quat, ned_to_enu, no_position,
+from .samples import (Rejects, rejected_positions, attitude_samples, mavlink_euler_from_quat, ned_to_enu, no_position,
                       psi_from_mavlink, psi_from_quat, unit_rows, validate)
 from .flight_state import LandedState, StateBeat, tlog_flight_state
 from .targets import PositionTargetRow, tlog_position_targets
@@ -261,11 +261,8 @@ def read_tlog(path: Path, position_source: str, time_base: str, sysid: int | Non
                          f"from system {vehicle}")
     position = PositionSamples(times(prow), pos, flags)
     if not len(position):
-        reasons = rej.as_dict().get("position", {})
-        why = ", ".join(f"{k}: {v}" for k, v in sorted(reasons.items()))
         n_read = sum(len(rows[n]) for n in src_name.split("+"))
-        raise ValueError(f"{path}: no usable position samples: all {n_read} "
-                         f"{src_name} records were rejected ({why})")
+        raise rejected_positions(path, n_read, src_name, rej)
 
     targets = None
     if targets_source == "auto":

@@ -15,7 +15,7 @@ import numpy as np
 from .quiet import quiet
 from .records import (FLAG_XY_INVALID, FLAG_Z_INVALID, AttitudeSamples, LogData,
                       PositionSamples, Targets, YawSamples)
-from .samples import (Rejects, mavlink_euler_from_quat, ned_to_enu, no_position, psi_from_quat,
+from .samples import (Rejects, rejected_positions, mavlink_euler_from_quat, ned_to_enu, no_position, psi_from_quat,
                       unit_rows, validate)
 from .flight_state import ulog_flight_state
 from .targets import ulog_targets
@@ -92,9 +92,7 @@ def read_ulog(path: Path) -> LogData:
                              "replayed as is and flagged)")
     position = PositionSamples(tp, ned_to_enu(ned), flags)
     if not len(position):
-        reasons = rej.as_dict().get("position", {})
-        raise ValueError(f"{path}: no usable position samples: all {n_read} vehicle_local_position "
-                         f"records were rejected ({', '.join(f'{k}: {v}' for k, v in sorted(reasons.items()))})")
+        raise rejected_positions(path, n_read, "vehicle_local_position", rej)
     if not len(yaw):
         raise ValueError(f"{path}: no yaw data: no usable vehicle_attitude sample")
 
