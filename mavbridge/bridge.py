@@ -158,7 +158,7 @@ class Bridge:
         self._stops = 0
         self.plan: FlightPlan | None = None
         self._ground_z = 0.0
-        # (vehicle time s, height above the ground m, vertical speed m/s up) of every position
+        # (vehicle time s, vertical speed m/s up) of every position
         # sample from the take-off on: the touchdown is judged from it (_judge_touchdown)
         self._track: deque = deque(maxlen=TRACK_SAMPLES)
         self._still_since: float | None = None  # _on_ground: standing still since (loop clock s)
@@ -190,8 +190,7 @@ class Bridge:
             if kind == "position":
                 positions.append((rx.t_mono, telem.pos_time))
                 if self.result.took_off:
-                    self._track.append((telem.pos_time, float(telem.pos[2]) - self._ground_z,
-                                        float(telem.vel[2])))
+                    self._track.append((telem.pos_time, float(telem.vel[2])))
         self.link.heartbeat(self.clock(), period=0.5)  # 2 Hz: 1 Hz with margin on the wire
         return positions
 
@@ -201,8 +200,8 @@ class Bridge:
         half second of the last descent), from the telemetry the bridge received."""
         if not self._track:
             return
-        t, h, vz = (np.array(c, dtype=float) for c in zip(*self._track))
-        self.result.touchdown_speed = touchdown_speed(t, h, vz)[0]
+        t, vz = (np.array(c, dtype=float) for c in zip(*self._track))
+        self.result.touchdown_speed = touchdown_speed(t, vz)[0]
 
     def _measure(self) -> np.ndarray:
         """The controller's measurement from the latest telemetry."""
@@ -520,10 +519,11 @@ class Bridge:
             if self._stop and self._stops > 1:
                 self._say("stopped on the ground before the disarm was confirmed")
                 return
-            if now - t0 > (5.0 if ground_land is None else 10.0):
+            limit = 5.0 if ground_land is None else 10.0
+            if now - t0 > limit:
                 res.disarm_refused = True
-                self._handover("the vehicle did not confirm disarming on the ground "
-                               f"within {5.0 if ground_land is None else 10.0:g} s", "disarm-refused")
+                self._handover(f"the vehicle did not confirm disarming on the ground within {limit:g} s",
+                               "disarm-refused")
                 return
 
     def _handover(self, why: str, kind: str) -> None:

@@ -160,16 +160,13 @@ def read_vehicle_track(tlog: str | Path) -> dict:
             "vz_up": np.array(vz), "index": np.array(idx, dtype=int)}
 
 
-def touchdown_speed(t, h, vz_up) -> tuple[float | None, float | None]:
+def touchdown_speed(t, vz_up) -> tuple[float | None, float | None]:
     """The touchdown of a flight: its speed and time (the module docstring's rule).
 
     Parameters
     ----------
     t : array_like, shape (n,)
         Sample times, s, increasing.
-    h : array_like, shape (n,)
-        Height above the take-off ground, m (up positive); checked for shape only (the rule
-        reads the vertical speed: an estimator's height may be off at the ground).
     vz_up : array_like, shape (n,)
         Vertical speed, m/s (up positive).
 
@@ -185,10 +182,10 @@ def touchdown_speed(t, h, vz_up) -> tuple[float | None, float | None]:
     The bridge (:class:`mavbridge.bridge.Bridge`) and :func:`check_flight` both judge a landing
     by this function, one from the live telemetry, one from the tlog.
     """
-    t, h, vz = (np.asarray(a, dtype=float) for a in (t, h, vz_up))
-    if not (t.ndim == 1 and t.shape == h.shape == vz.shape):
-        raise ValueError(f"t, h and vz_up must be 1-D arrays of one length; got shapes {t.shape}, "
-                         f"{h.shape}, {vz.shape}")
+    t, vz = (np.asarray(a, dtype=float) for a in (t, vz_up))
+    if not (t.ndim == 1 and t.shape == vz.shape):
+        raise ValueError(f"t and vz_up must be 1-D arrays of one length; got shapes {t.shape}, "
+                         f"{vz.shape}")
     if t.size == 0:
         return None, None
     descending = _running_median(-vz, SMOOTH_SAMPLES) > REST_SPEED  # one noisy sample is not motion
@@ -247,7 +244,7 @@ def check_flight(tlog: str | Path, csv_path: str | Path | None = None, *, rmse_b
         if f.max_height_m <= FLEW_HEIGHT:
             f.problems.append(f"never higher than {FLEW_HEIGHT:g} m above the ground")
         else:
-            f.touchdown_speed_mps, f.touchdown_time_s = touchdown_speed(t, h, vz)
+            f.touchdown_speed_mps, f.touchdown_time_s = touchdown_speed(t, vz)
             if f.touchdown_speed_mps is None:
                 f.problems.append("no descent at all")
             elif f.touchdown_speed_mps >= max_touchdown_speed:

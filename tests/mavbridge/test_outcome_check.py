@@ -142,13 +142,12 @@ def test_touchdown_is_the_end_of_the_last_descent_not_the_first_stop_near_the_gr
     # height 0.5 m off), then went on and hit the ground at 2.15 m/s; the first stop is not it
     dt = 0.02
     vz = np.concatenate([np.full(100, -0.5), np.zeros(50), np.full(30, -2.15), np.zeros(100)])
-    h = 2.6 + np.cumsum(vz) * dt
     t = np.arange(vz.size) * dt
-    speed, t_td = touchdown_speed(t, h, vz)
+    speed, t_td = touchdown_speed(t, vz)
     assert speed == pytest.approx(2.15) and t_td == pytest.approx(t[179 + SMOOTH_SAMPLES // 2], abs=0.2)
-    speed, _ = touchdown_speed(t[:150], h[:150], vz[:150])  # had it ended at the pause: gentle
+    speed, _ = touchdown_speed(t[:150], vz[:150])  # had it ended at the pause: gentle
     assert speed == pytest.approx(0.5)
-    assert touchdown_speed(t, h, np.zeros_like(vz)) == (None, None)
-    assert touchdown_speed([], [], []) == (None, None)
+    assert touchdown_speed(t, np.zeros_like(vz)) == (None, None)
+    assert touchdown_speed([], []) == (None, None)
     with pytest.raises(ValueError, match="shapes"):
-        touchdown_speed(t, h[:-1], vz)
+        touchdown_speed(t, vz[:-1])
