@@ -50,6 +50,10 @@ __all__ = [
 ]
 
 
+#: how close (z-plane) every placed observer pole must be to its requested one
+PLACE_TOL = 1e-4
+
+
 def design_model(cfg: Config, profile: VehicleProfile | None = None):
     """The design model: (4.4) without a profile, else the profile model at ``cfg.design.dt``."""
     if profile is None:
@@ -141,9 +145,15 @@ def _observer_gain(cfg: Config, Ad: np.ndarray, K_p: np.ndarray, Bd: np.ndarray,
         # still placed, which is checked below
         warnings.filterwarnings("ignore", message="Convergence was not reached", category=UserWarning)
         L = np.asarray(control.place(Ad.T, CA.T, z_obs)).T
-    got = np.sort_complex(np.linalg.eigvals((np.eye(NX) - L @ C) @ Ad))
-    if not np.allclose(got, np.sort_complex(z_obs), rtol=1e-6, atol=1e-9):
-        raise ValueError("observer pole placement failed to place the requested poles")
+    got = np.linalg.eigvals((np.eye(NX) - L @ C) @ Ad)
+    # each requested pole within PLACE_TOL of a placed one: the poles come in pairs (x and y
+    # alike), and a double eigenvalue moves by about the square root of the rounding error
+    # (scipy 1.17 places 0.989484 as 0.989475: 1e-5 in z, 1e-3 rad/s at dt = 10 ms)
+    miss = max(max(float(np.min(np.abs(got - p))) for p in z_obs),
+               max(float(np.min(np.abs(z_obs - g))) for g in got))
+    if not miss <= PLACE_TOL:
+        raise ValueError(f"observer pole placement failed to place the requested poles "
+                         f"(off by {miss:.2g}, tolerance {PLACE_TOL:g})")
     return L
 
 

@@ -153,7 +153,7 @@ def data_from_log(path, window=None):
     data = IdentifyData(t_att=(at.t_us - t0) * 1e-6, att=att, t_sp=(tg.t_us - t0) * 1e-6, sp=sp,
                         thrust=tg.thrust, t_pos=t_pos, pos=d.position.pos,
                         hover_estimate=hover, window=window,
-                        notes=[f"setpoints: {tg.source}; attitude: {at.source}"])
+                        notes=[f"setpoints: {tg.source}; attitude: {at.source}", *d.notes])
     return data, d
 
 

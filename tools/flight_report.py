@@ -99,7 +99,8 @@ def print_summary(m: dict, result) -> None:
         return "-" if v is None else format(v, spec)
 
     print(f"outcome: {m['outcome']}" + (f" (failsafe: {m['failsafe_reason']})" if m.get("failsafe_reason") else ""))
-    print(f"{m['scenario']}: rmse_pos {f(m['rmse_pos_m'])} m, max {f(m['max_pos_err_m'])} m, "
+    print(f"{m['scenario']}: rmse_pos {f(m['rmse_pos_m'])} m (x {f(m.get('rmse_x_m'))}, y {f(m.get('rmse_y_m'))}, "
+          f"z {f(m.get('rmse_z_m'))}), max {f(m['max_pos_err_m'])} m, "
           f"rmse_yaw {f(m['rmse_yaw_rad'])} rad, switches {m['switches']}")
     print(f"loop: {m['steps']} steps in {f(m['wall_s'], '.1f')} s wall "
           f"(x{f(m['realtime_factor'], '.1f')} real time); latency median {f(m['latency_us_median'], '.0f')} us, "

@@ -13,7 +13,14 @@ that the centripetal acceleration needs. The log holds, from system ``sysid`` co
 - optionally (``targets=True``) ATTITUDE_TARGET after each position: the vehicle's "own"
   attitude target, here the true attitude and thrust 0.5;
 - optionally (``global_position=True``) GLOBAL_POSITION_INT instead of LOCAL_POSITION_NED
-  (around ``origin`` lat/lon degrees, altitude above MSL ``origin_alt`` m).
+  (around ``origin`` lat/lon degrees, altitude above MSL ``origin_alt`` m);
+- optionally (``setpoints=True``) the SET_ATTITUDE_TARGET a bridge (system 255, component 190)
+  sent after each position: the true attitude and the thrust that holds the height at a hover
+  thrust of 0.5 (0.5 / (cos theta cos phi)), its time_boot_ms on the sender's (record) clock.
+
+``speedup``: the vehicle's clock runs ``speedup`` times as fast as the record clock, as in a
+SITL started with ``--speedup``: ``time_boot_ms`` counts vehicle time, the record stamps wall
+time.
 
 Faults (:class:`Faults`) are injected into the byte stream and reported in
 :class:`SynthInfo` so that tests can check the reader's counters exactly.
@@ -92,16 +99,21 @@ class SynthInfo:
         self.faults[kind] = self.faults.get(kind, 0) + n
 
 
-def _circle(t: np.ndarray, radius: float, period: float, altitude: float):
-    """ENU position and velocity, model Euler angles (theta, phi, psi) and rates of the circle."""
+def _circle(t: np.ndarray, radius: float, period: float, altitude: float, drag: float = 0.0):
+    """ENU position and velocity, model Euler angles (theta, phi, psi) and rates of the circle,
+    the thrust tilted forward against a linear drag ``drag`` (1/s) too."""
     w = 2.0 * math.pi / period
     c, s = np.cos(w * t), np.sin(w * t)
     p = np.column_stack([radius * c, radius * s, np.full_like(t, altitude)])
     v = np.column_stack([-radius * w * s, radius * w * c, np.zeros_like(t)])
     psi = w * t + math.pi / 2  # nose along the path (unwrapped; frames wraps)
     # bank into the turn: the centre is to the left; model phi > 0 accelerates towards -y_body
-    phi = np.full_like(t, -math.atan2(radius * w * w, G))
-    theta = np.zeros_like(t)
+    # thrust per mass (forward, left, up) in the yaw frame = (drag v, r w^2, g); (4.4):
+    # forward = u1 sin(theta) cos(phi), left = -u1 sin(phi), up = u1 cos(theta) cos(phi)
+    fwd, left = drag * radius * w, radius * w * w
+    u1 = math.sqrt(fwd * fwd + left * left + G * G)
+    phi = np.full_like(t, -math.asin(left / u1))
+    theta = np.full_like(t, math.atan2(fwd, G))
     return p, v, theta, phi, psi, w
 
 
@@ -112,6 +124,7 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
                          position: str = "local", attitude: bool = True,
                          origin: tuple[float, float] = (47.397742, 8.545594),
                          origin_alt: float = 488.0, noise: float = 0.0, seed: int = 0,
+                         setpoints: bool = False, speedup: float = 1.0, drag: float = 0.0,
                          faults: Faults | None = None) -> SynthInfo:
     """Write a synthetic tlog and return what it holds.
 
@@ -139,6 +152,13 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
         Write ATTITUDE (the yaw source for local/global positions).
     noise : float
         Position noise std (m), seeded by ``seed``.
+    setpoints : bool
+        Also write the SET_ATTITUDE_TARGET a bridge sent (module docstring).
+    speedup : float
+        Vehicle seconds per record second (> 0).
+    drag : float
+        Linear drag per unit mass the attitude holds against, 1/s (>= 0): the vehicle pitches
+        forward by atan(drag v / g).
     faults : Faults, optional
     """
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -151,8 +171,8 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
     if position not in ("local", "global", "odometry", "both", "none"):
         raise ValueError(f"position must be local, global, odometry, both or none, got {position!r}")
     global_position = position == "global"
-    if not (duration > 0 and rate > 0):
-        raise ValueError("duration and rate must be > 0")
+    if not (duration > 0 and rate > 0 and speedup > 0):
+        raise ValueError("duration, rate and speedup must be > 0")
     path = Path(path)
     info = SynthInfo(path=path, duration=duration, rate=rate, start_epoch_us=start_epoch_us)
     rng = np.random.default_rng(seed)
@@ -160,7 +180,7 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
     period_us = 1e6 / rate
     t_us = np.round(np.arange(n) * period_us).astype(np.int64)
     t = t_us * 1e-6
-    p, v, theta, phi, psi, w = _circle(t, radius, period, altitude)
+    p, v, theta, phi, psi, w = _circle(t, radius, period, altitude, drag)
     if noise > 0:
         p = p + rng.normal(0.0, noise, p.shape)
     p_ned = frames.enu_to_ned(p)
@@ -187,13 +207,14 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
 
     mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
     mav_other = mavlink.MAVLink(None, srcSystem=sysid + 1, srcComponent=1)
+    mav_gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     out = bytearray()
     seq = [0]
 
     def rec(stamp_us: int, msg, m=mav) -> bytes:
         m.seq = seq[0]
         seq[0] = (seq[0] + 1) % 256
-        data = _TS.pack(start_epoch_us + int(stamp_us)) + bytes(msg.pack(m))
+        data = _TS.pack(start_epoch_us + int(round(stamp_us / speedup))) + bytes(msg.pack(m))
         name = msg.get_type()
         info.messages[name] = info.messages.get(name, 0) + 1
         info.records += 1
@@ -281,6 +302,11 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
         if targets:
             out += rec(tp + 100, mavlink.MAVLink_attitude_target_message(
                 ms, 0, [float(c) for c in quat[k]], prl[k], qrl[k], rrl[k], 0.5))
+        if setpoints:
+            hold = 0.5 / (math.cos(theta[k]) * math.cos(phi[k]))
+            out += rec(tp + 150, mavlink.MAVLink_set_attitude_target_message(
+                int(round((tp + 150) / speedup)) // 1000, sysid, 1, 0, [float(c) for c in quat[k]],
+                prl[k], qrl[k], rrl[k], hold), m=mav_gcs)
     if f.truncate > 0:
         del out[len(out) - f.truncate:]
         info.count("truncate", f.truncate)

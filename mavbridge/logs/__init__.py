@@ -40,10 +40,15 @@ Time
 ----
 All times are integer microseconds on one clock per log (``LogData.time_base``):
 
-- tlog, ``time_base="record"`` (default): the tlog record stamp, us since the Unix epoch: when
+- tlog, ``time_base="record"``: the tlog record stamp, us since the Unix epoch: when
   the recorder received the packet, i.e. what a bridge on that link saw;
 - tlog, ``time_base="vehicle"``: the messages' own ``time_boot_ms`` (``time_usec`` for
-  ODOMETRY), the vehicle's clock (what the bridge's ``event`` timing steps on);
+  ODOMETRY), the vehicle's clock (what the bridge's ``event`` timing steps on); what carries no
+  time of the vehicle's (sent SET_ATTITUDE_TARGET, HEARTBEAT, position targets) at its record
+  time mapped onto the vehicle's clock (:func:`mavbridge.logs.tlog.vehicle_clock`);
+- tlog, ``time_base="auto"`` (default): ``"vehicle"`` when the vehicle's clock ran more than
+  2 % faster or slower than the record clock (ArduCopter SITL with ``--speedup 5``: on record
+  time every velocity would come out 5 times too large), else ``"record"``;
 - .bin: ``TimeUS``; .ulg: ``timestamp`` (both us since boot).
 
 ``LogData.t0_us`` is the first record's time; ``t - t0_us`` is "seconds since log start".

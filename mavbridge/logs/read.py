@@ -35,7 +35,7 @@ def detect_format(path: Path, head: bytes) -> str:
 
 
 def read_log(path, *, source: str = "auto", position_source: str = "auto",
-             time_base: str = "record", sysid: int | None = None, targets: str = "auto",
+             time_base: str = "auto", sysid: int | None = None, targets: str = "auto",
              progress=None) -> LogData:
     """Read a flight log into position and yaw sample streams.
 
@@ -47,13 +47,17 @@ def read_log(path, *, source: str = "auto", position_source: str = "auto",
         Log format; ``"auto"`` looks at the first bytes, then the extension.
     position_source : str
         ``"auto"`` (the first of :data:`POSITION_SOURCES` the log has) or one of them.
-    time_base : {"record", "vehicle"}
-        tlog only: record stamps (default) or the vehicle's own message times.
+    time_base : {"auto", "record", "vehicle"}
+        tlog only: record stamps, or the vehicle's own message times (the record times of what
+        has none of its own, such as sent setpoints and HEARTBEATs, mapped onto the vehicle's
+        clock, :func:`mavbridge.logs.tlog.vehicle_clock`); ``"auto"`` (default): the vehicle's
+        when its clock ran more than 2 % faster or slower than the record clock (a sped-up
+        simulation, where record time would scale every velocity), else the record's.
     sysid : int, optional
         The vehicle's MAVLink system id (tlog); default: detected.
     targets : {"auto", "ATTITUDE_TARGET", "SET_ATTITUDE_TARGET"}
         tlog: whose attitude targets to compare with: the vehicle's own (ATTITUDE_TARGET), the
-        setpoints sent to it (SET_ATTITUDE_TARGET, e.g. by the bridge, record time base only),
+        setpoints sent to it (SET_ATTITUDE_TARGET, e.g. by the bridge, at their record time),
         or ``"auto"``: the first, else the second.
     progress : callable, optional
         ``progress(fraction)`` now and then while reading a tlog.
@@ -92,7 +96,7 @@ def read_log(path, *, source: str = "auto", position_source: str = "auto",
     if position_source != "auto" and position_source not in choices:
         raise ValueError(f"position source {position_source!r} is not one of "
                          f"{', '.join(choices)} (a {fmt} log)")
-    if fmt != "tlog" and time_base != "record":
+    if fmt != "tlog" and time_base == "vehicle":
         raise ValueError(f"time base {time_base!r} is for tlogs; a {fmt} log has one clock (boot)")
     if targets not in TARGET_SOURCES:
         raise ValueError(f"targets must be one of {', '.join(TARGET_SOURCES)}, got {targets!r}")

@@ -29,7 +29,7 @@ POSITION_SOURCES = {
     "dataflash": ("XKF1", "NKF1", "POS"),
     "ulog": ("vehicle_local_position",),
 }
-TIME_BASES = ("record", "vehicle")
+TIME_BASES = ("auto", "record", "vehicle")
 MERGED = "LOCAL_POSITION_NED+ODOMETRY"
 TARGET_SOURCES = ("auto", "ATTITUDE_TARGET", "SET_ATTITUDE_TARGET")
 

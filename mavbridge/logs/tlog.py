@@ -26,10 +26,14 @@ from .tlog_scan import (MSG_ATTITUDE, MSG_EXT_STATE, MSG_GLOBAL, MSG_HEARTBEAT, 
                         MSG_ODOMETRY, MSG_POS_TARGET, MSG_SET_POS_TARGET, MSG_TARGET, WANTED,
                         scan_tlog)
 
-__all__ = ["read_tlog", "Row", "Candidate", "ODOM_FRAMES"]
+__all__ = ["read_tlog", "Row", "Candidate", "ODOM_FRAMES", "vehicle_clock", "CLOCK_RATE_TOL"]
 
 #: ODOMETRY frame_id values read as a local position
 ODOM_FRAMES = {1: "LOCAL_NED", 20: "LOCAL_FRD"}
+#: the time base "auto" takes the vehicle's clock when it runs faster or slower than the record
+#: clock by more than this fraction (a simulation with --speedup); a real vehicle's clock and
+#: the recorder's agree to well within it
+CLOCK_RATE_TOL = 0.02
 
 
 class Row(NamedTuple):
@@ -69,6 +73,34 @@ class ExtState(NamedTuple):
     t_us: int
     sysid: int
     landed_state: int
+
+
+def vehicle_clock(rows: dict, vehicle: int | None):
+    """The vehicle's clock as a function of the record clock, from the vehicle's own timed
+    messages (ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ODOMETRY, ATTITUDE_TARGET):
+    ``(to_vehicle, rate)``, ``to_vehicle(rec_us) -> veh_us`` piecewise linear through the pairs
+    (record time, vehicle time) in file order, the vehicle time made non-decreasing (a reboot
+    holds it), and ``rate`` the vehicle seconds per record second over the log; ``(None, nan)``
+    without two such messages. A message is recorded when it arrives, so a mapped time is
+    late by the link's delay (milliseconds on loopback)."""
+    pairs = sorted(((r.order, r.rec_us, r.veh_us) for n in ("ATTITUDE", "LOCAL_POSITION_NED",
+                    "GLOBAL_POSITION_INT", "ODOMETRY", "ATTITUDE_TARGET")
+                    for r in rows[n] if r.sysid == vehicle and r.veh_us >= 0))
+    if len(pairs) < 2:
+        return None, math.nan
+    rec = np.array([p[1] for p in pairs], dtype=np.int64)
+    veh = np.maximum.accumulate(np.array([p[2] for p in pairs], dtype=np.int64))
+    rec = np.maximum.accumulate(rec)
+    span = float(rec[-1] - rec[0])
+    rate = float(veh[-1] - veh[0]) / span if span > 0 else math.nan
+    if not span > 0:
+        return None, math.nan
+    recf, vehf = rec.astype(float), veh.astype(float)
+
+    def to_vehicle(t_us: np.ndarray) -> np.ndarray:
+        return np.rint(np.interp(np.asarray(t_us, dtype=float), recf, vehf)).astype(np.int64)
+
+    return to_vehicle, rate
 
 
 def read_tlog(path: Path, position_source: str, time_base: str, sysid: int | None, progress,
@@ -144,7 +176,19 @@ def read_tlog(path: Path, position_source: str, time_base: str, sysid: int | Non
         if not all(rows[n] for n in src_name.split("+")):
             raise no_position(path, [src_name], dict(messages))
 
+    to_vehicle, rate = vehicle_clock(rows, vehicle)
+    notes: list[str] = []
+    if time_base == "auto":
+        time_base = "vehicle" if to_vehicle is not None and abs(rate - 1.0) > CLOCK_RATE_TOL else "record"
+        if time_base == "vehicle":
+            notes.append(f"the vehicle's clock ran {rate:.2f} times as fast as the record clock (a "
+                         "simulation sped up or slowed down): vehicle time throughout, the record "
+                         "times of the sent setpoints, position targets and flight state mapped "
+                         "onto it")
     vt = time_base == "vehicle"
+    if vt and to_vehicle is None:
+        raise ValueError(f"{path}: no message of system {vehicle} carries the vehicle's time: "
+                         "use the record time base")
 
     def stream(name: str, stream_name: str, values=lambda r: r.values) -> list:
         mine = [r for r in rows[name] if r.sysid == vehicle]
@@ -156,7 +200,6 @@ def read_tlog(path: Path, position_source: str, time_base: str, sysid: int | Non
     def times(rs: list) -> np.ndarray:
         return np.array([r.veh_us if vt else r.rec_us for r in rs], dtype=np.int64)
 
-    notes: list[str] = []
     origin = None
     yaw_src = "ATTITUDE.yaw (rad, NED)"
     if src_name != "GLOBAL_POSITION_INT":
@@ -270,20 +313,22 @@ def read_tlog(path: Path, position_source: str, time_base: str, sysid: int | Non
     if targets_source == "ATTITUDE_TARGET":
         trow = stream("ATTITUDE_TARGET", "target", lambda r: r.values[:4])
         tlabel = "ATTITUDE_TARGET (q, thrust)"
-    elif rows["SET_ATTITUDE_TARGET"] and not vt:
+    elif rows["SET_ATTITUDE_TARGET"]:
         # no target reported by the vehicle: the setpoints sent to it (e.g. by the bridge)
-        # (from any system: the bridge is by default a component of the vehicle's system)
+        # (from any system: the bridge is by default a component of the vehicle's system); their
+        # time_boot_ms is the sender's clock: the record time, on the vehicle's clock if asked
         sent = [r for r in rows["SET_ATTITUDE_TARGET"] if r.target_system in (vehicle, 0)]
         rej.add("target", "SET_ATTITUDE_TARGET not for the vehicle",
                 len(rows["SET_ATTITUDE_TARGET"]) - len(sent))
-        keep = validate("target", [r.rec_us for r in sent], [r.values[:4] for r in sent], rej)
+        if vt:
+            mapped = to_vehicle(np.array([r.rec_us for r in sent], dtype=np.int64))
+            sent = [r._replace(veh_us=int(v)) for r, v in zip(sent, mapped)]
+        keep = validate("target", [r.veh_us if vt else r.rec_us for r in sent], [r.values[:4] for r in sent], rej)
         trow = [sent[i] for i in keep]
-        tlabel = "SET_ATTITUDE_TARGET sent to the vehicle (q, thrust)"
+        tlabel = "SET_ATTITUDE_TARGET sent to the vehicle (q, thrust)" + (
+            ", record time on the vehicle's clock" if vt else "")
     else:
         trow = []
-        if rows["SET_ATTITUDE_TARGET"]:
-            notes.append("SET_ATTITUDE_TARGET in the log not compared: its time_boot_ms is the "
-                         "sender's clock, not the vehicle's (use the record time base)")
     if trow:
         ign = [r for r in trow if r.extra & 128]
         rej.add("target", "attitude ignored (type_mask bit 128)", len(ign))
@@ -311,14 +356,19 @@ def read_tlog(path: Path, position_source: str, time_base: str, sysid: int | Non
         epoch_offset = 0
         base = "tlog record time, us since the Unix epoch"
     # position targets and flight state are on the record clock (HEARTBEAT has no time of its
-    # own, SET_POSITION_TARGET_LOCAL_NED's is the sender's): shifted onto the vehicle's clock
-    shift = epoch_offset if vt else 0
+    # own, SET_POSITION_TARGET_LOCAL_NED's is the sender's): mapped onto the vehicle's clock
+    def on_clock(t_us: list) -> list:
+        return [int(v) for v in to_vehicle(np.array(t_us, dtype=np.int64))] if vt and t_us else t_us
+
     position_targets = tlog_position_targets(
-        {n: [r._replace(t_us=r.t_us - shift) for r in v] for n, v in target_rows.items()}, vehicle, rej)
+        {n: [r._replace(t_us=t) for r, t in zip(v, on_clock([r.t_us for r in v]))]
+         for n, v in target_rows.items()}, vehicle, rej)
+    mine_beats = [b for b in beats if b.sysid == vehicle]
+    mine_ext = [e for e in ext_state if e.sysid == vehicle]
     state = tlog_flight_state(
-        [StateBeat(b.t_us - shift, b.custom_mode, b.base_mode, b.system_status)
-         for b in beats if b.sysid == vehicle],
-        [LandedState(e.t_us - shift, e.landed_state) for e in ext_state if e.sysid == vehicle],
+        [StateBeat(t, b.custom_mode, b.base_mode, b.system_status)
+         for b, t in zip(mine_beats, on_clock([b.t_us for b in mine_beats]))],
+        [LandedState(t, e.landed_state) for e, t in zip(mine_ext, on_clock([e.t_us for e in mine_ext]))],
         autopilots.get(vehicle))
     return LogData(path=path, format="tlog", position_source=pos_label, yaw_source=yaw_src,
                    time_base=base, sysid=vehicle, t0_us=int(t0), t_end_us=int(t_end),

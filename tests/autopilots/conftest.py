@@ -158,8 +158,31 @@ def fly_bridge(ap, base, *args: str, timeout: float = 240.0, rmse_bound: float =
     with open(f"{base}.json") as fh:
         m = json.load(fh)
     facts = check_flight(f"{base}.tlog", f"{base}.csv", rmse_bound=rmse_bound)
-    print(p.stdout[-1500:], facts.summary(), sep="\n")
-    return p.returncode, m, p.stdout, facts
+    out = p.stdout + "\n" + flight_trace(f"{base}.csv")  # a failed assertion shows the flight
+    print(out[-4000:], facts.summary(), sep="\n")
+    return p.returncode, m, out, facts
+
+
+def flight_trace(csv_path, every: float = 0.5) -> str:
+    """The flight's log, one row per ``every`` s of plan time: phase, reference and measured
+    position (m, ENU), thrust per mass u1 (m/s^2) and the z integrator, so that a failing
+    real-stack flight in CI says where it went wrong."""
+    import csv
+
+    try:
+        with open(csv_path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as e:
+        return f"(no flight log: {e})"
+    lines, next_t = ["t phase ref(x y z) meas(x y z) u1 sigma_z"], -1.0
+    for r in rows:
+        t = float(r["t"])
+        if t < next_t:
+            continue
+        next_t = t + every
+        v = [float(r[k]) for k in ("ref_x", "ref_y", "ref_z", "meas_x", "meas_y", "meas_z", "u1", "sigma_z")]
+        lines.append(f"{t:5.1f} {r['phase']:<9} " + " ".join(f"{x:6.2f}" for x in v))
+    return "\n".join(lines)
 
 
 @pytest.fixture

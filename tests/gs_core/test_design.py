@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gs_core.config import Config
-from gs_core.design import (build_table, closed_loop, critical_yaw_deviation, design_point,
+from gs_core.design import (PLACE_TOL, build_table, closed_loop, critical_yaw_deviation, design_point,
                             discretise, spectral_radius, structural_checks)
 from gs_core.model import C_OUT, T_yaw, linearise_hover, rk4_step
 from gs_core.params import Params
@@ -106,7 +106,8 @@ def test_place_observer_is_factor_faster_than_the_controller():
     z_o = np.linalg.eigvals((np.eye(12) - pd.L @ C_OUT) @ pd.Ad)
     lam_c = np.sort(np.log(np.abs(z_c)))
     lam_o = np.sort(np.log(np.abs(z_o)))
-    assert np.allclose(lam_o, 3.0 * lam_c, rtol=1e-6)
+    # |d log z| ~ |dz| / |z|: within gs_core.design.PLACE_TOL (a double pole splits by ~1e-5)
+    assert np.allclose(lam_o, 3.0 * lam_c, rtol=0, atol=2 * PLACE_TOL)
 
 
 # -- an independent check of the observer and the closed loop ------------------------------
@@ -167,7 +168,7 @@ def test_every_sector_observer_and_closed_loop_independently_of_the_design(contr
         # the observer: (I - L C) Ad at 0.4 x the P loop's poles (continuous-time equivalent)
         z_want = np.exp(0.4 * np.log(np.linalg.eigvals(Ad - Bd @ K_p).astype(complex)))
         z_obs = np.linalg.eigvals((np.eye(12) - L @ C) @ Ad)
-        assert _same_spectrum(z_obs, z_want, 1e-6), k
+        assert _same_spectrum(z_obs, z_want, PLACE_TOL), k
         assert np.abs(z_obs).max() < 1.0
         # the controller: the table's K is the LQR gain of this independent model
         if control == "p":

@@ -192,3 +192,29 @@ def test_recorded_times_keep_only_rows_later_than_all_before():
     kept = _increasing(rows)
     assert kept[:, 0].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0]
     assert kept[:, 1].tolist() == [0, 1, 2, 6, 8]
+
+
+@pytest.mark.parametrize("speedup", [1.0, 5.0])
+def test_drag_and_hover_of_a_sped_up_sitl_tlog(tmp_path, speedup):
+    """The drag and hover thrust come from velocities and accelerations, so a tlog of a SITL
+    run with --speedup must be read on the vehicle's clock (on the recorder's, drag came out
+    0.06 1/s for ArduCopter SITL's 0.29: a fifth). The synthetic vehicle pitches forward
+    against a drag of 0.3 1/s, and the thrust sent holds the height at a hover thrust of 0.5."""
+    import numpy as np
+
+    from gs_core.identify import fit_drag, fit_hover, kinematics
+    from tools.cmd_identify import data_from_log
+
+    log = tmp_path / "s.tlog"
+    write_synthetic_tlog(log, duration=20.0, period=10.0, setpoints=True, speedup=speedup, drag=0.3)
+    data, _ = data_from_log(log)
+    tk, v, a = kinematics(data.t_pos, data.pos)
+    inner = slice(25, -25)  # the filter's edges
+    tk, v, a = tk[inner], v[inner], a[inner]
+    th, ph = (np.interp(tk, data.t_att, data.att[:, i]) for i in (0, 1))
+    ps = np.interp(tk, data.t_att, np.unwrap(data.att[:, 2]))
+    drag, _ = fit_drag(v, a, th, ph, ps, 9.80665)
+    assert drag == pytest.approx(0.3, abs=0.01)
+    thr = np.interp(tk, data.t_sp, data.thrust)
+    hover, _ = fit_hover(thr, th, ph, a[:, 2], 9.80665, angle_boost=False)
+    assert hover == pytest.approx(0.5, abs=0.01)

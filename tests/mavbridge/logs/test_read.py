@@ -334,3 +334,30 @@ def test_local_position_and_odometry_merged(tmp_path):
     assert d.yaw_source.startswith("ODOMETRY.q") and len(d.position) == 100
     d = read_log(info.path, position_source="LOCAL_POSITION_NED")
     assert d.yaw_source.startswith("ATTITUDE") and len(d.position) == 100
+
+
+@pytest.mark.parametrize("speedup", [1.0, 5.0])
+def test_time_base_auto_takes_the_clock_of_a_sped_up_vehicle(tmp_path, speedup):
+    """A SITL with --speedup 5 stamps its messages with a clock five times the recorder's: on
+    record time every velocity of the log would come out five times too large. ``auto`` takes
+    the vehicle's clock then (and says so), the record clock otherwise; the setpoints a bridge
+    sent, which carry the bridge's clock, land on the vehicle's clock just after the position
+    they answered."""
+    info = write_synthetic_tlog(tmp_path / "s.tlog", 4.0, 50.0, setpoints=True, speedup=speedup)
+    d = read_log(info.path)
+    speed = 5.0 * 2 * math.pi / 60.0  # the synthetic circle: radius 5 m, period 60 s
+    t = d.position.t_us * 1e-6
+    v = np.linalg.norm(np.diff(d.position.pos, axis=0), axis=1) / np.diff(t)
+    np.testing.assert_allclose(np.median(v), speed, rtol=0.02)
+    if speedup == 1.0:
+        assert d.time_base.startswith("tlog record") and not d.notes
+    else:
+        assert d.time_base.startswith("vehicle time")
+        assert any("5.00 times as fast" in n for n in d.notes), d.notes
+        rec = read_log(info.path, time_base="record")
+        v_rec = np.linalg.norm(np.diff(rec.position.pos, axis=0), axis=1) / np.diff(rec.position.t_us * 1e-6)
+        np.testing.assert_allclose(np.median(v_rec), speed * speedup, rtol=0.02)
+    assert d.targets is not None and d.targets.source.startswith("SET_ATTITUDE_TARGET")
+    assert len(d.targets.t_us) == len(d.position.t_us)
+    lag = d.targets.t_us - d.position.t_us
+    assert np.all((lag >= 0) & (lag <= 1000)), lag
