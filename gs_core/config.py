@@ -22,6 +22,9 @@ Tables and their defaults (the thesis' values where the thesis gives one)::
     factor = 0.4        # "place": observer poles at this multiple of the P design's closed-loop
                         # poles (continuous-time equivalent); < 1 = slower than the controller,
                         # which avoids peaking (docs/design.md)
+    factor_profile = 2.0   # "place", profile model (vehicle flown through attitude setpoints):
+                        # the same, faster than its soft controller: at 0.4 the estimate lagged
+                        # the telemetry by 0.1 m on ArduCopter SITL (docs/design.md)
     meas_std = [0.02, 0.02, 0.02, 0.01]   # "kalman": measurement noise std (m, m, m, rad)
     accel_std = [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]   # "kalman": process noise std on the
                                           # accelerations (x, y, z m/s^2; theta, phi, psi rad/s^2)
@@ -121,6 +124,7 @@ class ObserverConfig:
 
     method: str = "place"
     factor: float = 0.4
+    factor_profile: float = 2.0
     meas_std: tuple[float, float, float, float] = (0.02, 0.02, 0.02, 0.01)
     accel_std: tuple[float, ...] = (1.0, 1.0, 1.0, 2.0, 2.0, 2.0)
     pos_std: tuple[float, float, float, float] = (0.05, 0.05, 0.05, 0.05)
@@ -129,6 +133,8 @@ class ObserverConfig:
         if self.method not in ("kalman", "place"):
             raise ValueError(f"observer.method must be 'kalman' or 'place', got {self.method!r}")
         object.__setattr__(self, "factor", _num("observer.factor", self.factor, positive=True))
+        object.__setattr__(self, "factor_profile",
+                           _num("observer.factor_profile", self.factor_profile, positive=True))
         object.__setattr__(self, "meas_std", _vec("observer.meas_std", self.meas_std, 4, positive=True))
         object.__setattr__(self, "accel_std", _vec("observer.accel_std", self.accel_std, 6, positive=True))
         object.__setattr__(self, "pos_std", _vec("observer.pos_std", self.pos_std, 4))

@@ -136,9 +136,11 @@ def _observer_gain(cfg: Config, Ad: np.ndarray, K_p: np.ndarray, Bd: np.ndarray,
         S = C @ P @ C.T + RN
         return np.linalg.solve(S, C @ P).T  # L = P C^T S^-1
     # pole placement of (I - L C) Ad at ``factor`` times the P closed loop's poles (continuous-
-    # time equivalent: z_obs = exp(factor ln(z))). MIMO placement is not unique.
+    # time equivalent: z_obs = exp(factor ln(z))); ``factor_profile`` for the profile model
+    # (y of 6: its soft controller's poles). MIMO placement is not unique.
+    factor = ob.factor if C.shape[0] == NY else ob.factor_profile
     z = np.linalg.eigvals(Ad - Bd @ K_p)
-    z_obs = np.exp(ob.factor * np.log(z.astype(complex)))
+    z_obs = np.exp(factor * np.log(z.astype(complex)))
     CA = C @ Ad
     with warnings.catch_warnings():
         # scipy's YT robustness iteration may stop early on repeated poles; the poles are

@@ -45,6 +45,7 @@ from gs_core.reference import FlightPlan
 
 from .config import BridgeConfig
 from .crosscheck import CrossCheck
+from .ground import LowThrustCarry
 from .flightlog import FlightLog
 from .handover import Handover, mode_command
 from .link import Link, mavlink
@@ -162,6 +163,7 @@ class Bridge:
         # sample from the take-off on: the touchdown is judged from it (_judge_touchdown)
         self._track: deque = deque(maxlen=TRACK_SAMPLES)
         self._still_since: float | None = None  # _on_ground: standing still since (loop clock s)
+        self._carry = LowThrustCarry(self.ctl.params.g)  # _on_ground: pressed, low thrust, not falling
         self._target_seen = 0
 
     # -- helpers -----------------------------------------------------------------
@@ -234,24 +236,28 @@ class Bridge:
         self.crosscheck.sent(now, sp.q, sp.thrust)
         self.result.steps += 1
 
-    def _on_ground(self, now: float | None = None, pressing: bool = False) -> bool:
-        """The vehicle's land detector says ON_GROUND, or the vehicle has stood still (vertical
+    def _on_ground(self, now: float | None = None, pressing: bool = False, u1: float | None = None) -> bool:
+        """The vehicle's land detector says ON_GROUND; or the vehicle has stood still (vertical
         speed below GROUND_STILL_MPS) for GROUND_STILL_S, near the take-off ground or while the
-        reference presses it down (``pressing``: then its height estimate may be off). Without
-        ``now``: the instant check, for telling where a vehicle disarmed itself."""
+        reference presses it down (``pressing``: then its height estimate may be off); or,
+        pressed with little thrust ``u1`` (m/s^2), it does not fall
+        (:class:`mavbridge.ground.LowThrustCarry`). Without ``now``: the instant check, for
+        telling where a vehicle disarmed itself."""
         t = self.telem
         if t.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
             return True
-        still = abs(float(t.vel[2])) < GROUND_STILL_MPS and (
+        vz = float(t.vel[2])
+        still = abs(vz) < GROUND_STILL_MPS and (
             pressing or t.pos[2] - self._ground_z < GROUND_HEIGHT_M)
         if now is None:
             return still
+        carried = self._carry.update(now, vz, u1, pressing)
         if not still:
             self._still_since = None
-            return False
+            return carried
         if self._still_since is None:
             self._still_since = now
-        return now - self._still_since >= GROUND_STILL_S
+        return carried or now - self._still_since >= GROUND_STILL_S
 
     # -- phases --------------------------------------------------------------------
     def connect(self) -> None:
@@ -449,7 +455,7 @@ class Bridge:
             # the touchdown leg presses the vehicle onto the ground (gs_core.reference.flight_plan):
             # look for the ground once its reference is below it
             if phase in ("touchdown", "ground") and r[2] < self._ground_z:
-                if self._on_ground(now, pressing=r[2] < telem.pos[2] - PRESS_MARGIN_M):
+                if self._on_ground(now, pressing=r[2] < telem.pos[2] - PRESS_MARGIN_M, u1=float(u[0])):
                     res.touchdown = ("plan complete, on the ground" if t >= plan.duration
                                      else "on the ground")
                     self._touchdown(hs)

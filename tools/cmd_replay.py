@@ -77,7 +77,7 @@ def register(subparsers) -> None:
                         "POS (.bin); default: the first the log has")
     g.add_argument("--time-base", choices=("auto", "record", "vehicle"), default="auto",
                    help="tlog: record stamps (when received) or the vehicle's time_boot_ms; "
-                        "auto (default): the vehicle's when its clock ran more than 2 %% off "
+                        "auto (default): the vehicle's when its clock ran more than 10 %% off "
                         "the record clock (a sped-up SITL), else the record stamps")
     g.add_argument("--sysid", type=int, help="the vehicle's system id (tlog; default: detected)")
     g.add_argument("--targets", choices=("auto", "ATTITUDE_TARGET", "SET_ATTITUDE_TARGET"),

@@ -47,7 +47,7 @@ All times are integer microseconds on one clock per log (``LogData.time_base``):
   time of the vehicle's (sent SET_ATTITUDE_TARGET, HEARTBEAT, position targets) at its record
   time mapped onto the vehicle's clock (:func:`mavbridge.logs.tlog.vehicle_clock`);
 - tlog, ``time_base="auto"`` (default): ``"vehicle"`` when the vehicle's clock ran more than
-  2 % faster or slower than the record clock (ArduCopter SITL with ``--speedup 5``: on record
+  10 % faster or slower than the record clock (ArduCopter SITL with ``--speedup 5``: on record
   time every velocity would come out 5 times too large), else ``"record"``;
 - .bin: ``TimeUS``; .ulg: ``timestamp`` (both us since boot).
 

@@ -51,7 +51,7 @@ def read_log(path, *, source: str = "auto", position_source: str = "auto",
         tlog only: record stamps, or the vehicle's own message times (the record times of what
         has none of its own, such as sent setpoints and HEARTBEATs, mapped onto the vehicle's
         clock, :func:`mavbridge.logs.tlog.vehicle_clock`); ``"auto"`` (default): the vehicle's
-        when its clock ran more than 2 % faster or slower than the record clock (a sped-up
+        when its clock ran more than 10 % faster or slower than the record clock (a sped-up
         simulation, where record time would scale every velocity), else the record's.
     sysid : int, optional
         The vehicle's MAVLink system id (tlog); default: detected.

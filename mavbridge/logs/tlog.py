@@ -31,9 +31,12 @@ __all__ = ["read_tlog", "Row", "Candidate", "ODOM_FRAMES", "vehicle_clock", "CLO
 #: ODOMETRY frame_id values read as a local position
 ODOM_FRAMES = {1: "LOCAL_NED", 20: "LOCAL_FRD"}
 #: the time base "auto" takes the vehicle's clock when it runs faster or slower than the record
-#: clock by more than this fraction (a simulation with --speedup); a real vehicle's clock and
-#: the recorder's agree to well within it
-CLOCK_RATE_TOL = 0.02
+#: clock by more than this fraction (a simulation with --speedup, a lockstep one); a real
+#: vehicle's clock and the recorder's agree far better, but a telemetry radio's buffering moves
+#: the record stamps (the shared arduplane-quadplane.tlog: 1.05 over stretches of 50 messages)
+CLOCK_RATE_TOL = 0.1
+#: messages per stretch over which vehicle_clock measures the clock rate
+RATE_PAIRS = 50
 
 
 class Row(NamedTuple):
@@ -80,8 +83,9 @@ def vehicle_clock(rows: dict, vehicle: int | None):
     messages (ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ODOMETRY, ATTITUDE_TARGET):
     ``(to_vehicle, rate)``, ``to_vehicle(rec_us) -> veh_us`` piecewise linear through the pairs
     (record time, vehicle time) in file order, the vehicle time made non-decreasing (a reboot
-    holds it), and ``rate`` the vehicle seconds per record second over the log; ``(None, nan)``
-    without two such messages. A message is recorded when it arrives, so a mapped time is
+    holds it), and ``rate`` the vehicle seconds per record second (the median over stretches of
+    ``RATE_PAIRS`` messages: a recorder's pause is one stretch); ``(None, nan)`` without two such
+    messages. A message is recorded when it arrives, so a mapped time is
     late by the link's delay (milliseconds on loopback)."""
     pairs = sorted(((r.order, r.rec_us, r.veh_us) for n in ("ATTITUDE", "LOCAL_POSITION_NED",
                     "GLOBAL_POSITION_INT", "ODOMETRY", "ATTITUDE_TARGET")
@@ -91,10 +95,14 @@ def vehicle_clock(rows: dict, vehicle: int | None):
     rec = np.array([p[1] for p in pairs], dtype=np.int64)
     veh = np.maximum.accumulate(np.array([p[2] for p in pairs], dtype=np.int64))
     rec = np.maximum.accumulate(rec)
-    span = float(rec[-1] - rec[0])
-    rate = float(veh[-1] - veh[0]) / span if span > 0 else math.nan
-    if not span > 0:
+    if not rec[-1] > rec[0]:
         return None, math.nan
+    # the rate: the median over stretches of RATE_PAIRS messages, so that a recorder that paused
+    # (or a vehicle that rebooted) in one stretch does not decide it
+    idx = np.unique(np.r_[np.arange(0, rec.size, RATE_PAIRS), rec.size - 1])
+    d_rec, d_veh = np.diff(rec[idx]).astype(float), np.diff(veh[idx]).astype(float)
+    ok = d_rec > 0
+    rate = float(np.median(d_veh[ok] / d_rec[ok]))
     recf, vehf = rec.astype(float), veh.astype(float)
 
     def to_vehicle(t_us: np.ndarray) -> np.ndarray:

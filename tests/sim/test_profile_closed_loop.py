@@ -109,19 +109,29 @@ def _pitch_peak(res) -> tuple[float, float]:
     return float(np.fft.rfftfreq(len(x), res.dt)[k]), float(np.degrees(2 * spec[k] / len(x)))
 
 
-def test_measurement_noise_does_not_make_the_tilt_setpoint_chatter(profile_tables):
-    # 2 cm position, 0.01 rad attitude and yaw noise: with the default R of the profile model
-    # (wu_profile, attitude setpoints at 1) the setpoint moves by milliradians per step;
-    # with the thesis' R = 0.001 I it jumped by 0.2 rad per step (median, docs/design.md)
-    table = profile_tables[0.2]
+@pytest.mark.parametrize("noise, factor, jump", [
+    # an autopilot's EKF output (the stacks' telemetry: 0.1-4 mm about a smooth track) with the
+    # default observer (factor_profile 2)
+    (0.002, None, 0.03),
+    # a noisy position source, 2 cm and 0.01 rad white: the default chatters (0.19 rad per step
+    # median), a slower observer does not (docs/design.md, "The observer of the profile model")
+    (0.02, 0.4, 0.02),
+])
+def test_measurement_noise_does_not_make_the_tilt_setpoint_chatter(profile_tables, noise, factor, jump):
+    # with the default R of the profile model (wu_profile, attitude setpoints at 1) the setpoint
+    # moves by milliradians per step; with the thesis' R = 0.001 I it jumped by 0.2 rad per
+    # step (median, docs/design.md)
     prof = arducopter_like(0.2)
-    plant = InnerLoopPlant(table.params, prof, output_noise=[0.02, 0.02, 0.02, 0.01],
-                           attitude_noise=[0.01, 0.01], seed=0)
+    table = profile_tables[0.2] if factor is None else \
+        build_table(Config().replace(observer={"factor_profile": factor}), profile=prof)[0]
+    ang = noise / 2.0
+    plant = InnerLoopPlant(table.params, prof, output_noise=[noise, noise, noise, ang],
+                           attitude_noise=[ang, ang], seed=0)
     res = simulate(Controller(table), make_scenario("circle-tangent"), duration=DURATION,
                    plant=plant, feedforward=True)
     assert not res.diverged
-    assert np.median(np.abs(np.diff(res.u[:, 1]))) < 0.02
-    assert np.median(np.abs(np.diff(res.u[:, 2]))) < 0.02
+    assert np.median(np.abs(np.diff(res.u[:, 1]))) < jump
+    assert np.median(np.abs(np.diff(res.u[:, 2]))) < jump
     assert _rmse(res) < 0.5
 
 
@@ -131,7 +141,8 @@ def test_a_profile_with_half_the_vehicles_drag_lags_on_the_circle(designed_drag,
     identified 0.58 1/s of drag where SIH has SIH_KDV / SIH_MASS = 1.0 1/s; the feed-forward
     then lacks 0.4 1/s x 1.57 m/s along the track, the feedback supplies it from a position
     error that turns with the circle (the integrator cannot hold it), and the vehicle lags.
-    Measured here: 0.73 m over the last quarter with 0.582, 7 mm with 0.998."""
+    Measured here: 0.20 m over the last quarter with 0.582 (0.73 m with the observer at the
+    thesis' factor 0.4 instead of factor_profile 2), 7 mm with 0.998."""
     import dataclasses
 
     from gs_core.vehicle_profile import resolve_profile
@@ -144,4 +155,4 @@ def test_a_profile_with_half_the_vehicles_drag_lags_on_the_circle(designed_drag,
     assert not res.diverged, res.reason
     q = 3 * res.n // 4
     last = float(np.sqrt(np.mean(np.sum((res.x[q:, :3] - res.r[q:, :3]) ** 2, axis=1))))
-    assert (last > 0.5) if lags else (last < 0.05), last
+    assert (last > 0.15) if lags else (last < 0.05), last
