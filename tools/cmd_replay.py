@@ -49,6 +49,10 @@ def register(subparsers) -> None:
                    help="gain scheduler (default: the table's)")
     g.add_argument("--force", action="store_true",
                    help="accept a schedule whose worst yaw deviation exceeds delta_crit")
+    from tools.step_backend import add_step_backend_option
+
+    # numpy by default: a replay is byte-identical run to run and across machines with it
+    add_step_backend_option(g, default="numpy")
     r = g.add_mutually_exclusive_group()
     r.add_argument("--reference", metavar="CSV",
                    help="reference trajectory (t, x, y, z, psi); t = 0 at the first position sample")
@@ -343,7 +347,13 @@ def run(args) -> int:
     cfg, mapping = _mapping(args, table.params.g)
     stale = cfg.stale_timeout
     scheduler = args.scheduler or table.config.schedule.scheduler
-    ctl = Controller(table, feedback="output", scheduler=scheduler, force=args.force)
+    if args.step_backend == "numpy":
+        ctl = Controller(table, feedback="output", scheduler=scheduler, force=args.force)
+    else:
+        from tools.step_backend import make_controller
+
+        ctl = make_controller(args, table, "gsq replay", feedback="output", scheduler=scheduler,
+                              force=args.force)
     if ctl.schedule_warning:
         print(f"gsq replay: warning: {ctl.schedule_warning}", file=sys.stderr)
     reference = None

@@ -138,6 +138,10 @@ def register(subparsers) -> None:
                    help="initial state (default auto: hover at C^T r(0), or x_ref(0) with "
                         "--feedforward)")
     add_controller_options(p, feedback=True)
+    from tools.step_backend import add_step_backend_option
+
+    # numpy by default: gsq sweep's batched runs are bit-identical to it (sim.batch)
+    add_step_backend_option(p, default="numpy")
     add_profile_options(p)
     g = p.add_argument_group("plant")
     g.add_argument("--plant-rate", type=float, default=1000.0, metavar="HZ",
@@ -468,9 +472,17 @@ def prepare_case(args, design=None) -> dict:
     if model_error and profile is not None:
         raise UserError("--model-error applies to the thesis plant (4.4); with a vehicle "
                         "profile the inner loop's own response is the model (drop one)")
+    backend = getattr(args, "step_backend", "numpy")  # a sweep's cases: the numpy core
     try:
-        controller = Controller(table, feedback=args.feedback, scheduler=scheduler,
-                                psi_tol=switch_tol, force=force)
+        if backend == "numpy":
+            controller = Controller(table, feedback=args.feedback, scheduler=scheduler,
+                                    psi_tol=switch_tol, force=force)
+        else:
+            from gs_cstep import make_controller
+
+            controller, note = make_controller(table, backend=backend, feedback=args.feedback,
+                                               scheduler=scheduler, psi_tol=switch_tol, force=force)
+            print(f"gsq simulate: {note}", file=sys.stderr, flush=True)
     except ValueError as e:
         hint = " (--force runs it anyway)" if "delta_crit" in str(e) else ""
         raise UserError(f"{e}{hint}") from None

@@ -1,4 +1,6 @@
-"""``--step-backend``: which implementation of the core's step a command flies (docs/backend.md).
+"""``--step-backend``: which implementation of the core's step a command flies (docs/backend.md):
+``gsq fly`` and ``gsq hil`` (default ``auto``), ``gsq simulate`` and ``gsq replay`` (default
+``numpy``).
 
 ``auto`` (default): the compiled C step (:mod:`gs_cstep`) where it was built and implements the
 configuration, else the numpy core, with a one-line note saying why; ``c``: the C step or a
