@@ -335,25 +335,20 @@ def plot(path, log, steps, theirs, s: dict) -> None:
 
 # -- the command -------------------------------------------------------------------------
 def run(args) -> int:
-    from gs_core.controller import Controller
     from gs_core.table import GainTable
     from mavbridge import logs
     from mavbridge.logs.flight_state import in_segments
     from mavbridge.replay import OutputWriter, compare_targets, measured_as_targets, replay
     from tools.cli import UserError
+    from tools.step_backend import make_controller
 
     t_start = time.perf_counter()
     table = GainTable.load(args.table)
     cfg, mapping = _mapping(args, table.params.g)
     stale = cfg.stale_timeout
     scheduler = args.scheduler or table.config.schedule.scheduler
-    if args.step_backend == "numpy":
-        ctl = Controller(table, feedback="output", scheduler=scheduler, force=args.force)
-    else:
-        from tools.step_backend import make_controller
-
-        ctl = make_controller(args, table, "gsq replay", feedback="output", scheduler=scheduler,
-                              force=args.force)
+    ctl = make_controller(args, table, "gsq replay", say_numpy=False, feedback="output",
+                          scheduler=scheduler, force=args.force)
     if ctl.schedule_warning:
         print(f"gsq replay: warning: {ctl.schedule_warning}", file=sys.stderr)
     reference = None

@@ -450,9 +450,8 @@ def prepare_case(args, design=None) -> dict:
     ``design``: the ``(table, scheduler, switch_tol, force)`` of :func:`table_and_config` for
     these ``args`` (``gsq sweep`` designs each table once); default: designed here.
     """
-    from gs_core.controller import Controller
-
     from tools.cli import UserError
+    from tools.step_backend import make_controller
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError(f"--duration must be > 0, got {args.duration}")
@@ -472,18 +471,11 @@ def prepare_case(args, design=None) -> dict:
     if model_error and profile is not None:
         raise UserError("--model-error applies to the thesis plant (4.4); with a vehicle "
                         "profile the inner loop's own response is the model (drop one)")
-    backend = getattr(args, "step_backend", "numpy")  # a sweep's cases: the numpy core
-    try:
-        if backend == "numpy":
-            controller = Controller(table, feedback=args.feedback, scheduler=scheduler,
-                                    psi_tol=switch_tol, force=force)
-        else:
-            from gs_cstep import make_controller
-
-            controller, note = make_controller(table, backend=backend, feedback=args.feedback,
-                                               scheduler=scheduler, psi_tol=switch_tol, force=force)
-            print(f"gsq simulate: {note}", file=sys.stderr, flush=True)
-    except ValueError as e:
+    try:  # a sweep's cases have no step_backend: the numpy core
+        controller = make_controller(args, table, "gsq simulate", default="numpy", say_numpy=False,
+                                     feedback=args.feedback, scheduler=scheduler,
+                                     psi_tol=switch_tol, force=force)
+    except UserError as e:
         hint = " (--force runs it anyway)" if "delta_crit" in str(e) else ""
         raise UserError(f"{e}{hint}") from None
     plant = make_plant(table, controller, profile, rate=args.plant_rate, wind=wind,

@@ -21,17 +21,21 @@ def add_step_backend_option(p: argparse.ArgumentParser, default: str = "auto") -
                         f"(C where available and supported, else numpy; default {default})")
 
 
-def make_controller(args, table, prog: str, **kw):
-    """The controller of ``args.step_backend`` (keyword arguments: Controller's); prints the
-    backend note on stderr. A ``ValueError`` (``c`` unavailable or unsupported, a bad
-    configuration) becomes a :class:`tools.cli.UserError`."""
+def make_controller(args, table, prog: str, *, default: str = "auto", say_numpy: bool = True, **kw):
+    """The controller of ``args.step_backend`` (``default`` when ``args`` has none; keyword
+    arguments: Controller's); prints the backend note on stderr (not for the numpy core when
+    ``say_numpy`` is false: the offline commands' default needs no word). A ``ValueError``
+    (``c`` unavailable or unsupported, a bad configuration) becomes a
+    :class:`tools.cli.UserError`."""
     from gs_cstep import make_controller as make
 
     from tools.cli import UserError
 
+    backend = getattr(args, "step_backend", default)
     try:
-        ctl, note = make(table, backend=getattr(args, "step_backend", "auto"), **kw)
+        ctl, note = make(table, backend=backend, **kw)
     except ValueError as e:
         raise UserError(str(e)) from None
-    print(f"{prog}: {note}", file=sys.stderr, flush=True)
+    if say_numpy or backend != "numpy":
+        print(f"{prog}: {note}", file=sys.stderr, flush=True)
     return ctl

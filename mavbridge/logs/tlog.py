@@ -184,7 +184,7 @@ def read_tlog(path: Path, position_source: str, time_base: str, sysid: int | Non
         if not all(rows[n] for n in src_name.split("+")):
             raise no_position(path, [src_name], dict(messages))
 
-    to_vehicle, rate = vehicle_clock(rows, vehicle)
+    to_vehicle, rate = (None, math.nan) if time_base == "record" else vehicle_clock(rows, vehicle)
     notes: list[str] = []
     if time_base == "auto":
         time_base = "vehicle" if to_vehicle is not None and abs(rate - 1.0) > CLOCK_RATE_TOL else "record"
