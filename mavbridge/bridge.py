@@ -70,6 +70,8 @@ GROUND_STILL_MPS = 0.15
 GROUND_STILL_S = 0.5
 GROUND_HEIGHT_M = 0.15
 PRESS_MARGIN_M = 0.2
+#: after a disarm on the ground, how long to wait for the land detector to say ON_GROUND, s
+LAND_REPORT_WAIT_S = 2.0
 #: position samples kept for judging the touchdown (10 min at 50 Hz)
 TRACK_SAMPLES = 30000
 
@@ -210,14 +212,22 @@ class Bridge:
         return self.telem.measurement(attitude=self.profile is not None)
 
     def _reference(self, plan, t: float) -> np.ndarray:
-        return plan.full(t, self.ctl.params) if self.feedforward else plan.output(t)
+        """The reference at plan time ``t``; past the plan's end its last leg (the touchdown's
+        constant-speed descent) goes on at its end velocity, so a vehicle whose height estimate
+        sits below the plan's last point is still pressed onto the ground (PX4 SIH's EKF
+        height dipped 0.6 m at a touchdown: the reference stopped above it and the vehicle
+        stood on the ground at hover thrust until the bridge handed over)."""
+        tp = min(t, plan.duration)
+        r = plan.full(tp, self.ctl.params) if self.feedforward else plan.output(tp)
+        if t > tp:
+            r[:3] += (t - tp) * plan.flat(plan.duration).v
+        return r
 
-    def _references(self, plan, tp: float) -> tuple[np.ndarray, np.ndarray]:
-        """The reference at plan time ``tp`` and the one the controller gets (ahead by the
+    def _references(self, plan, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The reference at plan time ``t`` and the one the controller gets (ahead by the
         preview, if any)."""
-        r = self._reference(plan, tp)
-        return r, (r if not self._preview else
-                   self._reference(plan, min(tp + self._preview, plan.duration)))
+        r = self._reference(plan, t)
+        return r, (r if not self._preview else self._reference(plan, t + self._preview))
 
     def _setpoint(self, u: np.ndarray) -> AttitudeSetpoint:
         """The core's command as SET_ATTITUDE_TARGET (mavbridge.setpoint)."""
@@ -423,11 +433,10 @@ class Bridge:
             if t0 is None:
                 t0 = slot
             t = slot - t0
-            tp = min(t, plan.duration)
             if r_next is not None and r_next[0] == slot:
                 r, r_ahead = r_next[1], r_next[2]
             else:
-                r, r_ahead = self._references(plan, tp)
+                r, r_ahead = self._references(plan, t)
             tick = loop.tick(now, r_ahead)
             if not tick.ok:
                 kind = "diverged" if tick.kind == "diverged" else tick.kind
@@ -443,7 +452,7 @@ class Bridge:
                 res.latency_us.append(lat)
             if not event:
                 res.period_jitter_us.append((mono - slot) * 1e6)
-            phase = plan.phase(tp) if t <= plan.duration else "ground"
+            phase = plan.phase(t) if t <= plan.duration else "ground"
             res.log.append(t=t, phase=phase, new_meas=new,
                            step_time=slot if event else telem.vehicle_time,
                            meas=telem.measurement(), meas_time=telem.pos_time,
@@ -451,7 +460,7 @@ class Bridge:
                            sector=self.ctl.sector, switches=self.ctl.switches, sigma=self.ctl.sigma,
                            x_hat=self.ctl.x_hat, sp=sp, latency_us=lat)
             # the next slot's references now, off the path from a sample to its setpoint
-            r_next = (loop.next_t, *self._references(plan, min(loop.next_t - t0, plan.duration)))
+            r_next = (loop.next_t, *self._references(plan, loop.next_t - t0))
             # the touchdown leg presses the vehicle onto the ground (gs_core.reference.flight_plan):
             # look for the ground once its reference is below it
             if phase in ("touchdown", "ground") and r[2] < self._ground_z:
@@ -500,6 +509,7 @@ class Bridge:
         last = -math.inf
         idle = self._idle()
         ground_land: Handover | None = None
+        disarmed_at: float | None = None
         arm_cmd = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
         while True:
             self._pump(self.cfg.dt)
@@ -508,7 +518,16 @@ class Bridge:
                 self._send(idle)
             else:
                 ground_land.update(now)
-            if not self.telem.armed and now - t0 > 0.5:
+            if self.telem.armed:
+                disarmed_at = None
+            elif disarmed_at is None:
+                disarmed_at = now
+            # disarmed: done once its land detector says ON_GROUND too (it may lag the disarm;
+            # its report is what the outcome check reads), or LAND_REPORT_WAIT_S later
+            if (disarmed_at is not None and now - t0 > 0.5
+                    and (self.telem.landed_state in (mavlink.MAV_LANDED_STATE_ON_GROUND,
+                                                     mavlink.MAV_LANDED_STATE_UNDEFINED)
+                         or now - disarmed_at > LAND_REPORT_WAIT_S)):
                 res.disarmed = True
                 self._say("landed; disarmed" + ("" if ground_land is None else " by its LAND mode"))
                 return
