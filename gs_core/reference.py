@@ -51,7 +51,7 @@ from .params import Params
 __all__ = [
     "FlatSample", "Trajectory", "SetpointTrajectory", "CircleTrajectory", "LissajousTrajectory",
     "CsvTrajectory", "SCENARIOS", "make_scenario", "scenario_defaults", "full_reference",
-    "TransferTrajectory", "DescentTrajectory", "YawShifted", "FlightPlan", "flight_plan", "MAX_CSV_BYTES",
+    "TransferTrajectory", "RunTrajectory", "DescentTrajectory", "YawShifted", "FlightPlan", "flight_plan", "run_duration", "MAX_CSV_BYTES",
     "MAX_CSV_ROWS",
 ]
 
@@ -613,6 +613,88 @@ class TransferTrajectory(Trajectory):
                           snap=(s4 / T ** 4) * dp)
 
 
+def _hermite7(T: float, y0, y1) -> np.ndarray:
+    """Coefficients c (8,) of y(t) = sum_k c_k (t/T)^k with d^i y/dt^i = y0[i] at t = 0 and
+    y1[i] at t = T, i = 0..3 (two-point Hermite interpolation of degree 7)."""
+    M, b = np.zeros((8, 8)), np.zeros(8)
+    for i in range(4):
+        M[i, i] = math.factorial(i)                                   # tau = 0
+        M[4 + i, i:] = [math.factorial(k) / math.factorial(k - i) for k in range(i, 8)]  # tau = 1
+        b[i], b[4 + i] = y0[i] * T ** i, y1[i] * T ** i               # d/dt = (1/T) d/dtau
+    return np.linalg.solve(M, b)
+
+
+#: Gram matrix of the second tau-derivatives of 1, tau, ..., tau^7 over [0, 1]
+_H7 = np.array([[j * (j - 1) * k * (k - 1) / (j + k - 3) if j >= 2 and k >= 2 else 0.0
+                 for k in range(8)] for j in range(8)])
+
+
+class RunTrajectory(Trajectory):
+    """A run-in or run-out leg: from rest into a moving state, or from a moving state to rest.
+
+    A mission that starts (or ends) moving cannot be entered from hover without a jump of the
+    reference's velocity: the Lissajous starts at 5 m/s. This leg is a degree-7 polynomial per flat
+    output (x, y, z, psi) that matches the moving state's value and first three derivatives
+    (position: p, v, a, jerk; yaw: psi, psi_dot, psi_ddot and 0) at one end and is at rest (zero
+    velocity, acceleration and jerk) at the other. The rest point is the one that minimises the
+    integral of the squared acceleration over the leg (for a state moving at constant velocity
+    v, about v * duration / 2 behind or ahead of it); its height is raised to ``floor_z`` where
+    it would lie below.
+
+    Parameters
+    ----------
+    moving : FlatSample
+        The moving end's state: the mission's first sample (``end="in"``) or its last
+        (``end="out"``). World ENU, SI, psi unwrapped.
+    duration : float
+        s (> 0).
+    end : {"in", "out"}
+        "in": rest at t = 0, ``moving`` at t = duration; "out": ``moving`` at t = 0, rest at the end.
+    floor_z : float, optional
+        Lowest height of the rest point, m (world z).
+    name : str
+
+    Attributes
+    ----------
+    rest_p : ndarray (3,)
+        The rest point, m, world ENU.
+    rest_psi : float
+        The yaw at rest, rad (unwrapped).
+    """
+
+    def __init__(self, moving: FlatSample, duration: float, end: str = "in",
+                 floor_z: float | None = None, name: str = "run") -> None:
+        if end not in ("in", "out"):
+            raise ValueError(f"{name}: end must be 'in' or 'out', got {end!r}")
+        super().__init__(name, duration, {"end": end})
+        T = self.duration
+        axes = [(moving.p[i], moving.v[i], moving.a[i], moving.jerk[i]) for i in range(3)]
+        axes.append((moving.psi, moving.psi_dot, moving.psi_ddot, 0.0))
+        self._c, rest = [], []
+        for i, m in enumerate(axes):
+            def coeffs(r, m=m):
+                rest_state = (r, 0.0, 0.0, 0.0)
+                return _hermite7(T, rest_state, m) if end == "in" else _hermite7(T, m, rest_state)
+            c0, g = coeffs(0.0), coeffs(1.0) - coeffs(0.0)      # c(r) = c0 + r g
+            r = -float(g @ _H7 @ c0) / float(g @ _H7 @ g)       # min int (d^2 y / dtau^2)^2
+            if i == 2 and floor_z is not None:
+                r = max(r, float(floor_z))
+            rest.append(r)
+            self._c.append(c0 + r * g)
+        self.rest_p, self.rest_psi = np.array(rest[:3]), float(rest[3])
+
+    def _flat(self, t: float) -> FlatSample:
+        T, tau = self.duration, t / self.duration
+        d = np.zeros((4, 5))      # d[axis, order]: the value and derivatives 1..4 in t
+        for ax, c in enumerate(self._c):
+            for order in range(5):
+                k = np.arange(order, 8)
+                fall = np.array([math.factorial(j) / math.factorial(j - order) for j in k])
+                d[ax, order] = float(np.sum(c[order:] * fall * tau ** (k - order))) / T ** order
+        return FlatSample(p=d[:3, 0].copy(), v=d[:3, 1].copy(), a=d[:3, 2].copy(), psi=d[3, 0],
+                          psi_dot=d[3, 1], psi_ddot=d[3, 2], jerk=d[:3, 3].copy(), snap=d[:3, 4].copy())
+
+
 class DescentTrajectory(Trajectory):
     """A vertical descent at constant ``rate`` from rest at ``p0``, its speed ramped up smoothly
     over ``ramp`` seconds (velocity 0 -> rate by the 7th-order smoothstep, so acceleration, jerk
@@ -728,10 +810,33 @@ FLARE_HEIGHT = 0.5
 TOUCHDOWN_RATE = 0.3
 TOUCHDOWN_RAMP = 1.0
 TOUCHDOWN_DEPTH = 0.5
+#: mean acceleration of the run-in and run-out legs, m/s^2 (:func:`flight_plan`'s default); the
+#: yaw's and the acceleration's own bounds on those legs' length (rad/s^2, m/s^3); below
+#: RUN_AT_REST (m/s, m/s^2, rad/s) a mission's end counts as at rest and gets no run leg
+RUN_ACCEL = 1.0
+RUN_YAW_ACCEL = 0.5
+RUN_JERK = 1.0
+RUN_AT_REST = 0.05
+
+
+def run_duration(sample: FlatSample, run_accel: float) -> float:
+    """Length of the run-in or run-out leg into or out of ``sample``, s; 0 when the sample is
+    (nearly) at rest or ``run_accel`` is 0.
+
+    The longest of 2 s, speed / ``run_accel`` (the leg's mean acceleration; its peak is about
+    1.7 times that), acceleration / ``RUN_JERK`` and yaw rate / ``RUN_YAW_ACCEL``.
+    """
+    if run_accel == 0.0:
+        return 0.0
+    speed, accel = float(np.linalg.norm(sample.v)), float(np.linalg.norm(sample.a))
+    if max(speed, accel, abs(sample.psi_dot)) < RUN_AT_REST:
+        return 0.0
+    return max(2.0, speed / run_accel, accel / RUN_JERK, abs(sample.psi_dot) / RUN_YAW_ACCEL)
 
 
 def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: float = 1.0,
-                descent_rate: float = 0.5, hold: float = 2.0, spool: float = 0.0) -> FlightPlan:
+                descent_rate: float = 0.5, hold: float = 2.0, spool: float = 0.0,
+                run_accel: float = RUN_ACCEL) -> FlightPlan:
     """Take off from ``start``, fly ``mission``, land below its end point.
 
     Legs: ``spool`` (``spool`` seconds on the ground at ``start``, left out when 0: the motors of
@@ -740,8 +845,12 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
     height of the mission's first point, at least ``TAKEOFF_MIN_HEIGHT`` above the ground, at about
     ``climb_rate``), ``approach`` (a smooth transfer from there to the mission's first point and
     yaw, yaw at most 0.5 rad/s on average; left out when there is nothing to approach), ``hold`` (``hold`` seconds at
-    rest there), ``mission``, ``settle`` (a smooth transfer from the mission's last point to rest
-    above it, ``hold`` seconds; the mission may end moving), ``land`` (down to
+    rest there), ``runin`` (:class:`RunTrajectory` from rest into the mission's first state, its
+    position, velocity, acceleration, jerk and yaw rate, :func:`run_duration` seconds; left out
+    when the mission starts at rest or ``run_accel`` is 0: the take-off, approach and hold then
+    end at the mission's first point, and the reference's velocity jumps there),
+    ``mission``, ``settle`` (from the mission's last state to rest: a :class:`RunTrajectory` out
+    of it when it ends moving, else ``hold`` seconds at rest at its last point), ``land`` (down to
     ``FLARE_HEIGHT`` above the ground height of ``start`` at about ``descent_rate``, at rest
     there), ``touchdown`` (:class:`DescentTrajectory` at ``TOUCHDOWN_RATE`` m/s down to
     ``TOUCHDOWN_DEPTH`` below the ground: it meets the ground about
@@ -761,10 +870,16 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
         Average vertical speeds of the take-off and landing legs, m/s (> 0).
     hold : float
         Seconds at rest before the mission and before the landing (> 0).
+    spool : float
+        Seconds on the ground before the take-off (>= 0).
+    run_accel : float
+        Mean acceleration of the run-in and run-out legs, m/s^2 (>= 0; 0: no run legs).
     """
     for name, v in (("climb_rate", climb_rate), ("descent_rate", descent_rate), ("hold", hold)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"flight plan: {name} must be > 0, got {v!r}")
+    if not (math.isfinite(run_accel) and run_accel >= 0):
+        raise ValueError(f"flight plan: run_accel must be >= 0, got {run_accel!r}")
     if not (math.isfinite(spool) and spool >= 0):
         raise ValueError(f"flight plan: spool must be >= 0, got {spool!r}")
     start = np.array(start, dtype=float)
@@ -774,6 +889,14 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
         mission = YawShifted(mission, 2.0 * math.pi * k)
         first = mission.flat(0.0)
     last = mission.flat(mission.duration)
+    floor = float(start[2]) + TAKEOFF_MIN_HEIGHT
+    t_in, t_out = run_duration(first, run_accel), run_duration(last, run_accel)
+    runin = RunTrajectory(first, t_in, "in", min(float(first.p[2]), floor), "runin") if t_in else None
+    settle = (RunTrajectory(last, t_out, "out", min(float(last.p[2]), floor), "settle") if t_out else
+              TransferTrajectory(last.p, last.psi, last.p, last.psi, hold, "settle"))
+    if runin is not None:  # the take-off, approach and hold lead to the run-in's rest point
+        first = FlatSample(p=runin.rest_p, v=_ZERO3, a=_ZERO3, psi=runin.rest_psi, psi_dot=0.0, psi_ddot=0.0)
+    rest_end = settle.flat(settle.duration)
     # take off vertically (a vehicle on the ground cannot follow a horizontal reference: it would
     # be dragged along it, and its autopilot's spool-up makes it lift off late), then approach
     up = np.array([start[0], start[1], max(float(first.p[2]), float(start[2]) + TAKEOFF_MIN_HEIGHT)])
@@ -784,13 +907,16 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
     if dist > 0.05 or abs(first.psi - psi_start) > 0.05:
         t_ap = max(2.0, 1.875 * dist / climb_rate, 1.875 * abs(first.psi - psi_start) / 0.5)
         legs.append(("approach", TransferTrajectory(up, psi_start, first.p, first.psi, t_ap, "approach")))
-    flare = np.array([last.p[0], last.p[1], start[2] + FLARE_HEIGHT])
-    t_down = max(2.0, 1.875 * float(last.p[2] - flare[2]) / descent_rate)
+    rest, rest_psi = rest_end.p, rest_end.psi
+    flare = np.array([rest[0], rest[1], start[2] + FLARE_HEIGHT])
+    t_down = max(2.0, 1.875 * float(rest[2] - flare[2]) / descent_rate)
     t_touch = TOUCHDOWN_RAMP + (FLARE_HEIGHT + TOUCHDOWN_DEPTH - 0.5 * TOUCHDOWN_RATE * TOUCHDOWN_RAMP) / TOUCHDOWN_RATE
+    legs.append(("hold", TransferTrajectory(first.p, first.psi, first.p, first.psi, hold, "hold")))
+    if runin is not None:
+        legs.append(("runin", runin))
     return FlightPlan(legs + [
-        ("hold", TransferTrajectory(first.p, first.psi, first.p, first.psi, hold, "hold")),
         ("mission", mission),
-        ("settle", TransferTrajectory(last.p, last.psi, last.p, last.psi, hold, "settle")),
-        ("land", TransferTrajectory(last.p, last.psi, flare, last.psi, t_down, "land")),
-        ("touchdown", DescentTrajectory(flare, last.psi, TOUCHDOWN_RATE, TOUCHDOWN_RAMP, t_touch, "touchdown")),
+        ("settle", settle),
+        ("land", TransferTrajectory(rest, rest_psi, flare, rest_psi, t_down, "land")),
+        ("touchdown", DescentTrajectory(flare, rest_psi, TOUCHDOWN_RATE, TOUCHDOWN_RAMP, t_touch, "touchdown")),
     ])

@@ -36,9 +36,13 @@ Two Lyapunov functions per sector k (psi*_k of (6.1)):
 What "certified" covers: the linearisation (4.9)-(4.10) at hover, discretised by ZOH, under
 the controller's exact discrete law and its saturation; not the nonlinear terms of (4.4)
 (the sampled estimate of :mod:`tools.roa_sample` flies the nonlinear plant and must contain
-it), and the switched case on the psi grid (not between grid points). Output feedback is not
-covered: its tilt brake acts on the commanded-attitude proxy, which is not a state of
-:func:`gs_core.design.closed_loop`.
+it), and the switched case on the psi grid (not between grid points).
+
+**Output feedback** (:func:`output_loop`, :func:`output_roa`; frozen only): the loop of
+:func:`gs_core.design.closed_loop` with the observer (plant, prediction, integrator) and, as
+four more states, the tilt brake's commanded-attitude proxy of the controller (what its brake
+reads instead of the unmeasured attitude); the inputs U z and the brake box on the proxy bound
+c, and the bounds are those of a plant error with the estimate from the first measurement.
 
 Frames and units: the model's state order (4.4), deviations from the hover equilibrium
 x_ss = C' r, u_ss = (g, 0, 0, 0): m, rad, m/s, rad/s; sigma in m s and rad s.
@@ -57,6 +61,7 @@ from .model import IPHI, IPHID, IPSI, ITHETA, ITHETAD, NU, NX, NY
 __all__ = [
     "lyapunov_matrix", "level_in_halfspaces", "axis_bounds", "along_direction",
     "input_halfspaces", "brake_box", "SectorROA", "frozen_roa", "switched_roa", "table_roa",
+    "output_loop", "output_roa",
     "STATE_NAMES",
 ]
 
@@ -238,6 +243,9 @@ class SectorROA:
         Which constraint sets c (e.g. ``"u2"``, ``"brake theta"``, ``"yaw band"``).
     note : str
         Why c is 0, or what the SDP reported.
+    init : ndarray, shape (n, 12), optional
+        The loop's state z0 = init @ d when the controller starts from the plant's initial
+        error d (output feedback: the estimate from the first measurement); None: z0 = (d, 0).
     """
 
     k: int
@@ -248,11 +256,16 @@ class SectorROA:
     rate_box: float
     binding: str
     note: str = ""
+    init: np.ndarray | None = None
 
     @property
     def x_block(self) -> np.ndarray:
-        """P restricted to the 12 plant states (sigma = 0: how the controller starts)."""
-        return self.P[:NX, :NX]
+        """V of the plant's initial error d (12,) as d' X d, how the controller starts (sigma
+        = 0; output feedback: the estimate from the first measurement): P's plant block, or
+        init' P init."""
+        if self.init is None:
+            return self.P[:NX, :NX]
+        return self.init.T @ self.P @ self.init
 
     def bounds(self) -> dict:
         """Per state name: ``{"along": m|rad|.., "extent": ..}`` of the plant states with
@@ -284,9 +297,14 @@ def _loop(Ad, Bd, K, dt):
     return closed_loop(Ad, Bd, K, None, dt)
 
 
-def _constrained_level(P, gains, limits, u_ss, dt, extra=()) -> tuple[float, float, str]:
-    """c of P under the inputs of every gain, the brake box (best rate) and ``extra``
-    half-spaces ``(name, h, b)``; returns (c, rate_box, binding)."""
+#: where the tilt brake reads (theta, theta', phi, phi') in the state-feedback loop's z
+_BRAKE_STATE = ((ITHETA, ITHETAD), (IPHI, IPHID))
+
+
+def _constrained_level(P, gains, limits, u_ss, dt, extra=(), brake=_BRAKE_STATE) -> tuple[float, float, str]:
+    """c of P under the inputs of every gain, the brake box (best rate) on the components
+    ``brake`` ((angle, rate) index pairs of theta and phi in z) and ``extra`` half-spaces
+    ``(name, h, b)``; returns (c, rate_box, binding)."""
     n = P.shape[0]
     lo, hi = limits.lower, limits.upper
     cands = []
@@ -311,7 +329,7 @@ def _constrained_level(P, gains, limits, u_ss, dt, extra=()) -> tuple[float, flo
     for r in np.linspace(0.0, r_max, 401)[1:-1]:
         c = c_in
         name = name_in
-        for (ia, ir, j, lab) in ((ITHETA, ITHETAD, 0, "theta"), (IPHI, IPHID, 1, "phi")):
+        for ((ia, ir), j, lab) in zip(brake, (0, 1), ("theta", "phi")):
             a_b = brake_box(limits.max_tilt, ua[j], dt, r)
             for idx, bound, what in ((ia, a_b, f"brake {lab}"), (ir, r, f"brake {lab}d")):
                 ci = bound ** 2 / Pinv[idx, idx]
@@ -392,6 +410,144 @@ def frozen_roa(table, k: int, psi: float | None = None) -> SectorROA:
     c, r, name = _constrained_level(P, [K], table.limits, u_ss, table.dt)
     note = "" if psi == centre else f"plant at psi = {psi:.4f} rad ({psi - centre:+.4f} from psi*)"
     return SectorROA(k, centre, "frozen", P, float(c), r, name, note)
+
+
+def output_loop(table, k: int, psi: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The discrete closed loop of sector ``k`` under observer-based output feedback, with the
+    tilt brake's commanded-attitude proxy as states (the thesis model's
+    ``Controller(feedback="output")``, no transport delay).
+
+    z = (x_delta, xhat^-_delta, [sigma], p): :func:`gs_core.design.closed_loop`'s plant, the
+    observer's prediction and the integrator, and p = (theta, theta', phi, phi'), the
+    attitude the commanded angular accelerations integrate to (with the model's angular drag),
+    pulled toward the predicted estimate with the time constant tau = 2 s
+    (``gs_core.controller``, docs/design.md "Tilt limit")::
+
+        xhat[k]   = xhat^-[k] + L C (x[k] - xhat^-[k])                  (2.4)
+        u[k]      = -K1 xhat[k] - K2 sigma[k]                           (5.2)
+        p'        = F p[k] + G u[k]           (the integration of u2, u3 over dt)
+        p[k+1]    = (1 - dt / tau) p' + (dt / tau) S xhat^-[k+1]
+
+    Parameters
+    ----------
+    table : GainTable
+        A thesis-model table.
+    k : int
+        Sector index.
+    psi : float, optional
+        Hover yaw of the plant, rad (default psi*_k).
+
+    Returns
+    -------
+    A_cl : ndarray, shape (n, n)
+        n = 12 + 12 + (4 for PI) + 4.
+    U : ndarray, shape (4, n)
+        The input deviation u - u_ss = U z.
+    init : ndarray, shape (n, 12)
+        z0 = init @ d for the plant's initial error d when the estimate starts from the first
+        measurement (positions and yaw measured, the rest 0: xhat = C' C d, p = its attitude 0).
+    """
+    from .controller import _ATT_TAU
+    from .design import closed_loop
+    from .model import C_OUT
+
+    _check_table(table)
+    if not (isinstance(k, (int, np.integer)) and 0 <= k < table.n_sectors):
+        raise ValueError(f"k must be a sector index in [0, {table.n_sectors}), got {k!r}")
+    psi = float(table.psi_star[k]) if psi is None else float(psi)
+    if not math.isfinite(psi):
+        raise ValueError(f"psi must be finite, got {psi!r}")
+    K, L, dt = table.K[k], table.L[k], table.dt
+    if L.shape != (NX, NY):
+        raise ValueError(f"output feedback: L of shape (12, 4) expected, got {L.shape}")
+    Ad, Bd = _plant(table, psi)
+    M = closed_loop(Ad, Bd, K, L, dt)
+    n0 = M.shape[0]                      # (x, xhat^-, [sigma])
+    pi = K.shape[1] == NX + NY
+    n = n0 + 4
+    A = np.zeros((n, n))
+    A[:n0, :n0] = M
+    LC = L @ C_OUT
+    Xh = np.zeros((NX, n))               # xhat[k]
+    Xh[:, :NX] = LC
+    Xh[:, NX:2 * NX] = np.eye(NX) - LC
+    U = -K[:, :NX] @ Xh
+    if pi:
+        U[:, 2 * NX:2 * NX + NY] -= K[:, NX:]
+    ip = n0
+    d = table.params.drag
+    kp = dt / _ATT_TAU
+    Xn = A[NX:2 * NX]                    # xhat^-[k+1]
+    for j, (iang, irate, iu, drag) in enumerate(((ITHETA, ITHETAD, 1, d[3]), (IPHI, IPHID, 2, d[4]))):
+        ia, ir = ip + 2 * j, ip + 2 * j + 1
+        # a = u_i - drag * rate;  angle' = angle + dt rate + dt^2 / 2 a;  rate' = rate + dt a
+        acc = U[iu].copy()
+        acc[ir] -= drag
+        ang = dt * dt / 2.0 * acc
+        ang[ia] += 1.0
+        ang[ir] += dt
+        rate = dt * acc
+        rate[ir] += 1.0
+        A[ia] = (1.0 - kp) * ang + kp * Xn[iang]
+        A[ir] = (1.0 - kp) * rate + kp * Xn[irate]
+    init = np.zeros((n, NX))
+    init[:NX] = np.eye(NX)
+    init[NX:2 * NX] = C_OUT.T @ C_OUT
+    return A, U, init
+
+
+def output_roa(table, k: int, psi: float | None = None, *, w_est: float = 1.0) -> SectorROA:
+    """The certified estimate of sector ``k``'s frozen loop under output feedback
+    (:func:`output_loop`; module docstring).
+
+    V = z' P z with P from the discrete Lyapunov equation of the loop with, in the
+    coordinates (x_delta, e = xhat^- - x, [sigma], p), the LQR's stage cost on (x_delta,
+    sigma) and ``w_est`` times the design's Q on e and on p. c: the inputs
+    u_ss + U z within the limits of §6.4 and the brake box on p (the brake reads p, not the
+    plant's attitude). The bounds are those of the plant's initial error with the estimate
+    from the first measurement (``init``).
+
+    Parameters
+    ----------
+    table : GainTable
+    k : int
+    psi : float, optional
+        Hover yaw of the plant, rad (default psi*_k).
+    w_est : float
+        Weight of the estimation error and the proxy in the Lyapunov equation (> 0).
+    """
+    if not (isinstance(w_est, (int, float)) and math.isfinite(w_est) and w_est > 0):
+        raise ValueError(f"w_est must be a number > 0, got {w_est!r}")
+    A, U, init = output_loop(table, k, psi)
+    centre = float(table.psi_star[k])
+    n = A.shape[0]
+    pi = table.K[k].shape[1] == NX + NY
+    d = table.config.design
+    Qx = np.diag(d.Q_diag)
+    # coordinates z' = (x, e, [sigma], p): z = T z'
+    T = np.eye(n)
+    T[NX:2 * NX, :NX] = np.eye(NX)
+    Qp = np.zeros((n, n))
+    xs = list(range(NX)) + (list(range(2 * NX, 2 * NX + NY)) if pi else [])
+    Kxs = np.zeros((NU, len(xs)))
+    Kxs[:, :NX] = table.K[k][:, :NX]
+    if pi:
+        Kxs[:, NX:] = table.K[k][:, NX:]
+    Qp[np.ix_(xs, xs)] = _stage_cost(table, Kxs)
+    Qp[NX:2 * NX, NX:2 * NX] = w_est * Qx
+    ip = n - 4
+    Qp[ip:, ip:] = w_est * np.diag([d.Q_diag[ITHETA], d.Q_diag[ITHETAD], d.Q_diag[IPHI], d.Q_diag[IPHID]])
+    Ti = np.linalg.inv(T)
+    try:
+        P = lyapunov_matrix(A, Ti.T @ Qp @ Ti)
+    except ValueError as e:
+        return SectorROA(k, centre, "output", np.eye(n), 0.0, 0.0, "",
+                         f"output feedback at psi = {centre if psi is None else psi:.4f}: {e}", init)
+    u_ss = (table.params.g, 0.0, 0.0, 0.0)
+    c, r, name = _constrained_level(P, [-U], table.limits, u_ss, table.dt,
+                                    brake=((ip, ip + 1), (ip + 2, ip + 3)))
+    note = f"observer loop of {n} states, w_est = {w_est:g}"
+    return SectorROA(k, centre, "output", P, float(c), r, name, note, init)
 
 
 def _family(table, k: int, hysteresis: float, n_grid: int):

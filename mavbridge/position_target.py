@@ -158,6 +158,9 @@ class FlyConfig:
         Of the plan's take-off leg (m/s, average); descent_rate only sizes the landing timeout.
     hold : float
         Seconds at rest before and after the mission.
+    run_accel : float
+        Mean acceleration of the plan's run-in and run-out legs, m/s^2 (>= 0; 0: none), as
+        ``gsq fly``'s: both fly the same plan.
     takeoff_timeout, handshake_timeout, land_timeout : float
         Vehicle seconds; land_timeout is added to height / descent_rate.
     connect_timeout, stale_timeout : float
@@ -173,6 +176,7 @@ class FlyConfig:
     climb_rate: float = 1.0
     descent_rate: float = 0.5
     hold: float = 2.0
+    run_accel: float = 1.0
     takeoff_timeout: float = 30.0
     handshake_timeout: float = 20.0
     land_timeout: float = 30.0
@@ -191,6 +195,9 @@ class FlyConfig:
         if self.silence is not None and (len(self.silence) != 2 or not all(
                 math.isfinite(float(v)) and float(v) >= 0 for v in self.silence)):
             raise ValueError(f"silence must be (plan time, duration) >= 0, got {self.silence!r}")
+        if isinstance(self.run_accel, bool) or not isinstance(self.run_accel, (int, float)) or not (
+                math.isfinite(self.run_accel) and self.run_accel >= 0):
+            raise ValueError(f"run_accel must be a finite number >= 0, got {self.run_accel!r}")
 
 
 @dataclass
@@ -388,7 +395,8 @@ class PositionTargetFlight:
                 airborne = cfg.profile == "ardupilot"
                 plan = flight_plan(self.mission, tm.pos.copy() if airborne else ground,
                                    float(tm.euler[2]) if airborne else psi0,
-                                   climb_rate=cfg.climb_rate, descent_rate=cfg.descent_rate, hold=cfg.hold)
+                                   climb_rate=cfg.climb_rate, descent_rate=cfg.descent_rate, hold=cfg.hold,
+                                   run_accel=cfg.run_accel)
                 plan_end = plan.leg_start("land")
                 rec.plan_duration = plan_end
                 rec.mission_start = plan.leg_start("mission")

@@ -1,6 +1,6 @@
 """The real autopilots side by side (``gsq bench --only autopilots``): the thesis' tangent-yaw
-circle, helix and Lissajous (raised to z = 2, 6, 10 m, with its z steps) on ArduCopter SITL and
-PX4 SIH, flown
+circle, helix and Lissajous (raised to z = 2, 6, 10 m, with its z steps) on ArduCopter SITL,
+PX4 SIH and PX4 SIH with its linear drag off (``SIH_KDV`` 0), flown
 
 - by the autopilot's own position controller (:mod:`mavbridge.position_target`): position and
   yaw targets only, and with velocity, acceleration and yaw-rate feed-forward;
@@ -8,7 +8,12 @@ PX4 SIH, flown
   autopilot's attitude path) with the thesis' design, with its default ``--timing rate`` and
   with ``--timing event``;
 - by the bridge with the design for the stack's identified inner loop, ``gsq fly
-  --vehicle-profile arducopter-sitl|px4-sih --feedforward --timing event``.
+  --vehicle-profile arducopter-sitl|px4-sih|px4-sih-kdv0 --feedforward --timing event``
+  (the thesis' design is not flown on the drag-off stack).
+
+Every flight flies the same plan (:func:`gs_core.reference.flight_plan` with its run-in and
+run-out legs, both flown by the autopilot's own controller too), and the RMSE is over the
+mission leg only.
 
 Every flight gets a fresh stack (:mod:`tools.autopilots`) and is checked from its own tlog and
 CSV (:mod:`mavbridge.outcome_check`): RMSE of the mission leg against the LOCAL_POSITION_NED
@@ -42,8 +47,14 @@ TRAJECTORIES = (
 #: speedup of the autopilot's own controller flights; the bridge flies in real time
 OWN_SPEEDUP = {"arducopter": 5.0, "px4": 1.0}
 HOVER_THRUST = {"arducopter": 0.39, "px4": 0.5}
-#: the shipped inner-loop profile identified on each stack (gs_core/profiles)
-VEHICLE_PROFILE = {"arducopter": "arducopter-sitl", "px4": "px4-sih"}
+#: the flights of every (stack, trajectory)
+ALL_FLIGHTS = ("own_pos_yaw", "own_feedforward", "bridge_rate", "bridge_event", "bridge_profile")
+#: the stacks, in table order: label, kind (tools.autopilots), options of tools.autopilots.start,
+#: the shipped inner-loop profile identified on it (gs_core/profiles), the flights flown on it
+STACKS = (("arducopter", "arducopter", {}, "arducopter-sitl", ALL_FLIGHTS),
+          ("px4", "px4", {}, "px4-sih", ALL_FLIGHTS),
+          ("px4 SIH drag off", "px4", {"sih_kdv": 0.0}, "px4-sih-kdv0",
+           ("own_pos_yaw", "own_feedforward", "bridge_profile")))
 #: the flights of each (stack, trajectory), in table order: key, what flies
 FLIGHTS = (("own_pos_yaw", "own position controller, position + yaw"),
            ("own_feedforward", "own position controller, + velocity/acceleration feed-forward"),
@@ -124,15 +135,20 @@ def _verdict_of(tilt, mission, dt: float) -> dict:
     return oscillation(tilt, dt, reference=reference_tilt(mission, Params(), dt))
 
 
-def own_controller(kind: str, scenario: str, over: dict, feedforward: bool, tmp: Path) -> dict:
+def _tag(start: dict) -> str:
+    return "".join(f"-{k}{v:g}" for k, v in sorted(start.items()))
+
+
+def own_controller(kind: str, scenario: str, over: dict, feedforward: bool, tmp: Path, start: dict | None = None) -> dict:
     from gs_core.reference import make_scenario
     from mavbridge.position_target import fly_and_check
     from tools import autopilots
 
-    base = tmp / f"{kind}-{scenario}-own-{'ff' if feedforward else 'pos'}"
+    start = start or {}
+    base = tmp / f"{kind}{_tag(start)}-{scenario}-own-{'ff' if feedforward else 'pos'}"
     mission = make_scenario(scenario, **over)
     t0 = time.monotonic()
-    with autopilots.running(kind, speedup=OWN_SPEEDUP[kind]) as ap:
+    with autopilots.running(kind, speedup=OWN_SPEEDUP[kind], **start) as ap:
         rec, facts = fly_and_check(ap.connect, ap.profile, mission, feedforward=feedforward,
                                    log_base=str(base))
     try:
@@ -144,18 +160,20 @@ def own_controller(kind: str, scenario: str, over: dict, feedforward: bool, tmp:
             "tilt_oscillation": verdict, "skipped_steps": rec.skipped, "wall_s": round(time.monotonic() - t0, 1)}
 
 
-def bridge(kind: str, scenario: str, over: dict, tmp: Path, timing: str, *, vehicle_profile: bool = False) -> dict:
+def bridge(kind: str, scenario: str, over: dict, tmp: Path, timing: str, *, vehicle_profile: str | None = None,
+           start: dict | None = None) -> dict:
     from mavbridge.outcome_check import check_flight
     from tools import autopilots
     from tools.procs import gsq_command
 
-    base = tmp / f"{kind}-{scenario}-bridge-{timing}{'-profile' if vehicle_profile else ''}"
+    start = start or {}
+    base = tmp / f"{kind}{_tag(start)}-{scenario}-bridge-{timing}{'-profile' if vehicle_profile else ''}"
     sets = [a for k, v in over.items() for a in ("--set", f"{k}={json.dumps(v)}")]
     # a profile design carries its own hover thrust (the profile's)
-    design = (["--vehicle-profile", VEHICLE_PROFILE[kind]] if vehicle_profile
+    design = (["--vehicle-profile", vehicle_profile] if vehicle_profile
               else ["--hover-thrust", str(HOVER_THRUST[kind])])
     t0 = time.monotonic()
-    with autopilots.running(kind, speedup=1.0) as ap:
+    with autopilots.running(kind, speedup=1.0, **start) as ap:
         cmd = gsq_command("fly", "--profile", ap.profile, "--connect", ap.connect, "--timing", timing,
                           "--feedforward", "--scenario", scenario, *sets, *design,
                           "--log", str(base), "--json", f"{base}.json")
@@ -201,18 +219,23 @@ def run(args) -> list[dict]:
     with tempfile.TemporaryDirectory(prefix="gsq-bench-autopilots-") as d:
         tmp = Path(keep or d)
         tmp.mkdir(parents=True, exist_ok=True)
-        for kind in ("arducopter", "px4"):
+        for label, kind, start, profile, flown in STACKS:
+            fly = {"own_pos_yaw": lambda: own_controller(kind, scenario, over, False, tmp, start),
+                   "own_feedforward": lambda: own_controller(kind, scenario, over, True, tmp, start),
+                   "bridge_rate": lambda: bridge(kind, scenario, over, tmp, "rate", start=start),
+                   "bridge_event": lambda: bridge(kind, scenario, over, tmp, "event", start=start),
+                   "bridge_profile": lambda: bridge(kind, scenario, over, tmp, "event", vehicle_profile=profile,
+                                                    start=start)}
             for name, scenario, over in trajs:
-                row = {"stack": kind, "trajectory": name, "scenario": scenario, "overrides": over,
-                       "own_pos_yaw": own_controller(kind, scenario, over, False, tmp),
-                       "own_feedforward": own_controller(kind, scenario, over, True, tmp),
-                       "bridge_rate": bridge(kind, scenario, over, tmp, "rate"),
-                       "bridge_event": bridge(kind, scenario, over, tmp, "event"),
-                       "bridge_profile": bridge(kind, scenario, over, tmp, "event", vehicle_profile=True),
-                       "readme": README_RMSE.get((kind, scenario))}
+                row = {"stack": label, "trajectory": name, "scenario": scenario, "overrides": over,
+                       "profile": profile, "start": start,
+                       "readme": None if start else README_RMSE.get((kind, scenario))}
+                for key, _ in FLIGHTS:
+                    row[key] = fly[key]() if key in flown else None
                 rows.append(row)
-                print(f"  {kind} {name}: " + ", ".join(
-                    f"{k} {_f(row[k]['rmse_pos_m'])} m ({row[k]['outcome']})" for k, _ in FLIGHTS), flush=True)
+                print(f"  {label} {name}: " + ", ".join(
+                    f"{k} {_f(row[k]['rmse_pos_m'])} m ({row[k]['outcome']})" for k, _ in FLIGHTS if row[k]),
+                    flush=True)
     print("\nRMSE of the mission leg vs LOCAL_POSITION_NED (outcome and touchdown checked from each flight's "
           "tlog; tilt command: gs_core.spectrum's verdict on sustained oscillation and its peak):")
     print("| stack | trajectory | flown by | RMSE (m) | outcome | touchdown (m/s) | sustained oscillation of the "
@@ -222,8 +245,10 @@ def run(args) -> list[dict]:
         readme = " / ".join(r["readme"]) if r["readme"] else "-"
         for key, label in FLIGHTS:
             if key == "bridge_profile":
-                label = label.replace("STACK", VEHICLE_PROFILE[r["stack"]])
+                label = label.replace("STACK", r["profile"])
             f = r[key]
+            if f is None:
+                continue
             said = f"{f.get('gsq_fly_said') or '-'}, exit {f.get('exit_code')}" if key.startswith("bridge") else "-"
             print(f"| {r['stack']} | {r['trajectory']} | {label} | {_f(f['rmse_pos_m'])} | {f['outcome']} | "
                   f"{_f(f.get('touchdown_mps'))} | {_osc(f.get('tilt_oscillation'))} | "

@@ -180,7 +180,11 @@ def _roa(args, table, out):
                                     "at", "psi_ref")}
     summary["frozen"] = {k: data["frozen"][0][k] for k in ("c", "binding", "bounds")}
     summary["switched"] = {k: data["switched"][0][k] for k in ("c", "binding", "bounds", "note")}
+    summary["output"] = {k: data["output"][k] for k in ("c", "binding", "bounds")}
     if "sampled" in data:
         summary["sampled"] = {r["name"]: r["s"] for r in data["sampled"]["directions"]}
         summary["certified_inside_sampled"] = data["sampled"]["certified_inside_sampled"]
+        so = data["sampled"]["output"]
+        summary["sampled_output"] = {r["name"]: r["s"] for r in so["directions"]}
+        summary["certified_output_inside_sampled"] = so["certified_inside_sampled"]
     return dataclasses.replace(table, meta={**table.meta, "roa": summary})

@@ -64,6 +64,8 @@ def register(sub) -> None:
     g.add_argument("--connect-timeout", type=float, default=15.0)
     g.add_argument("--climb-rate", type=float, default=1.0)
     g.add_argument("--descent-rate", type=float, default=0.5)
+    g.add_argument("--run-accel", type=float, default=1.0, metavar="M_S2",
+                   help="mean acceleration of the run-in leg into a mission that starts moving and the run-out leg after one that ends moving, m/s^2 (0: none, the reference's velocity jumps there; default 1)")
     g = p.add_argument_group("faults (seeded)")
     g.add_argument("--drop-motor", type=float, default=0.0, metavar="P",
                    help="drop this fraction of the motor commands")
@@ -196,7 +198,7 @@ class Firmware:
         t_wall0 = time.monotonic()
         self.connect()
         plan = flight_plan(self.mission, self.telem.pos.copy(), float(self.telem.euler[2]),
-                           climb_rate=a.climb_rate, descent_rate=a.descent_rate)
+                           climb_rate=a.climb_rate, descent_rate=a.descent_rate, run_accel=a.run_accel)
         m0 = plan.leg_start("mission")
         m1 = m0 + self.mission.duration
         k = 0

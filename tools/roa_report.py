@@ -19,9 +19,12 @@ _SHOWN = ("x", "z", "theta", "psi", "vx", "vz", "thetad", "psid")
 
 def build_report(table, *, sample: bool = False, workers: int = 1, table_path=None,
                  duration: float = 20.0, plot_rays: int = 0, at: str = "centre") -> dict:
-    """The report as a JSON-able dict; ``sample`` adds the sampled estimate (state feedback)
-    and the containment check; ``plot_rays`` > 0 also bisects that many rays per plot slice
-    (:data:`SLICES`).
+    """The report as a JSON-able dict; ``sample`` adds the sampled estimates (state feedback,
+    and output feedback with the observer) and the containment checks; ``plot_rays`` > 0 also
+    bisects that many rays per plot slice (:data:`SLICES`, state feedback).
+
+    The certified output-feedback estimate (:func:`gs_core.roa.output_roa`, sector 1, frozen)
+    is always in the report (``"output"``).
 
     ``at``: the hover yaw of the comparison: ``"centre"`` (psi*_1) or ``"edge"`` (just inside
     sector 1's upper edge, the largest frozen deviation psi_tol / 2 of (6.1)). At the edge
@@ -54,6 +57,7 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
                                  s.binding if c == s.c else "yaw band (edge)", s.note)
 
         sw = [at_edge(s) for s in sw]
+    out = roa.output_roa(table, 0, psi_ref if at == "edge" else None)
     rep = {
         "feedback": "state", "control": table.control, "sector_width": table.sector_width,
         "n_sectors": table.n_sectors, "hysteresis": h,
@@ -61,7 +65,7 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
         "yaw_symmetric": bool(table.meta.get("yaw_symmetric", False)),
         "frozen": [r.to_dict() for r in fro], "switched": [r.to_dict() for r in sw],
         "frozen_c_min": min(r.c for r in fro), "switched_c_min": min(r.c for r in sw),
-        "at": at, "psi_ref": psi_ref,
+        "at": at, "psi_ref": psi_ref, "output": out.to_dict(),
     }
     rep["_P"] = {"frozen": fro[0].P, "switched": sw[0].P}  # for the plot, not in the JSON
     if not sample:
@@ -74,9 +78,15 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
         cf, cs = fro[0].along(d), sw[0].along(d)
         rows.append({**r.to_dict(), "certified_frozen": cf, "certified_switched": cs,
                      "inside": bool(max(cf, cs) <= r.s)})
+    res_o = roa_sample.sample_roa(table, workers=workers, table_path=table_path,
+                                  feedback="output", **kw)
+    rows_o = [{**r.to_dict(), "certified_output": out.along(np.asarray(r.d)),
+               "inside": bool(out.along(np.asarray(r.d)) <= r.s)} for r in res_o]
     rep["sampled"] = {"psi_ref": psi_ref, "duration": duration, "directions": rows,
-                      "runs": sum(r.runs for r in res),
-                      "certified_inside_sampled": all(x["inside"] for x in rows)}
+                      "runs": sum(r.runs for r in res) + sum(r.runs for r in res_o),
+                      "certified_inside_sampled": all(x["inside"] for x in rows),
+                      "output": {"directions": rows_o,
+                                 "certified_inside_sampled": all(x["inside"] for x in rows_o)}}
     if plot_rays > 0:
         scale = {r.name: r.s for r in res}
         rays = {}
@@ -124,6 +134,12 @@ def format_report(rep: dict) -> list[str]:
     else:
         lines.append(f"  switched (yaw free in psi*_k +- {rep['yaw_band']:.3f} rad): none "
                      f"certified: {s0['note']}")
+    o = rep.get("output")
+    if o:
+        lines.append(
+            f"  output feedback (observer, estimate from the first measurement; frozen, sector 1): "
+            + (f"c = {o['c']:.4g} (binding {o['binding']}); {_fmt_bounds(o['bounds'])}" if o["c"] > 0
+               else f"none: {o['note']}"))
     smp = rep.get("sampled")
     if smp:
         lines.append(f"  sampled (nonlinear plant, saturated, hover at psi = "
@@ -138,6 +154,17 @@ def format_report(rep: dict) -> list[str]:
         lines.append("  certified inside sampled: "
                      + ("yes, along every direction" if smp["certified_inside_sampled"]
                         else "NO (see the directions marked)"))
+        so = smp.get("output")
+        if so:
+            lines.append("  sampled with output feedback (the observer; same runs otherwise):")
+            for r in so["directions"]:
+                lim = (f"fails at {r['s_fail']:.4g} ({r['fail_reason']})" if r["s_fail"] is not None
+                       else "no failure up to the search's end")
+                lines.append(f"    {r['name']:>8}: {r['s']:.4g} ({lim}); certified output "
+                             f"{r['certified_output']:.3g}{'' if r['inside'] else '  NOT INSIDE'}")
+            lines.append("  certified output feedback inside sampled output feedback: "
+                         + ("yes, along every direction" if so["certified_inside_sampled"]
+                            else "NO (see the directions marked)"))
     return lines
 
 

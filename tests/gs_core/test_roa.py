@@ -156,3 +156,74 @@ def test_frozen_beyond_delta_crit_is_empty(table):
     assert inside.c > 0 and "from psi*" in inside.note
     assert beyond.c == 0.0 and "Schur" in beyond.note
     assert beyond.bounds()["x"]["along"] == 0.0
+
+
+def test_the_output_loop_is_the_controllers_own_loop(table):
+    """output_loop's A_cl, U and init against the real Controller (output feedback, observer
+    and tilt-brake proxy) flying the linear discrete plant from a small initial error: the same
+    inputs and plant states step for step (the observer's RK4 of the nonlinear model equals
+    the linearisation's ZOH to far below the tolerance at this amplitude)."""
+    from gs_core.controller import Controller
+    from gs_core.design import discretise
+    from gs_core.model import linearise_hover
+
+    k = 2
+    psi = float(table.psi_star[k])
+    A, U, init = roa.output_loop(table, k)
+    assert A.shape == (32, 32) and U.shape == (4, 32) and init.shape == (32, 12)
+    Ad, Bd = discretise(*linearise_hover(psi, table.params), table.dt)
+    d = 1e-4 * np.random.default_rng(5).normal(size=NX)
+    c = Controller(table, feedback="output", scheduler="sector")
+    x_ss = np.zeros(NX)
+    x_ss[IPSI] = psi
+    ref = np.array([0.0, 0.0, 0.0, psi])
+    x, z = d.copy(), init @ d
+    for _ in range(300):
+        u = c.step((x_ss + x)[[0, 1, 2, IPSI]], ref)
+        # the inputs are ~1e-2 here, the nonlinear terms of the observer's model ~1e-8
+        assert np.allclose(u - np.array([9.8, 0, 0, 0]), U @ z, rtol=0, atol=1e-5)
+        x = Ad @ x + Bd @ (u - np.array([9.8, 0, 0, 0]))
+        z = A @ z
+        assert np.allclose(x, z[:NX], rtol=0, atol=1e-3 * np.max(np.abs(d)))
+    assert np.allclose(c.x_hat - x_ss, z[NX:2 * NX], atol=1e-3 * np.max(np.abs(d)))  # the prediction
+    assert np.allclose(c.sigma, z[24:28], atol=1e-3 * np.max(np.abs(d)))
+    assert np.max(np.abs(np.linalg.eigvals(A))) < 1.0             # and the loop is stable
+
+
+def test_points_of_the_output_feedback_set_stay_unsaturated_in_the_controller(table):
+    """The certificate's claim on the real Controller (output feedback): from plant errors on
+    the boundary of the certified set (estimate from the first measurement) it never saturates
+    (inputs and the tilt brake on its attitude proxy)."""
+    from gs_core.controller import Controller
+    from gs_core.design import discretise
+    from gs_core.model import linearise_hover
+
+    k = 0
+    r = roa.output_roa(table, k)
+    assert r.kind == "output" and r.c > 0 and r.init is not None and r.binding
+    psi = float(table.psi_star[k])
+    Ad, Bd = discretise(*linearise_hover(psi, table.params), table.dt)
+    Lx = np.linalg.cholesky(np.linalg.inv(r.x_block))
+    x_ss = np.zeros(NX)
+    x_ss[IPSI] = psi
+    ref = np.array([0.0, 0.0, 0.0, psi])
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        v = rng.normal(size=NX)
+        d = Lx @ (v / np.linalg.norm(v)) * math.sqrt(r.c) * 0.999
+        assert r.along(d / np.linalg.norm(d)) == pytest.approx(np.linalg.norm(d) / 0.999, rel=1e-6)
+        c = Controller(table, feedback="output", scheduler="sector")
+        x = d.copy()
+        for _step in range(100):
+            u = c.step((x_ss + x)[[0, 1, 2, IPSI]], ref)
+            assert not c.saturated.any()
+            x = Ad @ x + Bd @ (u - np.array([9.8, 0, 0, 0]))
+    # every state's bound is positive; an attitude error, which the first estimate does not
+    # see (it starts at zero attitude), is certified over a smaller range than with the state
+    b, bs = r.bounds(), roa.frozen_roa(table, k).bounds()
+    assert all(v["along"] > 0 for v in b.values())
+    assert b["theta"]["along"] < bs["theta"]["along"]
+    with pytest.raises(ValueError, match="w_est"):
+        roa.output_roa(table, k, w_est=0.0)
+    with pytest.raises(ValueError, match="sector index"):
+        roa.output_loop(table, 99)

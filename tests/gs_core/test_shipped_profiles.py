@@ -49,3 +49,16 @@ def test_resolve_by_path_and_refuse_unknown_names(tmp_path):
         resolve_profile("nope")
     with pytest.raises(ValueError, match="not found"):
         resolve_profile(str(tmp_path / "missing.toml"))
+
+
+def test_the_drag_off_px4_profile_is_px4_sih_without_its_drag():
+    """px4-sih-kdv0 (SIH with SIH_KDV 0) is derived, not identified by a manoeuvre: px4-sih's
+    inner loop and hover thrust (the drag acts on the translation only) and the drag a
+    flight on that stack identified (gsq identify BASE.tlog: 0.0105 1/s in total)."""
+    off, on = resolve_profile("px4-sih-kdv0"), resolve_profile("px4-sih")
+    assert "px4-sih-kdv0" in shipped_profiles() and off.name == "px4-sih-kdv0"
+    assert (off.roll, off.pitch, off.yaw) == (on.roll, on.pitch, on.yaw)
+    assert (off.hover_thrust, off.thrust_tau, off.angle_boost) == (on.hover_thrust, on.thrust_tau, on.angle_boost)
+    assert off.drag + off.fit["drag"]["params_drag"] == pytest.approx(off.fit["drag"]["drag_total"], abs=1e-9)
+    assert 0.0 <= off.drag < 0.02 < on.drag
+    assert "--sih-kdv 0" in off.source and "/work/" not in off.source and "/tmp/" not in off.source

@@ -90,6 +90,22 @@ def test_lissajous_pi_output_sector(tmp_path, vehicle):
     assert m["rmse_pos_m"] < 1.5 * ref["rmse_pos_m"] + 0.3, (m["rmse_pos_m"], ref["rmse_pos_m"])
 
 
+def test_the_run_in_leg_enters_the_moving_lissajous_without_the_start_transient(tmp_path, vehicle):
+    """The Lissajous starts at 5 m/s. With the plan's run-in (default) the vehicle arrives on
+    its first state; without it (--run-accel 0) the reference's velocity jumps from rest and the
+    vehicle lags metres behind for seconds (docs/bridge.md: x, y RMSE 0.08 vs 0.5 m)."""
+    port_a, port_b = vehicle(), vehicle()
+    args = ("--scenario", "lissajous", "--set", "z_levels=[2.0, 4.0, 8.0]", "--feedforward")
+    rc, run_in, out = fly(tmp_path, port_a, *args)
+    rc0, jump, out0 = fly(tmp_path, port_b, *args, "--run-accel", "0")
+    assert rc == 0 and rc0 == 0, (out, out0)
+    assert run_in["outcome"] == "landed" and jump["outcome"] == "landed"
+    xy = lambda m: float(np.hypot(m["rmse_x_m"], m["rmse_y_m"]))
+    assert xy(run_in) < 0.4 * xy(jump), (xy(run_in), xy(jump))
+    assert xy(run_in) < 0.3
+    assert "runin" in (tmp_path / f"flight-{port_a}.csv").read_text()
+
+
 def test_fixed_gain_does_worse_than_scheduled_on_the_tangent_circle(tmp_path, vehicle):
     port_a, port_b = vehicle(), vehicle()
     _, sched, out_s = fly(tmp_path, port_a, "--scenario", "circle-tangent", "--scheduler", "sector")
@@ -142,11 +158,13 @@ def test_repeatable_in_lockstep(tmp_path, vehicle):
 def test_tilt_command_oscillation_verdict_on_a_clean_and_an_oscillating_flight(tmp_path, vehicle):
     """The verdict of gs_core.spectrum in the metrics JSON and the printed summary: the thesis
     table on the built-in vehicle's ideal attitude loop does not oscillate; behind a slow,
-    lightly damped attitude loop (wn 6 rad/s, zeta 0.3 instead of 25 rad/s, 0.8) the same
-    table oscillates at about 0.6 Hz and still lands. Lockstep: deterministic, about 10 s each
-    (the real-time --latency 0.2 flight of docs/bridge.md oscillates the same way)."""
+    lightly damped attitude loop (wn 6 rad/s, zeta 0.2 instead of 25 rad/s, 0.8) the same
+    table oscillates at about 0.6 Hz (+-6 deg) and still lands. Lockstep: deterministic, about
+    10 s each (the real-time --latency 0.2 flight of docs/bridge.md oscillates the same way).
+    At zeta 0.3 it oscillated only while the plan's reference jumped to the circle's speed at
+    the mission's start; with the run-in leg it stays below 3 deg there."""
     cfg = tmp_path / "slow-attitude.toml"
-    cfg.write_text('[vehicle]\ninner_loop = "ideal"\natt_wn = 6.0\natt_zeta = 0.3\n')
+    cfg.write_text('[vehicle]\ninner_loop = "ideal"\natt_wn = 6.0\natt_zeta = 0.2\n')
     verdicts = {}
     for name, extra in (("clean", ("--inner-loop", "ideal")), ("slow", ("--config", str(cfg)))):
         port = vehicle(*extra)

@@ -43,3 +43,18 @@ def test_no_attitude_target_no_verdict(tmp_path):
     v = _verdict_of(None, make_scenario("circle-tangent"), TARGET_DT)
     assert v["oscillation"] is None and _osc(v).startswith("- (no ATTITUDE_TARGET")
     assert _osc({"oscillation": True, "axis": "x", "freq_hz": 0.34, "amp_deg": 21.0}) == "YES, x 0.34 Hz +-21.0 deg"
+
+
+def test_every_stack_names_a_shipped_profile_and_known_flights():
+    from gs_core.vehicle_profile import resolve_profile
+    from tools.bench_autopilots import ALL_FLIGHTS, FLIGHTS, STACKS
+    from tools.autopilots import KINDS
+
+    assert ALL_FLIGHTS == tuple(k for k, _ in FLIGHTS)
+    labels = [s[0] for s in STACKS]
+    assert len(set(labels)) == len(labels)
+    for label, kind, start, profile, flown in STACKS:
+        assert kind in KINDS and set(flown) <= set(ALL_FLIGHTS) and "bridge_profile" in flown
+        assert resolve_profile(profile).name == profile
+        assert set(start) <= {"sih_kdv"}
+    assert ("px4 SIH drag off", "px4", {"sih_kdv": 0.0}) == STACKS[2][:3]

@@ -70,6 +70,28 @@ def test_certified_lies_inside_sampled(table):
             assert roa_sample.run_from(table, x, psi_ref=psi, duration=8.0), (s.kind, x)
 
 
+def test_certified_output_feedback_lies_inside_sampled_output_feedback(table):
+    """The output-feedback certificate (gs_core.roa.output_roa) against the nonlinear
+    closed loop with the observer (run_from(feedback="output"): the estimate starts from the
+    first measurement, as the certificate's init map assumes): every certified bound along
+    a direction converges, and so do points drawn inside the certified set."""
+    psi = float(table.psi_star[0])
+    out = roa.output_roa(table, 0)
+    assert out.c > 0
+    for name in ("x", "vz", "theta", "psi", "x+vx"):
+        d = roa_sample.DIRECTIONS[name]
+        cert = out.along(d)
+        r = roa_sample.bisect_direction(table, name, d, s0=cert, max_doublings=0, n_bisect=0,
+                                        psi_ref=psi, duration=8.0, feedback="output")
+        assert r.s >= cert > 0, (name, r)
+    rng = np.random.default_rng(1)
+    Lc = np.linalg.cholesky(np.linalg.inv(out.x_block))
+    for _ in range(3):
+        v = rng.normal(size=12)
+        x = Lc @ (v / np.linalg.norm(v)) * math.sqrt(out.c) * rng.uniform(0.5, 1.0)
+        assert roa_sample.run_from(table, x, psi_ref=psi, duration=8.0, feedback="output"), x
+
+
 def test_gsq_design_roa(tmp_path, capsys):
     from tools.cli import main
     from gs_core.table import GainTable
@@ -80,8 +102,10 @@ def test_gsq_design_roa(tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "region of attraction" in text and "frozen   sector 1: c = " in text
+    assert "output feedback (observer, estimate from the first measurement; frozen, sector 1): c = " in text
     data = json.loads(js.read_text())
     assert len(data["frozen"]) == 8 and data["switched"][0]["c"] > 0 and data["frozen"][0]["c"] > 0
+    assert data["output"]["kind"] == "output" and data["output"]["c"] > 0
     assert png.stat().st_size > 10_000
     t = GainTable.load(out)
     assert t.meta["roa"]["frozen"]["c"] == pytest.approx(data["frozen"][0]["c"])
