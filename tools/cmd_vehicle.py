@@ -15,7 +15,7 @@ a PX4 (default) or ArduCopter multicopter; the bridge (gsq fly) flies it."""
 _EPILOG = """\
 configuration file (--config FILE, table [vehicle]; the flags below override it):
   connect, gcs, autopilot, sysid, gcs_sysids, lockstep, lockstep_period, plant_rate,
-  hover_thrust, inner_loop, home, noise, wind, latency, loss_in, loss_out, seed, log, signing_key,
+  hover_thrust, inner_loop, home, noise, height_error, wind, latency, loss_in, loss_out, seed, log, signing_key,
   duration, ready_file, stats_file, stats_interval           (same meaning as the flags)
   att_wn = 25.0, att_zeta = 0.8    roll/pitch attitude loop natural frequency rad/s, damping
   yaw_wn = 12.0, yaw_zeta = 0.9    yaw loop
@@ -117,6 +117,9 @@ def register(subparsers) -> None:
     g = p.add_argument_group("faults (all seeded)")
     g.add_argument("--noise", metavar="POS_STD,YAW_STD",
                    help="telemetry noise std: position m, yaw rad")
+    g.add_argument("--height-error", metavar="STD,TAU",
+                   help="estimator height error on the reported z: Gauss-Markov std m, correlation "
+                        "time s (PX4 SIH's EKF: about 0.35,6)")
     g.add_argument("--wind", metavar="WX,WY,WZ",
                    help="constant disturbance acceleration, world ENU, m/s^2")
     g.add_argument("--latency", type=float, metavar="S", help="added telemetry latency, s")
@@ -158,6 +161,8 @@ def config_from_args(args):
         ch["noise"] = _floats(args.noise, 2, "--noise")
     if args.wind is not None:
         ch["wind"] = _floats(args.wind, 3, "--wind")
+    if args.height_error is not None:
+        ch["height_error"] = _floats(args.height_error, 2, "--height-error")
     return cfg.replace(**ch) if ch else cfg
 
 

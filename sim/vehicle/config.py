@@ -38,6 +38,8 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     speed_up = 2.5              # ArduPilot WPNAV_SPEED_UP (thrust 1 -> climb at this), m/s
     speed_down = 1.5            # ArduPilot WPNAV_SPEED_DN (thrust 0 -> descend at this), m/s
     noise = [0.0, 0.0]          # telemetry noise std: position m, yaw rad (seeded)
+    height_error = [0.0, 0.0]   # estimator height error, Gauss-Markov: std m, correlation time s
+                                # (seeded; PX4 SIH's EKF: about [0.35, 6]; docs/vehicle.md)
     wind = [0.0, 0.0, 0.0]      # constant disturbance acceleration, world ENU, m/s^2
     latency = 0.0               # added telemetry latency, s (outgoing packets, wall clock)
     loss_in = 0.0               # probability of dropping an incoming datagram
@@ -168,6 +170,7 @@ class VehicleConfig:
     speed_up: float = 2.5
     speed_down: float = 1.5
     noise: tuple[float, float] = (0.0, 0.0)
+    height_error: tuple[float, float] = (0.0, 0.0)
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     latency: float = 0.0
     loss_in: float = 0.0
@@ -249,6 +252,11 @@ class VehicleConfig:
         if min(noise) < 0:
             raise ValueError(f"vehicle.noise must be >= 0, got {noise}")
         set_("noise", noise)
+        he = _vec("height_error", self.height_error, 2)
+        if min(he) < 0 or (he[0] == 0) != (he[1] == 0):
+            raise ValueError(f"vehicle.height_error must be [std m, correlation time s], both > 0 "
+                             f"or both 0, got {he}")
+        set_("height_error", he)
         set_("wind", _vec("wind", self.wind, 3))
         for k in ("loss_in", "loss_out"):
             set_(k, _num(k, getattr(self, k), lo=0.0, hi=1.0))
@@ -311,7 +319,7 @@ class VehicleConfig:
                                       base=dataclasses.asdict(vehicle_limits()))
         if "params" in kw:
             kw["params"] = from_table(Params, kw["params"], "vehicle.params", source=source)
-        for k in ("home", "noise", "wind", "gcs_sysids"):
+        for k in ("home", "noise", "height_error", "wind", "gcs_sysids"):
             if k in kw and isinstance(kw[k], list):
                 kw[k] = tuple(kw[k])
         return build(cls, kw, source=source)

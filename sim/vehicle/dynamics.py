@@ -39,6 +39,11 @@ from .attitude import AttitudeCommand, AttitudeLoop
 __all__ = ["Airframe"]
 
 
+#: frequencies x tau of the height error's six sines: log-spaced over a factor 4, scaled so
+#: that the mean of cos(2 pi c_i lag / tau) (the autocorrelation) is 1/e at lag = tau
+HEIGHT_ERROR_SHAPE = (0.0817238, 0.1078352, 0.1422893, 0.1877519, 0.2477401, 0.3268951)
+
+
 class Airframe:
     """Plant + attitude loop + motor limits + motor lag + ground (module docstring).
 
@@ -58,6 +63,12 @@ class Airframe:
         Constant disturbance acceleration, world ENU, m/s^2.
     noise : (pos_std, yaw_std)
         Measurement noise of :meth:`measure` (m, rad), seeded with ``seed``.
+    height_error : (sigma, tau)
+        An autopilot estimator's slowly wandering height error added to the measured z, smooth
+        like a filter's: a sum of six sines of std ``sigma`` (m) whose frequencies (log-spaced,
+        ``HEIGHT_ERROR_SHAPE / tau``) give an autocorrelation that falls to 1/e at ``tau``
+        (s), their phases seeded with ``seed`` (its own stream); (0, 0): none. PX4 SIH's EKF
+        measured 0.31-0.39 m, 5.6-6.9 s and about 0.011 m per 0.1 s (docs/vehicle.md).
     x0 : (12,), optional
         Initial state (default: at rest on the ground at the origin, yaw 0).
     """
@@ -65,7 +76,7 @@ class Airframe:
     def __init__(self, params: Params | None = None, *, rate: float = 1000.0,
                  limits: Limits | None = None, motor_tau: float = 0.02,
                  loop: AttitudeLoop | None = None, wind=None, noise=(0.0, 0.0),
-                 seed: int | None = 0, x0=None) -> None:
+                 height_error=(0.0, 0.0), seed: int | None = 0, x0=None) -> None:
         self.params = Params() if params is None else params
         pos, yaw = (float(v) for v in noise)
         self.plant = Plant(self.params, rate=rate, wind=wind, output_noise=(pos, pos, pos, yaw),
@@ -82,6 +93,14 @@ class Airframe:
         self.loop = loop if loop is not None else AttitudeLoop(drag=self.params.drag[3:])
         self._wind = self.plant.wind  # validated (None when zero)
         self._wz = 0.0 if self._wind is None else float(self._wind[2])
+        sigma, tau = (float(v) for v in height_error)
+        if not (math.isfinite(sigma) and math.isfinite(tau) and sigma >= 0 and tau >= 0
+                and (sigma == 0) == (tau == 0)):
+            raise ValueError(f"height_error must be (sigma, tau), both > 0 or both 0, got {height_error!r}")
+        self._h_amp = sigma * math.sqrt(2.0 / len(HEIGHT_ERROR_SHAPE))
+        self._h_w = [2.0 * math.pi * c / tau for c in HEIGHT_ERROR_SHAPE] if tau else []
+        rng = np.random.default_rng([0 if seed is None else int(seed), 1])
+        self._h_phi = (2.0 * math.pi * rng.random(len(HEIGHT_ERROR_SHAPE))).tolist()
         self.reset(x0)
 
     def set_motor_tau(self, tau: float) -> None:
@@ -98,6 +117,7 @@ class Airframe:
             raise ValueError(f"initial altitude must be >= 0, got {x0[IZ]}")
         self.plant.reset(x0)
         self._x = self.plant.x.tolist()
+
         self.steps = 0
         self.u = [0.0, 0.0, 0.0, 0.0]      # actual (lagged) input
         self.u_cmd = [0.0, 0.0, 0.0, 0.0]  # commanded input after limits
@@ -119,9 +139,16 @@ class Airframe:
         return list(self._x)
 
     def measure(self) -> list[float]:
-        """(x, y, z, psi) plus the seeded noise; psi wrapped to (-pi, pi]."""
+        """(x, y, z, psi) plus the seeded noise and the height error; psi wrapped to (-pi, pi]."""
         self.plant.x = np.array(self._x)
-        return self.plant.measure_output().tolist()
+        y = self.plant.measure_output().tolist()
+        if self._h_w:
+            y[2] += self.height_error(self.t)
+        return y
+
+    def height_error(self, t: float) -> float:
+        """The estimator's height error at simulated time t, m (``height_error``; 0 if none)."""
+        return self._h_amp * sum(math.sin(w * t + p) for w, p in zip(self._h_w, self._h_phi))
 
     def _settle(self) -> None:
         """Rest on the ground: z = 0, level, no motion (x, y, yaw kept)."""

@@ -106,6 +106,22 @@ def test_the_run_in_leg_enters_the_moving_lissajous_without_the_start_transient(
     assert "runin" in (tmp_path / f"flight-{port_a}.csv").read_text()
 
 
+def test_a_wandering_height_estimate_like_px4_sihs_still_lands_gently(tmp_path, vehicle):
+    """gsq vehicle --height-error 0.35,6 (PX4 SIH's EKF height error: 0.31-0.39 m std, 1/e in
+    5.6-6.9 s, docs/vehicle.md): the reported height wanders from the true one, so the
+    vehicle meets the ground while its estimate says it is 0.6 m below the take-off ground.
+    The bridge still lands and disarms, and the check of its own tlog passes."""
+    from mavbridge.outcome_check import check_flight
+
+    port = vehicle("--height-error", "0.35,6", "--seed", "2")
+    rc, m, out = fly(tmp_path, port, "--scenario", "circle-tangent", "--feedforward")
+    assert rc == 0 and m["outcome"] == "landed", out
+    facts = check_flight(tmp_path / f"flight-{port}.tlog", tmp_path / f"flight-{port}.csv")
+    assert facts.ok, facts.problems
+    assert facts.touchdown_speed_mps < 1.0
+    assert abs(facts.final_height_m) > 0.3, facts.final_height_m   # the error was there
+
+
 def test_fixed_gain_does_worse_than_scheduled_on_the_tangent_circle(tmp_path, vehicle):
     port_a, port_b = vehicle(), vehicle()
     _, sched, out_s = fly(tmp_path, port_a, "--scenario", "circle-tangent", "--scheduler", "sector")

@@ -151,3 +151,39 @@ def test_attitude_loop_validates_gains():
         AttitudeLoop(wn=0.0)
     with pytest.raises(ValueError):
         AttitudeLoop(zeta=float("nan"))
+
+
+def test_height_error_is_smooth_seeded_and_on_the_measured_z_only():
+    """The estimator height error (height_error = (sigma, tau)) of a vehicle resting on the
+    ground: std sigma over a long record, autocorrelation 1/e at tau, smooth (SIH's EKF: about
+    0.011 m per 0.1 s); the true state does not move; the same seed gives the same error."""
+    from sim.vehicle.dynamics import HEIGHT_ERROR_SHAPE
+
+    assert np.mean(np.cos(2 * np.pi * np.array(HEIGHT_ERROR_SHAPE))) == pytest.approx(math.exp(-1), abs=1e-6)
+
+    def record(seed, n=4000, every=100):  # 40 measurements 0.1 s apart: 4 s
+        af = Airframe(rate=1000.0, height_error=(0.35, 6.0), seed=seed)
+        z = []
+        for k in range(n):
+            af.step(None)
+            if k % every == 0:
+                z.append(af.measure()[2])
+        assert af.x[2] == 0.0
+        return af, np.array(z)
+
+    (af, a), (_, b), (_, c) = record(3), record(3), record(4)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert np.max(np.abs(np.diff(a))) < 0.03            # smooth: below 3 cm per 0.1 s
+    t = np.arange(0.0, 3000.0, 0.5)
+    e = np.array([af.height_error(s) for s in t])
+    assert e.std() == pytest.approx(0.35, rel=0.1)
+    lag = int(round(6.0 / 0.5))
+    rho = float(np.mean((e[:-lag] - e.mean()) * (e[lag:] - e.mean())) / e.var())
+    assert rho == pytest.approx(math.exp(-1), abs=0.1)
+    # none by default; a half-given error is refused
+    af = Airframe(rate=1000.0)
+    af.step(None)
+    assert af.measure()[2] == 0.0 and af.height_error(5.0) == 0.0
+    for bad in ((0.3, 0.0), (-0.1, 5.0), (math.nan, 5.0)):
+        with pytest.raises(ValueError, match="height_error"):
+            Airframe(height_error=bad)
