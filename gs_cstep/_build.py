@@ -22,12 +22,15 @@ CDEF = """
 enum { GS_OK = 0, GS_E_ARG = 1, GS_E_NOINIT = 2, GS_E_NONFINITE = 3, GS_E_DIVERGED = 4,
        GS_E_DIVERGED_PRED = 5 };
 enum { GS_SCHED_SECTOR = 0, GS_SCHED_FIXED = 1 };
+enum { GS_MODEL_THESIS = 0, GS_MODEL_PROFILE = 1 };
+#define GS_MAX_DELAY 64
 typedef struct {
     int n_sectors; int nk; double dt; double g; double drag[6];
     double u_lo[4]; double u_hi[4]; double sector_width; double keep;
     const double *psi_star; const double *K; const double *L;
     const double *K_fixed; const double *L_fixed; const char *hash;
     int scheduler; int ny; double psi_fixed; double max_tilt; double brake[2];
+    int model; double coef[6]; int n_delay; int hold[4]; int preview; double max_yaw_offset;
 } gs_table_t;
 typedef struct {
     const gs_table_t *t;
@@ -36,6 +39,8 @@ typedef struct {
     int sector; double psi_star; long switches;
     const double *K; const double *L;
     long steps, measurements;
+    double ubuf[65][4]; int have_ubuf;
+    double rbuf[64][4]; int have_rbuf;
 } gs_ctl_t;
 void gs_reset(gs_ctl_t *c, const gs_table_t *t);
 void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[12]);

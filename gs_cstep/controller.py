@@ -6,10 +6,11 @@ the compiled C step (``gs_cstep/c/gs_step.c``, the source ``gsq export`` ships).
 passed to it as data: the K, L, psi* arrays of every sector and the metadata, in a
 ``gs_table_t`` built here from the :class:`gs_core.table.GainTable`.
 
-What the C step supports (:func:`unsupported` tells why not otherwise): the thesis model (4.4),
-output or state feedback, the ``sector`` or ``fixed`` scheduler, P or PI, the full reference
-(16,), the box limits and the tilt limit. A vehicle-profile table (the state predictor over the
-delay) and the ``switch``, ``interp`` and ``exact`` schedulers run on the numpy core only.
+What the C step supports (:func:`unsupported` tells why not otherwise): the thesis model (4.4)
+and the profile model of a vehicle-profile table (its state predictor over a transport delay of
+at most ``GS_MAX_DELAY`` steps, the attitude measurement, preview), output or state feedback,
+the ``sector`` or ``fixed`` scheduler, P or PI, the full reference (16,), the box limits and
+the tilt limit. The ``switch``, ``interp`` and ``exact`` schedulers run on the numpy core only.
 
 State read back from C (``x_hat``, ``sigma``, ``u``, ``saturated``, ``sector``, ``psi_star``,
 ``switches``, ``initialised``, ``steps``, ``measurements``) has the core's types and shapes;
@@ -28,6 +29,8 @@ __all__ = ["CController", "unsupported", "SUPPORTED_SCHEDULERS"]
 
 #: schedulers the C step implements
 SUPPORTED_SCHEDULERS = ("sector", "fixed")
+#: the C step's GS_MAX_DELAY: the longest transport delay of a profile table, steps
+MAX_DELAY = 64
 
 
 def unsupported(table, feedback: str = "output", scheduler="sector") -> str:
@@ -39,9 +42,11 @@ def unsupported(table, feedback: str = "output", scheduler="sector") -> str:
     feedback : {"output", "state"}
     scheduler : str or Scheduler
     """
-    if table.model_kind != "thesis":
-        return (f"the C step implements the thesis model (4.4) only; this table was designed "
-                f"for the vehicle profile {table.profile.name!r}")
+    if table.model_kind not in ("thesis", "profile"):
+        return f"the C step implements the thesis and profile models, not {table.model_kind!r}"
+    if table.model_kind == "profile" and table.model.n_delay > MAX_DELAY:
+        return (f"the C step holds a transport delay of at most {MAX_DELAY} steps; this table's "
+                f"vehicle profile {table.profile.name!r} needs {table.model.n_delay}")
     if feedback not in ("output", "state"):
         return f"unknown feedback {feedback!r}"
     name = scheduler.name if isinstance(scheduler, Scheduler) else scheduler
@@ -104,8 +109,8 @@ class _CScheduler(Scheduler):
 class CController(Controller):
     """:class:`gs_core.controller.Controller` with the step computed by the compiled C step.
 
-    Parameters are those of :class:`~gs_core.controller.Controller`; ``preview`` has no effect
-    (the thesis model has no delay).
+    Parameters are those of :class:`~gs_core.controller.Controller` (``preview``: as there,
+    for a profile table; the thesis model has no delay).
 
     Raises
     ------
@@ -130,7 +135,7 @@ class CController(Controller):
 
         self._ffi, self._lib = _cstep.ffi, _cstep.lib
         self._c = None
-        self._ny_c = 12 if feedback == "state" else 4
+        self._ny_c = 12 if feedback == "state" else (6 if table.model_kind == "profile" else 4)
         super().__init__(table, feedback=feedback, scheduler=scheduler, limits=limits,
                          psi_tol=psi_tol, force=force, hysteresis=hysteresis, preview=preview)
         self._build_table()
@@ -178,6 +183,15 @@ class CController(Controller):
         t.psi_fixed = float(tab.meta.get("psi_fixed", 0.0))
         t.max_tilt = float(lim.max_tilt)
         t.brake = [0.5 * a for a in lim.u_ang_max[:2]]
+        if self.profile_model:
+            t.model = self._lib.GS_MODEL_PROFILE
+            t.coef = list(self.model.coef)
+            t.n_delay = self.n_delay
+            t.hold = list(self._hold)
+            t.preview = int(self.preview)
+            t.max_yaw_offset = float(lim.max_yaw_offset)
+        else:
+            t.model = self._lib.GS_MODEL_THESIS
         self._table_c, self._keep = t, keep
         self._c = ffi.new("gs_ctl_t *")
         self._u_out = np.empty(4)

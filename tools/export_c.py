@@ -29,8 +29,9 @@ from gs_core.table import GainTable
 
 __all__ = ["export_table", "header_text", "json_data", "C_SOURCES", "EXPORT_FORMAT"]
 
-#: version of the header/JSON layout (2: gs_table_t's controller options, the tilt limit)
-EXPORT_FORMAT = 2
+#: version of the header/JSON layout (2: gs_table_t's controller options, the tilt limit;
+#: 3: gs_table_t's profile-model fields, written as the thesis model's zeros)
+EXPORT_FORMAT = 3
 #: the hand-written C step shipped with the project (gs_cstep's, the runtime backend's source)
 _C_DIR = Path(__file__).resolve().parent.parent / "gs_cstep" / "c"
 C_SOURCES = (_C_DIR / "gs_step.c", _C_DIR / "gs_step.h")
@@ -42,8 +43,9 @@ def _check(table: GainTable, force: bool) -> dict:
     from gs_core.schedule import SectorScheduler
 
     if table.model_kind != "thesis":
-        raise ValueError(f"the C step implements the thesis model (4.4) only; this table was "
-                         f"designed for the vehicle profile {table.profile.name!r}")
+        raise ValueError(f"gsq export writes tables of the thesis model (4.4) only; this table was "
+                         f"designed for the vehicle profile {table.profile.name!r} (the C step runs "
+                         f"it as gsq fly's backend, but its firmware header is not done)")
     sched = SectorScheduler(table)  # validates the hysteresis as the core does
     try:
         ctl = Controller(table, feedback="output", scheduler=sched, force=force)
@@ -205,6 +207,12 @@ def header_text(table: GainTable, *, force: bool = False, source: str = "") -> s
         f"    {_f(c['psi_fixed'])}, /* psi_fixed */",
         f"    {_f(c['max_tilt']) if math.isfinite(c['max_tilt']) else 'GS_NO_TILT_LIMIT'}, /* max_tilt */",
         "    {" + ", ".join(_f(v) for v in c["brake"]) + "}, /* brake */",
+        "    GS_MODEL_THESIS, /* model */",
+        "    {0.0, 0.0, 0.0, 0.0, 0.0, 0.0}, /* coef: the profile model's only */",
+        "    0,            /* n_delay */",
+        "    {0, 0, 0, 0}, /* hold */",
+        "    0,            /* preview */",
+        "    0.0,          /* max_yaw_offset */",
         "};",
         "",
         "#endif /* GS_TABLE_H */",

@@ -1,6 +1,6 @@
 /*
- * gs_step.c - C99 port of gs_core/controller.py Controller.step (thesis model; output or state
- * feedback; sector or fixed scheduler; P/PI; tilt limit). See gs_step.h. Each block names the Python lines it mirrors; operation
+ * gs_step.c - C99 port of gs_core/controller.py Controller.step (thesis model or profile model;
+ * output or state feedback; sector or fixed scheduler; P/PI; tilt limit). See gs_step.h. Each block names the Python lines it mirrors; operation
  * order follows the Python expressions so that rounding matches.
  *
  * Build: cc -std=c99 -O2 -ffp-contract=off -c gs_step.c   (link with -lm)
@@ -89,15 +89,27 @@ static int all_finite(const double *v, int n)
     return 1;
 }
 
-/* ---- the model (gs_core/model.py _f and rk4_step) ---------------------------------- */
+/* ---- the models (gs_core/model.py _f, gs_core/profile_model.py _f_profile, rk4_lists) ---- */
 
-/* (4.4) with the consistent gravity term; w: external acceleration (3, world ENU) or NULL */
-static void model_f(double g, const double *d, const double *x, const double *u, const double *w,
-                    double *out)
+/* what a model's right-hand side needs: gravity, Params.drag and the profile's lag coefficients */
+typedef struct {
+    double g;
+    const double *d;
+    const double *coef;   /* wn^2, 2 zeta wn of theta, phi, psi (profile model only) */
+} model_ctx;
+
+typedef void (*model_fn)(const model_ctx *m, const double *x, const double *u, const double *w,
+                         double *out);
+
+/* the translational rows of (4.4), shared by both models: the kinematics (rows 0-5) and the
+ * thrust along the body z axis with drag and the consistent gravity term (rows 6-8); w:
+ * external acceleration (3, world ENU) or NULL */
+static void translation_f(const model_ctx *m, const double *x, double u1, const double *w,
+                          double *out)
 {
+    const double g = m->g, *d = m->d;
     const double th = x[3], ph = x[4], ps = x[5];
-    const double vx = x[6], vy = x[7], vz = x[8], thd = x[9], phd = x[10], psd = x[11];
-    const double u1 = u[0], u2 = u[1], u3 = u[2], u4 = u[3];
+    const double vx = x[6], vy = x[7], vz = x[8];
     const double cth = cos(th), sth = sin(th);
     const double cph = cos(ph), sph = sin(ph);
     const double cps = cos(ps), sps = sin(ps);
@@ -112,57 +124,102 @@ static void model_f(double g, const double *d, const double *x, const double *u,
     out[0] = vx;
     out[1] = vy;
     out[2] = vz;
-    out[3] = thd;
-    out[4] = phd;
-    out[5] = psd;
+    out[3] = x[9];
+    out[4] = x[10];
+    out[5] = x[11];
     out[6] = ax;
     out[7] = ay;
     out[8] = az;
-    out[9] = u2 - d[3] * thd;
-    out[10] = u3 - d[4] * phd;
-    out[11] = u4 - d[5] * psd;
 }
 
-/* gs_core.model.rk4_lists: one classical RK4 step, u (and w) held over h */
-static void rk4(double g, const double *d, const double *x, const double *u, const double *w,
+/* (4.4): u = (u1, u2, u3, u4), the angular accelerations with the angular drag */
+static void model_f(const model_ctx *m, const double *x, const double *u, const double *w,
+                    double *out)
+{
+    const double *d = m->d;
+    translation_f(m, x, u[0], w, out);
+    out[9] = u[1] - d[3] * x[9];
+    out[10] = u[2] - d[4] * x[10];
+    out[11] = u[3] - d[5] * x[11];
+}
+
+/* the profile model: (4.4)'s translation behind the attitude lags
+ * a'' = wn^2 (a_sp - a) - 2 zeta wn a'; u = (u1, theta_sp, phi_sp, psi_sp), psi_sp - psi the
+ * short way round (math.remainder) */
+static void profile_f(const model_ctx *m, const double *x, const double *u, const double *w,
+                      double *out)
+{
+    const double *c = m->coef;
+    double e = u[3] - x[5];
+    translation_f(m, x, u[0], w, out);
+    if (!(-GS_PI <= e && e <= GS_PI))
+        e = remainder(e, 2.0 * GS_PI);
+    out[9] = c[0] * (u[1] - x[3]) - c[1] * x[9];
+    out[10] = c[2] * (u[2] - x[4]) - c[3] * x[10];
+    out[11] = c[4] * e - c[5] * x[11];
+}
+
+/* gs_core.model.rk4_lists: one classical RK4 step of f, u (and w) held over h */
+static void rk4(model_fn f, const model_ctx *m, const double *x, const double *u, const double *w,
                 double h, double *out)
 {
     double k1[GS_NX], k2[GS_NX], k3[GS_NX], k4[GS_NX], xt[GS_NX];
     const double hh = 0.5 * h;
     double h6;
     int i;
-    model_f(g, d, x, u, w, k1);
+    f(m, x, u, w, k1);
     for (i = 0; i < GS_NX; i++)
         xt[i] = x[i] + hh * k1[i];
-    model_f(g, d, xt, u, w, k2);
+    f(m, xt, u, w, k2);
     for (i = 0; i < GS_NX; i++)
         xt[i] = x[i] + hh * k2[i];
-    model_f(g, d, xt, u, w, k3);
+    f(m, xt, u, w, k3);
     for (i = 0; i < GS_NX; i++)
         xt[i] = x[i] + h * k3[i];
-    model_f(g, d, xt, u, w, k4);
+    f(m, xt, u, w, k4);
     h6 = h / 6.0;
     for (i = 0; i < GS_NX; i++)
         out[i] = x[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
 }
 
+/* the table's model: its right-hand side and context */
+static model_fn table_model(const gs_table_t *t, model_ctx *m)
+{
+    m->g = t->g;
+    m->d = t->drag;
+    m->coef = t->coef;
+    return (t->model == GS_MODEL_PROFILE) ? profile_f : model_f;
+}
+
 void gs_rk4_step(const gs_table_t *t, const double x[GS_NX], const double u[GS_NU], double h,
                  double out[GS_NX])
 {
-    rk4(t->g, t->drag, x, u, NULL, h, out);
+    model_ctx m;
+    table_model(t, &m);
+    rk4(model_f, &m, x, u, NULL, h, out);
 }
 
 void gs_rk4_steps(double g, const double drag[6], double x[GS_NX], const double u[GS_NU],
                   const double *w, double h, long n)
 {
     double tmp[GS_NX];
+    model_ctx m;
     long k;
     int i;
+    m.g = g;
+    m.d = drag;
+    m.coef = NULL;
     for (k = 0; k < n; k++) {
-        rk4(g, drag, x, u, w, h, tmp);
+        rk4(model_f, &m, x, u, w, h, tmp);
         for (i = 0; i < GS_NX; i++)
             x[i] = tmp[i];
     }
+}
+
+/* columns of L: the measured outputs of the table's model (4, or 6 for the profile model) */
+static int l_cols(const gs_table_t *t)
+{
+    return (t->model == GS_MODEL_PROFILE) ? GS_NY_MEAS : GS_NY;
 }
 
 /* ---- the schedulers (gs_core/schedule.py SectorScheduler, FixedScheduler) ----------- */
@@ -187,7 +244,7 @@ void gs_sector_update(gs_ctl_t *c, double psi)
         c->switches += 1;
     c->sector = k;
     c->K = t->K + (size_t)k * GS_NU * (size_t)t->nk;
-    c->L = t->L + (size_t)k * GS_NX * GS_NY;
+    c->L = t->L + (size_t)k * GS_NX * (size_t)l_cols(t);
     centre = t->psi_star[k];
     c->psi_star = centre + GS_TWO_PI * py_round((psi - centre) / GS_TWO_PI);
 }
@@ -215,9 +272,25 @@ void gs_reset(gs_ctl_t *c, const gs_table_t *t)
     for (i = 0; i < 4; i++)
         c->att[i] = 0.0;
     c->have_att = 0;
+    c->have_ubuf = 0;
+    c->have_rbuf = 0;
     c->initialised = 0;
     c->steps = 0;
     c->measurements = 0;
+}
+
+/* Controller._fill_buffer: the input history starts at the setpoint that holds the attitude
+ * of x (profile model) */
+static void fill_ubuf(gs_ctl_t *c, const double *x)
+{
+    int j;
+    for (j = 0; j <= c->t->n_delay; j++) {
+        c->ubuf[j][0] = c->t->g;
+        c->ubuf[j][1] = x[3];
+        c->ubuf[j][2] = x[4];
+        c->ubuf[j][3] = x[5];
+    }
+    c->have_ubuf = 1;
 }
 
 void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[GS_NX])
@@ -231,12 +304,19 @@ void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[GS_NX])
     c->att[2] = x_hat0[4];
     c->att[3] = x_hat0[10];
     c->have_att = 1;
+    if (t->model == GS_MODEL_PROFILE) {
+        fill_ubuf(c, x_hat0);
+        for (i = 0; i < GS_NU; i++)
+            c->u[i] = c->ubuf[0][i];
+    }
     c->initialised = 1;
 }
 
-/* Controller._saturate (thesis model): u1 and the box of section 6.4; the tilt limit brakes
- * u2, u3 on att = (theta, theta', phi, phi') */
-static void saturate(const gs_table_t *t, const double *u_raw, const double *att, double *u)
+/* Controller._saturate: u1 and the box of section 6.4; the thesis model's tilt limit brakes
+ * u2, u3 on att = (theta, theta', phi, phi'); the profile model's scales the tilt setpoint back
+ * to max_tilt and keeps psi_sp within max_yaw_offset of the reference */
+static void saturate(const gs_table_t *t, const double *u_raw, const double *u_ref,
+                     const double *att, double *u)
 {
     const double *lo = t->u_lo, *hi = t->u_hi;
     const double tilt = t->max_tilt, dt = t->dt;
@@ -244,6 +324,21 @@ static void saturate(const gs_table_t *t, const double *u_raw, const double *att
     int i;
     v = (lo[0] > u_raw[0]) ? lo[0] : u_raw[0];    /* min(max(v, l), h) */
     u[0] = (hi[0] < v) ? hi[0] : v;
+    if (t->model == GS_MODEL_PROFILE) {
+        double th = u_raw[1], ph = u_raw[2];
+        const double n = hypot(th, ph), m = t->max_yaw_offset;
+        double ps;
+        if (n > tilt) {   /* |(theta, phi)| bounds the tilt */
+            th = th * (tilt / n);
+            ph = ph * (tilt / n);
+        }
+        v = (u_raw[3] > u_ref[3] - m) ? u_raw[3] : u_ref[3] - m;   /* min(max(., lo), hi) */
+        ps = (v < u_ref[3] + m) ? v : u_ref[3] + m;
+        u[1] = th;
+        u[2] = ph;
+        u[3] = ps;
+        return;
+    }
     if (isinf(tilt)) {
         for (i = 1; i < GS_NU; i++) {
             v = (lo[i] > u_raw[i]) ? lo[i] : u_raw[i];
@@ -275,27 +370,49 @@ static void saturate(const gs_table_t *t, const double *u_raw, const double *att
     u[3] = (hi[3] < v) ? hi[3] : v;
 }
 
+/* ProfileModel.u_ref: the attitude setpoint that realises a full reference of (4.4) */
+static void profile_u_ref(const gs_table_t *t, const double *x_ref, const double *u_ref4,
+                          double *out)
+{
+    const double *d = t->drag, *c = t->coef;
+    int i;
+    out[0] = u_ref4[0];
+    for (i = 0; i < 3; i++) {
+        const double a = x_ref[3 + i], ad = x_ref[9 + i];
+        const double add = u_ref4[1 + i] - d[3 + i] * ad;
+        out[1 + i] = a + (c[2 * i + 1] * ad + add) / c[2 * i];
+    }
+}
+
 int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_out[GS_NU])
 {
     const gs_table_t *t;
     double yl[GS_NX], x_hat[GS_NX], y_out[GS_NY], r_out[GS_NY], u_ref[GS_NU];
     double xi[GS_NX + GS_NY], u_raw[GS_NU], u[GS_NU], x_next[GS_NX], sigma[GS_NY];
-    double d_sigma[GS_NY], att[4], psi;
+    double d_sigma[GS_NY], att[4], psi, x_ctl[GS_NX], x_ref[GS_NX], u_send[GS_NU];
+    double ubuf[GS_MAX_DELAY + 1][GS_NU], rbuf[GS_MAX_DELAY + 1][GS_NY];
+    model_ctx mc;
+    model_fn mf;
     const double *K;
     /* the schedule before this step's update (restored on a refusal) */
     const double *K0, *L0;
     int sector0;
     double psi_star0;
     long switches0;
-    int saturated[GS_NU], any_sat, integrate, nk, ny, i;
+    int saturated[GS_NU], any_sat, integrate, nk, ny, nd, prof, have_x_next, i, j;
 
     if (c == NULL || r == NULL || u_out == NULL || (r_len != GS_NY && r_len != GS_NR_FULL))
         return GS_E_ARG;
     t = c->t;
     nk = t->nk;
     ny = t->ny;
-    if (ny != GS_NY && ny != GS_NX)
+    prof = t->model == GS_MODEL_PROFILE;
+    nd = prof ? t->n_delay : 0;
+    if (ny != GS_NY && ny != GS_NX && !(prof && ny == GS_NY_MEAS))
         return GS_E_ARG;
+    if (nd < 0 || nd > GS_MAX_DELAY)
+        return GS_E_ARG;
+    mf = table_model(t, &mc);
     /* validation: rl = self._vector(r, ...); yl = self._vector(y, ...) */
     if (!all_finite(r, r_len))
         return GS_E_NONFINITE;
@@ -310,7 +427,7 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
 
     /* 1. measurement: unwrap yaw; initialise, replace (state feedback) or correct (2.4) */
     if (y != NULL) {
-        const int iy = (ny == GS_NX) ? 5 : 3;
+        const int iy = (ny == GS_NX || ny == GS_NY_MEAS) ? 5 : 3;
         if (c->initialised) {
             double psi_prev = c->x_hat[5];
             yl[iy] = psi_prev + gs_wrap_pi(yl[iy] - psi_prev);
@@ -319,22 +436,32 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
             for (i = 0; i < GS_NX; i++)
                 x_hat[i] = yl[i];
         } else if (!c->initialised) {
-            for (i = 0; i < GS_NX; i++)       /* x_hat = C_OUT.T @ y */
+            for (i = 0; i < GS_NX; i++)       /* x_hat = C.T @ y */
                 x_hat[i] = 0.0;
-            x_hat[0] = yl[0];
-            x_hat[1] = yl[1];
-            x_hat[2] = yl[2];
-            x_hat[5] = yl[3];
+            if (ny == GS_NY_MEAS) {
+                for (i = 0; i < GS_NY_MEAS; i++)
+                    x_hat[i] = yl[i];
+            } else {
+                x_hat[0] = yl[0];
+                x_hat[1] = yl[1];
+                x_hat[2] = yl[2];
+                x_hat[5] = yl[3];
+            }
         } else {
             const double *xl = c->x_hat;
             const double *L = c->L;           /* the L of the design active since last step */
-            double innov[GS_NY];
-            innov[0] = yl[0] - xl[0];
-            innov[1] = yl[1] - xl[1];
-            innov[2] = yl[2] - xl[2];
-            innov[3] = yl[3] - xl[5];
+            double innov[GS_NY_MEAS];
+            if (ny == GS_NY_MEAS) {           /* (x, y, z, theta, phi, psi): the first six states */
+                for (i = 0; i < GS_NY_MEAS; i++)
+                    innov[i] = yl[i] - xl[i];
+            } else {
+                innov[0] = yl[0] - xl[0];
+                innov[1] = yl[1] - xl[1];
+                innov[2] = yl[2] - xl[2];
+                innov[3] = yl[3] - xl[5];
+            }
             for (i = 0; i < GS_NX; i++)       /* x_hat = x^- + L @ innov */
-                x_hat[i] = xl[i] + dot(L + i * GS_NY, innov, GS_NY);
+                x_hat[i] = xl[i] + dot(L + i * ny, innov, ny);
         }
         y_out[0] = yl[0];
         y_out[1] = yl[1];
@@ -359,6 +486,21 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
         att[2] = x_hat[4];
         att[3] = x_hat[10];
     }
+    /* profile model: the input history (the setpoint that holds the estimate's attitude) */
+    if (prof) {
+        if (c->have_ubuf) {
+            for (j = 0; j <= nd; j++)
+                for (i = 0; i < GS_NU; i++)
+                    ubuf[j][i] = c->ubuf[j][i];
+        } else {
+            for (j = 0; j <= nd; j++) {
+                ubuf[j][0] = t->g;
+                ubuf[j][1] = x_hat[3];
+                ubuf[j][2] = x_hat[4];
+                ubuf[j][3] = x_hat[5];
+            }
+        }
+    }
 
     /* 2. schedule on the (corrected) yaw; a refusal below restores the schedule */
     psi = x_hat[5];
@@ -370,34 +512,75 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
     gs_sector_update(c, psi);
     K = c->K;
 
-    /* 3. control law: xi = (x^ - x_ref, sigma), u = u_ref - K xi */
+    /* 3. profile model: predict the estimate over the delay with the inputs the vehicle will
+     *    apply meanwhile (computed n_delay .. 1 steps ago); the first step is the observer's
+     *    own prediction to the next sample */
+    have_x_next = 0;
+    for (i = 0; i < GS_NX; i++)
+        x_ctl[i] = x_hat[i];
+    if (prof) {
+        double xs[GS_NX], tmp[GS_NX];
+        for (i = 0; i < GS_NX; i++)
+            xs[i] = x_hat[i];
+        for (j = 1; j <= nd; j++) {
+            rk4(mf, &mc, xs, ubuf[j], NULL, t->dt, tmp);
+            for (i = 0; i < GS_NX; i++)
+                xs[i] = tmp[i];
+            if (j == 1) {
+                for (i = 0; i < GS_NX; i++)
+                    x_next[i] = xs[i];
+                have_x_next = 1;
+            }
+        }
+        if (nd)
+            for (i = 0; i < GS_NX; i++)
+                x_ctl[i] = xs[i];
+    }
+
+    /* 4. control law: xi = (x_ctl - x_ref, sigma), u = u_ref - K xi */
     if (r_len == GS_NY) {
         for (i = 0; i < GS_NY; i++)
             r_out[i] = r[i];
-        u_ref[0] = t->g;
-        u_ref[1] = u_ref[2] = u_ref[3] = 0.0;
+        u_ref[0] = t->g;                       /* model.u_ss(r[3]) */
+        u_ref[1] = u_ref[2] = 0.0;
+        u_ref[3] = prof ? r[3] : 0.0;
         for (i = 0; i < GS_NX; i++)
-            xi[i] = x_hat[i];
+            xi[i] = x_ctl[i];
         xi[0] -= r[0];
         xi[1] -= r[1];
         xi[2] -= r[2];
-        xi[5] = gs_wrap_pi(psi - r[3]);    /* shortest-way yaw error, any number of turns */
+        xi[5] = gs_wrap_pi(x_ctl[5] - r[3]);  /* shortest-way yaw error, any number of turns */
     } else {
         r_out[0] = r[0];
         r_out[1] = r[1];
         r_out[2] = r[2];
         r_out[3] = r[5];
-        for (i = 0; i < GS_NU; i++)
-            u_ref[i] = r[GS_NX + i];
         for (i = 0; i < GS_NX; i++)
-            xi[i] = x_hat[i] - r[i];
-        xi[5] = gs_wrap_pi(psi - r[5]);
+            x_ref[i] = r[i];
+        if (prof) {
+            profile_u_ref(t, x_ref, r + GS_NX, u_ref);
+            if (nd && !t->preview) {           /* the reference over the same horizon */
+                double tmp[GS_NX];
+                for (j = 0; j < nd; j++) {
+                    rk4(mf, &mc, x_ref, u_ref, NULL, t->dt, tmp);
+                    for (i = 0; i < GS_NX; i++)
+                        x_ref[i] = tmp[i];
+                }
+                profile_u_ref(t, x_ref, r + GS_NX, u_ref);
+            }
+        } else {
+            for (i = 0; i < GS_NU; i++)
+                u_ref[i] = r[GS_NX + i];
+        }
+        for (i = 0; i < GS_NX; i++)
+            xi[i] = x_ctl[i] - x_ref[i];
+        xi[5] = gs_wrap_pi(x_ctl[5] - x_ref[5]);
     }
     for (i = 0; i < GS_NY; i++)
         xi[GS_NX + i] = c->sigma[i];
     for (i = 0; i < GS_NU; i++)
         u_raw[i] = u_ref[i] - dot(K + i * nk, xi, nk);
-    saturate(t, u_raw, att, u);
+    saturate(t, u_raw, u_ref, att, u);
     if (!all_finite(u, GS_NU)) {
         c->K = K0;
         c->L = L0;
@@ -412,8 +595,19 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
         any_sat |= saturated[i];
     }
 
-    /* 4. integrator sigma' = y - r with anti-windup by conditional integration: the step is
-     *    skipped when it would drive a saturated input further into its limit */
+    /* 5. integrator sigma' = y - r with anti-windup by conditional integration: the step is
+     *    skipped when it would drive a saturated input further into its limit. With preview
+     *    the measurement is compared with the reference given n_delay steps ago:
+     *    rbuf = (rbuf or [r_out] * n) + [r_out]; r_out, rbuf = rbuf[0], rbuf[1:] */
+    if (prof && t->preview && nd) {
+        for (j = 0; j < nd; j++)
+            for (i = 0; i < GS_NY; i++)
+                rbuf[j][i] = c->have_rbuf ? c->rbuf[j][i] : r_out[i];
+        for (i = 0; i < GS_NY; i++)
+            rbuf[nd][i] = r_out[i];
+        for (i = 0; i < GS_NY; i++)
+            r_out[i] = rbuf[0][i];
+    }
     for (i = 0; i < GS_NY; i++)
         sigma[i] = c->sigma[i];
     if (nk == GS_NX + GS_NY) {
@@ -435,9 +629,24 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
                 sigma[i] = sigma[i] + d_sigma[i];
     }
 
-    /* 5. predict the estimate to the next step (RK4 of (4.4), ZOH of u); the commanded
-     *    attitude: integrate u2, u3 and pull it toward the estimate (time constant 2 s) */
-    gs_rk4_step(t, x_hat, u, t->dt, x_next);
+    /* 6. predict the estimate to the next step (RK4 of the model, ZOH of the input the vehicle
+     *    applies during this step) and what to send now */
+    if (prof) {
+        if (!have_x_next)   /* no delay: the input applied is this step's */
+            rk4(mf, &mc, x_hat, u, NULL, t->dt, x_next);
+        for (j = 0; j < nd; j++)               /* ubuf = ubuf[1:] + [u] */
+            for (i = 0; i < GS_NU; i++)
+                ubuf[j][i] = ubuf[j + 1][i];
+        for (i = 0; i < GS_NU; i++)
+            ubuf[nd][i] = u[i];
+        /* channel i is held back so that every channel reaches the vehicle n_delay late */
+        for (i = 0; i < GS_NU; i++)
+            u_send[i] = ubuf[nd - t->hold[i]][i];
+    } else {
+        rk4(mf, &mc, x_hat, u, NULL, t->dt, x_next);
+        for (i = 0; i < GS_NU; i++)
+            u_send[i] = u[i];
+    }
     if (!all_finite(x_next, GS_NX)) {
         c->K = K0;
         c->L = L0;
@@ -446,7 +655,7 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
         c->switches = switches0;
         return GS_E_DIVERGED_PRED;
     }
-    {
+    if (!prof) {  /* the commanded attitude: integrate u2, u3, pull it toward the estimate */
         const double dt = t->dt, *d = t->drag;
         const double a_th = u[1] - d[3] * att[1], a_ph = u[2] - d[4] * att[3];
         const double k = dt / 2.0;            /* dt / _ATT_TAU */
@@ -465,13 +674,27 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
         c->x_hat[i] = x_next[i];
     for (i = 0; i < GS_NY; i++)
         c->sigma[i] = sigma[i];
-    for (i = 0; i < 4; i++)
-        c->att[i] = att[i];
-    c->have_att = 1;
+    if (!prof) {
+        for (i = 0; i < 4; i++)
+            c->att[i] = att[i];
+        c->have_att = 1;
+    }
+    if (prof) {
+        for (j = 0; j <= nd; j++)
+            for (i = 0; i < GS_NU; i++)
+                c->ubuf[j][i] = ubuf[j][i];
+        c->have_ubuf = 1;
+        if (t->preview && nd) {   /* rbuf[1:] */
+            for (j = 0; j < nd; j++)
+                for (i = 0; i < GS_NY; i++)
+                    c->rbuf[j][i] = rbuf[j + 1][i];
+            c->have_rbuf = 1;
+        }
+    }
     for (i = 0; i < GS_NU; i++) {
-        c->u[i] = u[i];
+        c->u[i] = u_send[i];
         c->saturated[i] = saturated[i];
-        u_out[i] = u[i];
+        u_out[i] = u_send[i];
     }
     c->initialised = 1;
     c->steps += 1;

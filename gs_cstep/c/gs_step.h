@@ -1,7 +1,10 @@
 /*
  * gs_step.h - the gain-scheduled core's step in C99 for firmware (no malloc, no I/O).
  *
- * A line-by-line port of gs_core/controller.py (Controller.step) for the thesis model (4.4):
+ * A line-by-line port of gs_core/controller.py (Controller.step) for the thesis model (4.4)
+ * and for the profile model of a vehicle flown through attitude setpoints
+ * (gs_core/profile_model.py: the attitude lags of a vehicle profile, y = (x, y, z, theta, phi,
+ * psi), the state predictor over the transport delay, u = the attitude setpoint):
  * output feedback y = (x, y, z, psi) with the observer, or state feedback y = x (12); the
  * "sector" scheduler of gs_core/schedule.py (eq. 6.1 with its hysteresis) or the "fixed" one;
  * P (sections 5.1, 5.2) or PI ((2.18), sigma_ss = 0) control; input saturation with the tilt
@@ -49,6 +52,8 @@ extern "C" {
 #define GS_NY 4    /* measurement and reference (x, y, z, psi) */
 #define GS_NU 4    /* input */
 #define GS_NR_FULL 16 /* full reference (x_ref (12), u_ref (4)) */
+#define GS_NY_MEAS 6  /* profile model: measurement (x, y, z, theta, phi, psi) */
+#define GS_MAX_DELAY 64 /* profile model: largest transport delay, steps */
 
 /* Return codes of gs_step. On any error the controller state is left as it was (the
  * scheduler included, as in the Python core). */
@@ -63,6 +68,9 @@ enum {
 
 /* gs_table_t.scheduler */
 enum { GS_SCHED_SECTOR = 0, GS_SCHED_FIXED = 1 };
+
+/* gs_table_t.model */
+enum { GS_MODEL_THESIS = 0, GS_MODEL_PROFILE = 1 };
 
 /* gs_table_t.max_tilt without a tilt limit (the box of section 6.4 alone) */
 #define GS_NO_TILT_LIMIT INFINITY
@@ -80,16 +88,24 @@ typedef struct {
     double keep;              /* sector_width / 2 + hysteresis, rad */
     const double *psi_star;   /* [n] sector centres (k + 1/2) sector_width */
     const double *K;          /* [n][4][nk] */
-    const double *L;          /* [n][12][4] */
+    const double *L;          /* [n][12][4] ([n][12][6] for the profile model) */
     const double *K_fixed;    /* [4][nk], active before the first selection */
-    const double *L_fixed;    /* [12][4] */
+    const double *L_fixed;    /* [12][4] ([12][6]) */
     const char *hash;         /* gs_core table content hash (sha256 hex) */
     /* options of the controller (format 2) */
     int scheduler;            /* GS_SCHED_SECTOR or GS_SCHED_FIXED */
-    int ny;                   /* measurement length: 4 output feedback, 12 state feedback */
+    int ny;                   /* measurement length: 4 output feedback (6 for the profile model),
+                                 12 state feedback */
     double psi_fixed;         /* psi* of the fixed scheduler, rad */
     double max_tilt;          /* tilt limit, rad, or GS_NO_TILT_LIMIT */
     double brake[2];          /* braking deceleration of the tilt limit (u2, u3), rad/s^2 */
+    /* the profile model (format 3; all zero, the thesis model, when left out) */
+    int model;                /* GS_MODEL_THESIS or GS_MODEL_PROFILE */
+    double coef[6];           /* wn^2, 2 zeta wn of theta, phi, psi (ProfileModel.coef) */
+    int n_delay;              /* steps every channel is equalised to, <= GS_MAX_DELAY */
+    int hold[GS_NU];          /* per channel: n_delay - its own delay, steps */
+    int preview;              /* 1: the caller passes the reference n_delay steps ahead */
+    double max_yaw_offset;    /* |psi_sp - psi_ref| bound, rad */
 } gs_table_t;
 
 /* The controller: everything Controller.step keeps between steps. */
@@ -109,6 +125,12 @@ typedef struct {
     const double *K;          /* active gains */
     const double *L;
     long steps, measurements;
+    /* profile model: the last n_delay + 1 computed inputs (oldest first) and, with preview,
+     * the last n_delay output references (oldest first) */
+    double ubuf[GS_MAX_DELAY + 1][GS_NU];
+    int have_ubuf;
+    double rbuf[GS_MAX_DELAY][GS_NY];
+    int have_rbuf;
 } gs_ctl_t;
 
 /* Controller.reset(): zero estimate and integrator, u = (g, 0, 0, 0), scheduler reset. */
@@ -118,8 +140,8 @@ void gs_reset(gs_ctl_t *c, const gs_table_t *t);
 void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[GS_NX]);
 
 /* Controller.step(y, r): one fixed step.
- *   y      new measurement (x, y, z, psi) (t->ny = 4; yaw wrapped or not) or the full state
- *          (t->ny = 12), or NULL if none arrived;
+ *   y      new measurement (x, y, z, psi) (t->ny = 4; yaw wrapped or not), (x, y, z, theta,
+ *          phi, psi) (t->ny = 6, the profile model) or the full state (t->ny = 12), or NULL;
  *   r      reference, r_len = 4: (x, y, z, psi) (psi unwrapped), or r_len = 16:
  *          (x_ref (12), u_ref (4)) as gs_core.reference.full_reference;
  *   u_out  the saturated input (4).

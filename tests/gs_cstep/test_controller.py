@@ -189,3 +189,94 @@ def test_replayed_telemetry_logs_agree_within_1e_12(name, table_pi, tmp_path, re
     print(f"{name}: worst |C - numpy| over {len(a.u)} replayed steps: {worst:.3g}")
     assert np.array_equal(a.sector, b.sector) and np.array_equal(a.switches, b.switches)
     assert a.switches[-1] >= 1
+
+
+# ------------------------------------------------------------------ the profile model
+@pytest.fixture(scope="module")
+def profile_tables():
+    """Profile tables: a 0.2 s delay on every channel (20 steps), and PX4 SIH's profile (its
+    channels' delays differ: the core holds the shorter ones back)."""
+    from gs_core.config import Config
+    from gs_core.design import build_table
+    from gs_core.vehicle_profile import AxisResponse, VehicleProfile, resolve_profile
+
+    even = VehicleProfile(name="t", hover_thrust=0.4, roll=AxisResponse(8.0, 0.9, 0.2),
+                          pitch=AxisResponse(8.0, 0.9, 0.2), yaw=AxisResponse(5.0, 1.0, 0.2))
+    return {"even": build_table(Config(), profile=even)[0],
+            "px4-sih": build_table(Config(), profile=resolve_profile("px4-sih"))[0]}
+
+
+def record_profile(table, n=1500, *, feedback="output", full=False, preview=False, seed=1):
+    """(ys, rs) of the numpy core flying the profile model with its transport delays (channel i
+    applies the command sent delay_steps[i] steps before), with noise, lost samples, steps or
+    the helix's full reference, the yaw crossing +-pi."""
+    ctl = Controller(table, feedback=feedback, scheduler="sector", force=True, preview=preview)
+    model, p, dt = table.model, table.params, table.dt
+    rng = np.random.default_rng(seed)
+    helix = make_scenario("helix")
+    x = helix.full(0.0, p)[:12].copy() if full else np.zeros(12)
+    if not full:
+        x[2], x[5] = 1.0, 2.2
+    ys, rs = [], []
+    delays = model.delay_steps
+    sent = [ctl.u.copy()] * (max(delays) + 1)      # the commands sent, newest last
+    for k in range(n):
+        t = k * dt
+        if full:
+            r = helix.full(t + (ctl.preview_s if preview else 0.0), p)
+        else:
+            pos = (0.0, 0.0, 1.0) if t < 1.0 else (3.0, -2.0, 1.8) if t < 7.0 else (0.0, 0.2, 1.5)
+            r = np.array([*pos, 2.2 + 0.16 * t])
+        if feedback == "output":
+            y = x[:6] + rng.normal(0.0, 1.0, 6) * [0.005, 0.005, 0.005, 0.002, 0.002, 0.002]
+            y[5] = wrap_pi(float(y[5]))
+        else:
+            y = x + rng.normal(0.0, 1e-3, 12)
+            y[5] = wrap_pi(float(y[5]))
+        if k and k % 7 == 3:
+            y = None
+        sent = sent[1:] + [ctl.step(y, r)]
+        u = np.array([sent[-1 - d][i] for i, d in enumerate(delays)])
+        for _ in range(10):
+            x = model.rk4_step(x, u, dt / 10)
+        ys.append(y)
+        rs.append(r)
+    return ys, rs
+
+
+@pytest.mark.parametrize("case", [
+    dict(name="even"),                               # 20-step predictor, steps, PI, output
+    dict(name="px4-sih"),                            # channels held back to a common delay
+    dict(name="even", full=True),                    # the helix; the core propagates r itself
+    dict(name="px4-sih", full=True, preview=True),   # the helix given ahead (gsq fly's way)
+    dict(name="even", feedback="state"),
+])
+def test_a_profile_table_replays_within_1e_12(case, profile_tables):
+    case = dict(case)
+    table = profile_tables[case.pop("name")]
+    assert gs_cstep.unsupported(table) == ""
+    ys, rs = record_profile(table, **case)
+    kw = {k: case[k] for k in ("feedback", "preview") if k in case}
+    a = run(Controller(table, force=True, **kw), ys, rs)
+    b = run(CController(table, force=True, **kw), ys, rs)
+    assert sum(y is None for y in ys) > 150
+    assert a["switches"][-1] >= 3                      # the yaw crosses sectors (and +-pi)
+    assert np.isfinite(a["x_hat"]).all() and np.abs(a["x_hat"][-1, :3] - rs[-1][:3]).max() < 1.0
+    if not case.get("full"):
+        assert a["saturated"].any(axis=1).sum() >= 10, "no saturated stretch"
+    print(f"{case}: worst |C - numpy| over {len(ys)} steps: {assert_equal(a, b):.3g}")
+
+
+def test_a_profile_controller_started_at_an_estimate_sends_the_same(profile_tables):
+    """reset(x_hat0) fills the input history with the setpoint that holds x_hat0's attitude:
+    the first commands (held back per channel) are those, in C as in numpy."""
+    table = profile_tables["px4-sih"]
+    x0 = np.zeros(12)
+    x0[[2, 3, 4, 5]] = (2.0, 0.05, -0.03, 1.0)
+    a, b = Controller(table), CController(table)
+    a.reset(x0)
+    b.reset(x0)
+    assert np.allclose(a.u, b.u, atol=0) and b.u[1] == pytest.approx(0.05)
+    r = np.array([0.5, 0.0, 2.0, 1.0])
+    for _ in range(30):
+        assert np.max(np.abs(a.step(None, r) - b.step(None, r))) <= TOL

@@ -1,6 +1,7 @@
 """Backend selection (gs_cstep.make_controller, gs_cstep.available): auto / c / numpy, the
 fallback where the C step is unavailable (GSQ_CSTEP_DISABLE, as without a compiler) or does not
-implement the configuration (a vehicle-profile table, the interp/switch/exact schedulers)."""
+implement the configuration (a vehicle-profile table with a delay beyond the C step's longest,
+the interp/switch/exact schedulers)."""
 from __future__ import annotations
 
 import math
@@ -51,17 +52,15 @@ def test_unsupported_scheduler(table_pi, scheduler):
         CController(table_pi, scheduler="interp")
 
 
-@needs_c
-def test_profile_table_is_refused_by_the_c_step(table_pi):
+def _as_profile_table(table_pi, delay):
+    """The thesis table's arrays labelled as designed for a vehicle profile with this delay on
+    every channel (what the selection reads; designing a real one takes seconds), L widened to
+    the profile's y (x, y, z, theta, phi, psi)."""
     from gs_core.table import GainTable
     from gs_core.vehicle_profile import AxisResponse, VehicleProfile
 
-    prof = VehicleProfile(name="t", hover_thrust=0.4, roll=AxisResponse(8.0, 0.9, 0.2),
-                          pitch=AxisResponse(8.0, 0.9, 0.2), yaw=AxisResponse(5.0, 1.0, 0.2))
-    # the thesis table's arrays labelled as designed for a vehicle profile (what the refusal
-    # reads; designing a real one takes seconds)
-    # reads; designing a real one takes seconds), L widened to the profile's y (x, y, z, theta,
-    # phi, psi)
+    prof = VehicleProfile(name="t", hover_thrust=0.4, roll=AxisResponse(8.0, 0.9, delay),
+                          pitch=AxisResponse(8.0, 0.9, delay), yaw=AxisResponse(5.0, 1.0, delay))
     L = np.zeros((table_pi.n_sectors, 12, 6))
     L[..., [0, 1, 2, 5]] = table_pi.L
     L_fixed = np.zeros((12, 6))
@@ -70,10 +69,19 @@ def test_profile_table_is_refused_by_the_c_step(table_pi):
                       L_fixed=L_fixed,
                       meta={**table_pi.meta, "model": {"kind": "profile", "profile": prof.to_dict()}})
     assert table.model_kind == "profile"
-    ctl, note = make_controller(table, backend="auto")
-    assert type(ctl) is Controller and ctl.profile_model and "vehicle profile 't'" in note
-    with pytest.raises(ValueError, match="thesis model"):
-        make_controller(table, backend="c")
+    return table
+
+
+@needs_c
+def test_a_profile_table_runs_on_the_c_step_up_to_its_longest_delay(table_pi):
+    ok = _as_profile_table(table_pi, 0.2)   # 20 steps
+    ctl, note = make_controller(ok, backend="auto")
+    assert type(ctl) is CController and ctl.profile_model and note.startswith("step backend: c")
+    long = _as_profile_table(table_pi, 0.7)  # 70 steps > GS_MAX_DELAY
+    ctl, note = make_controller(long, backend="auto")
+    assert type(ctl) is Controller and "at most 64 steps" in note and "'t' needs 70" in note
+    with pytest.raises(ValueError, match="at most 64 steps"):
+        make_controller(long, backend="c")
 
 
 def test_bad_backend_name(table_pi):
