@@ -164,12 +164,16 @@ class Controller:
         self.steps = 0
         self.measurements = 0
 
+    def _held_inputs(self, x) -> list:
+        """An input history of n_delay + 1 setpoints that hold the attitude of x (profile model)."""
+        return [[self.params.g, float(x[ITHETA]), float(x[IPHI]), float(x[IPSI])]
+                for _ in range(self.n_delay + 1)]
+
     def _fill_buffer(self, x: list) -> None:
         """Start the input history at the setpoint that holds the attitude of x (profile model)."""
         if self.profile_model:
-            u0 = [self.params.g, x[ITHETA], x[IPHI], x[IPSI]]
-            self._ubuf = [list(u0) for _ in range(self.n_delay + 1)]
-            self.u = np.array(u0)
+            self._ubuf = self._held_inputs(x)
+            self.u = np.array(self._ubuf[0])
 
     @property
     def sector(self) -> int:
@@ -269,8 +273,7 @@ class Controller:
             att = [float(x_hat[ITHETA]), float(x_hat[ITHETAD]),
                    float(x_hat[IPHI]), float(x_hat[IPHID])]
         if self.profile_model and not ubuf:
-            ubuf = [[self.params.g, float(x_hat[ITHETA]), float(x_hat[IPHI]), float(x_hat[IPSI])]
-                    for _ in range(self.n_delay + 1)]
+            ubuf = self._held_inputs(x_hat)
 
         # 2. schedule on the (corrected) yaw; a refusal below restores the schedule
         psi = float(x_hat[IPSI])

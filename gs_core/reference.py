@@ -624,6 +624,11 @@ def _hermite7(T: float, y0, y1) -> np.ndarray:
     return np.linalg.solve(M, b)
 
 
+#: per derivative order 0..4: the powers k = order..7 of tau^k and the falling factorials
+#: k! / (k - order)! that the order-th derivative of tau^k carries
+_FALL7 = tuple((np.arange(o, 8), np.array([math.factorial(j) / math.factorial(j - o) for j in range(o, 8)]))
+               for o in range(5))
+
 #: Gram matrix of the second tau-derivatives of 1, tau, ..., tau^7 over [0, 1]
 _H7 = np.array([[j * (j - 1) * k * (k - 1) / (j + k - 3) if j >= 2 and k >= 2 else 0.0
                  for k in range(8)] for j in range(8)])
@@ -687,9 +692,7 @@ class RunTrajectory(Trajectory):
         T, tau = self.duration, t / self.duration
         d = np.zeros((4, 5))      # d[axis, order]: the value and derivatives 1..4 in t
         for ax, c in enumerate(self._c):
-            for order in range(5):
-                k = np.arange(order, 8)
-                fall = np.array([math.factorial(j) / math.factorial(j - order) for j in k])
+            for order, (k, fall) in enumerate(_FALL7):
                 d[ax, order] = float(np.sum(c[order:] * fall * tau ** (k - order))) / T ** order
         return FlatSample(p=d[:3, 0].copy(), v=d[:3, 1].copy(), a=d[:3, 2].copy(), psi=d[3, 0],
                           psi_dot=d[3, 1], psi_ddot=d[3, 2], jerk=d[:3, 3].copy(), snap=d[:3, 4].copy())

@@ -359,6 +359,19 @@ def _check_table(table) -> None:
         raise ValueError("region of attraction: the thesis model (4.4) only, not a profile table")
 
 
+def _sector(table, k, psi=None) -> tuple[float, float]:
+    """Checks a thesis table, the sector index k and the plant yaw psi; returns (psi*_k, the
+    plant yaw: psi, default psi*_k)."""
+    _check_table(table)
+    if not (isinstance(k, (int, np.integer)) and 0 <= k < table.n_sectors):
+        raise ValueError(f"k must be a sector index in [0, {table.n_sectors}), got {k!r}")
+    centre = float(table.psi_star[k])
+    psi = centre if psi is None else float(psi)
+    if not math.isfinite(psi):
+        raise ValueError(f"psi must be finite, got {psi!r}")
+    return centre, psi
+
+
 def _stage_cost(table, K: np.ndarray) -> np.ndarray:
     """Q_xi + K' R K of the table's design (5.1)/(5.4): the LQR's own stage cost."""
     d = table.config.design
@@ -391,13 +404,7 @@ def frozen_roa(table, k: int, psi: float | None = None) -> SectorROA:
         the largest frozen deviation of (6.1). A loop that is unstable there (|psi - psi*|
         beyond delta_crit) gives c = 0 with a note.
     """
-    _check_table(table)
-    if not (isinstance(k, (int, np.integer)) and 0 <= k < table.n_sectors):
-        raise ValueError(f"k must be a sector index in [0, {table.n_sectors}), got {k!r}")
-    centre = float(table.psi_star[k])
-    psi = centre if psi is None else float(psi)
-    if not math.isfinite(psi):
-        raise ValueError(f"psi must be finite, got {psi!r}")
+    centre, psi = _sector(table, k, psi)
     K = table.K[k]
     Ad, Bd = _plant(table, psi)
     A_cl = _loop(Ad, Bd, K, table.dt)
@@ -451,12 +458,7 @@ def output_loop(table, k: int, psi: float | None = None) -> tuple[np.ndarray, np
     from .design import closed_loop
     from .model import C_OUT
 
-    _check_table(table)
-    if not (isinstance(k, (int, np.integer)) and 0 <= k < table.n_sectors):
-        raise ValueError(f"k must be a sector index in [0, {table.n_sectors}), got {k!r}")
-    psi = float(table.psi_star[k]) if psi is None else float(psi)
-    if not math.isfinite(psi):
-        raise ValueError(f"psi must be finite, got {psi!r}")
+    _, psi = _sector(table, k, psi)
     K, L, dt = table.K[k], table.L[k], table.dt
     if L.shape != (NX, NY):
         raise ValueError(f"output feedback: L of shape (12, 4) expected, got {L.shape}")
@@ -518,8 +520,8 @@ def output_roa(table, k: int, psi: float | None = None, *, w_est: float = 1.0) -
     """
     if not (isinstance(w_est, (int, float)) and math.isfinite(w_est) and w_est > 0):
         raise ValueError(f"w_est must be a number > 0, got {w_est!r}")
+    centre, psi = _sector(table, k, psi)
     A, U, init = output_loop(table, k, psi)
-    centre = float(table.psi_star[k])
     n = A.shape[0]
     pi = table.K[k].shape[1] == NX + NY
     d = table.config.design
@@ -528,12 +530,8 @@ def output_roa(table, k: int, psi: float | None = None, *, w_est: float = 1.0) -
     T = np.eye(n)
     T[NX:2 * NX, :NX] = np.eye(NX)
     Qp = np.zeros((n, n))
-    xs = list(range(NX)) + (list(range(2 * NX, 2 * NX + NY)) if pi else [])
-    Kxs = np.zeros((NU, len(xs)))
-    Kxs[:, :NX] = table.K[k][:, :NX]
-    if pi:
-        Kxs[:, NX:] = table.K[k][:, NX:]
-    Qp[np.ix_(xs, xs)] = _stage_cost(table, Kxs)
+    xs = list(range(NX)) + (list(range(2 * NX, 2 * NX + NY)) if pi else [])  # (x, [sigma]) in z
+    Qp[np.ix_(xs, xs)] = _stage_cost(table, table.K[k])
     Qp[NX:2 * NX, NX:2 * NX] = w_est * Qx
     ip = n - 4
     Qp[ip:, ip:] = w_est * np.diag([d.Q_diag[ITHETA], d.Q_diag[ITHETAD], d.Q_diag[IPHI], d.Q_diag[IPHID]])
@@ -542,7 +540,7 @@ def output_roa(table, k: int, psi: float | None = None, *, w_est: float = 1.0) -
         P = lyapunov_matrix(A, Ti.T @ Qp @ Ti)
     except ValueError as e:
         return SectorROA(k, centre, "output", np.eye(n), 0.0, 0.0, "",
-                         f"output feedback at psi = {centre if psi is None else psi:.4f}: {e}", init)
+                         f"output feedback at psi = {psi:.4f}: {e}", init)
     u_ss = (table.params.g, 0.0, 0.0, 0.0)
     c, r, name = _constrained_level(P, [-U], table.limits, u_ss, table.dt,
                                     brake=((ip, ip + 1), (ip + 2, ip + 3)))
@@ -591,9 +589,7 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
     """
     import cvxpy as cp
 
-    _check_table(table)
-    if not (isinstance(k, (int, np.integer)) and 0 <= k < table.n_sectors):
-        raise ValueError(f"k must be a sector index in [0, {table.n_sectors}), got {k!r}")
+    _sector(table, k)
     if not (isinstance(n_grid, int) and n_grid >= 2):
         raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
     h = float(table.meta.get("schedule", {}).get("hysteresis", 0.0)) if hysteresis is None \

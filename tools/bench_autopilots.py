@@ -194,6 +194,15 @@ def bridge(kind: str, scenario: str, over: dict, tmp: Path, timing: str, *, vehi
             "wall_s": round(time.monotonic() - t0, 1)}
 
 
+def flight(key: str, kind: str, scenario: str, over: dict, tmp: Path, start: dict, profile: str) -> dict:
+    """The flight ``key`` of :data:`FLIGHTS` on a fresh stack (``profile``: the stack's shipped
+    vehicle profile, flown by ``bridge_profile``)."""
+    if key.startswith("own_"):
+        return own_controller(kind, scenario, over, key == "own_feedforward", tmp, start)
+    return bridge(kind, scenario, over, tmp, "rate" if key == "bridge_rate" else "event",
+                  vehicle_profile=profile if key == "bridge_profile" else None, start=start)
+
+
 def _f(v, spec=".2f") -> str:
     return "-" if v is None else format(v, spec)
 
@@ -220,18 +229,12 @@ def run(args) -> list[dict]:
         tmp = Path(keep or d)
         tmp.mkdir(parents=True, exist_ok=True)
         for label, kind, start, profile, flown in STACKS:
-            fly = {"own_pos_yaw": lambda: own_controller(kind, scenario, over, False, tmp, start),
-                   "own_feedforward": lambda: own_controller(kind, scenario, over, True, tmp, start),
-                   "bridge_rate": lambda: bridge(kind, scenario, over, tmp, "rate", start=start),
-                   "bridge_event": lambda: bridge(kind, scenario, over, tmp, "event", start=start),
-                   "bridge_profile": lambda: bridge(kind, scenario, over, tmp, "event", vehicle_profile=profile,
-                                                    start=start)}
             for name, scenario, over in trajs:
                 row = {"stack": label, "trajectory": name, "scenario": scenario, "overrides": over,
                        "profile": profile, "start": start,
                        "readme": None if start else README_RMSE.get((kind, scenario))}
                 for key, _ in FLIGHTS:
-                    row[key] = fly[key]() if key in flown else None
+                    row[key] = flight(key, kind, scenario, over, tmp, start, profile) if key in flown else None
                 rows.append(row)
                 print(f"  {label} {name}: " + ", ".join(
                     f"{k} {_f(row[k]['rmse_pos_m'])} m ({row[k]['outcome']})" for k, _ in FLIGHTS if row[k]),

@@ -109,6 +109,12 @@ def _fmt_bounds(b: dict) -> str:
     return ", ".join(f"{n} {b[n]['along']:.3g} {_UNITS[n]}" for n in _SHOWN)
 
 
+def _limit(r: dict) -> str:
+    """Where a sampled direction's bisection stopped."""
+    return (f"fails at {r['s_fail']:.4g} ({r['fail_reason']})" if r["s_fail"] is not None
+            else "no failure up to the search's end")
+
+
 def format_report(rep: dict) -> list[str]:
     """The lines ``gsq design --roa`` prints."""
     f0, s0 = rep["frozen"][0], rep["switched"][0]
@@ -146,9 +152,7 @@ def format_report(rep: dict) -> list[str]:
                      f"{smp['psi_ref']:.4f} rad, converged within {smp['duration']:g} s; "
                      f"{smp['runs']} runs):")
         for r in smp["directions"]:
-            lim = (f"fails at {r['s_fail']:.4g} ({r['fail_reason']})" if r["s_fail"] is not None
-                   else "no failure up to the search's end")
-            lines.append(f"    {r['name']:>8}: {r['s']:.4g} ({lim}); certified frozen "
+            lines.append(f"    {r['name']:>8}: {r['s']:.4g} ({_limit(r)}); certified frozen "
                          f"{r['certified_frozen']:.3g}, switched {r['certified_switched']:.3g}"
                          f"{'' if r['inside'] else '  NOT INSIDE'}")
         lines.append("  certified inside sampled: "
@@ -158,9 +162,7 @@ def format_report(rep: dict) -> list[str]:
         if so:
             lines.append("  sampled with output feedback (the observer; same runs otherwise):")
             for r in so["directions"]:
-                lim = (f"fails at {r['s_fail']:.4g} ({r['fail_reason']})" if r["s_fail"] is not None
-                       else "no failure up to the search's end")
-                lines.append(f"    {r['name']:>8}: {r['s']:.4g} ({lim}); certified output "
+                lines.append(f"    {r['name']:>8}: {r['s']:.4g} ({_limit(r)}); certified output "
                              f"{r['certified_output']:.3g}{'' if r['inside'] else '  NOT INSIDE'}")
             lines.append("  certified output feedback inside sampled output feedback: "
                          + ("yes, along every direction" if so["certified_inside_sampled"]

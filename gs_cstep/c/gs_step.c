@@ -279,18 +279,17 @@ void gs_reset(gs_ctl_t *c, const gs_table_t *t)
     c->measurements = 0;
 }
 
-/* Controller._fill_buffer: the input history starts at the setpoint that holds the attitude
+/* Controller._held_inputs: an input history of n_delay + 1 setpoints that hold the attitude
  * of x (profile model) */
-static void fill_ubuf(gs_ctl_t *c, const double *x)
+static void held_inputs(const gs_table_t *t, const double *x, double ubuf[][GS_NU])
 {
     int j;
-    for (j = 0; j <= c->t->n_delay; j++) {
-        c->ubuf[j][0] = c->t->g;
-        c->ubuf[j][1] = x[3];
-        c->ubuf[j][2] = x[4];
-        c->ubuf[j][3] = x[5];
+    for (j = 0; j <= t->n_delay; j++) {
+        ubuf[j][0] = t->g;
+        ubuf[j][1] = x[3];
+        ubuf[j][2] = x[4];
+        ubuf[j][3] = x[5];
     }
-    c->have_ubuf = 1;
 }
 
 void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[GS_NX])
@@ -304,8 +303,9 @@ void gs_reset_at(gs_ctl_t *c, const gs_table_t *t, const double x_hat0[GS_NX])
     c->att[2] = x_hat0[4];
     c->att[3] = x_hat0[10];
     c->have_att = 1;
-    if (t->model == GS_MODEL_PROFILE) {
-        fill_ubuf(c, x_hat0);
+    if (t->model == GS_MODEL_PROFILE) {   /* Controller._fill_buffer */
+        held_inputs(t, x_hat0, c->ubuf);
+        c->have_ubuf = 1;
         for (i = 0; i < GS_NU; i++)
             c->u[i] = c->ubuf[0][i];
     }
@@ -493,12 +493,7 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
                 for (i = 0; i < GS_NU; i++)
                     ubuf[j][i] = c->ubuf[j][i];
         } else {
-            for (j = 0; j <= nd; j++) {
-                ubuf[j][0] = t->g;
-                ubuf[j][1] = x_hat[3];
-                ubuf[j][2] = x_hat[4];
-                ubuf[j][3] = x_hat[5];
-            }
+            held_inputs(t, x_hat, ubuf);
         }
     }
 
@@ -678,8 +673,7 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
         for (i = 0; i < 4; i++)
             c->att[i] = att[i];
         c->have_att = 1;
-    }
-    if (prof) {
+    } else {
         for (j = 0; j <= nd; j++)
             for (i = 0; i < GS_NU; i++)
                 c->ubuf[j][i] = ubuf[j][i];
