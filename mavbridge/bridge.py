@@ -45,7 +45,7 @@ from gs_core.reference import FlightPlan
 
 from .config import BridgeConfig
 from .crosscheck import CrossCheck
-from .ground import LowThrustCarry
+from .ground import ThrustShortfall
 from .flightlog import FlightLog
 from .handover import Handover, mode_command
 from .link import Link, mavlink
@@ -70,6 +70,10 @@ GROUND_STILL_MPS = 0.15
 GROUND_STILL_S = 0.5
 GROUND_HEIGHT_M = 0.15
 PRESS_MARGIN_M = 0.2
+#: how long past the plan's end the reference goes on pressing the vehicle down before the bridge
+#: hands over ("airborne-at-end"), s: long enough for the thrust-shortfall rule
+#: (mavbridge.ground) when the height estimate follows the reference below the ground
+PLAN_END_WAIT_S = 5.0
 #: after a disarm on the ground, how long to wait for the land detector to say ON_GROUND, s
 LAND_REPORT_WAIT_S = 2.0
 #: position samples kept for judging the touchdown (10 min at 50 Hz)
@@ -165,7 +169,7 @@ class Bridge:
         # sample from the take-off on: the touchdown is judged from it (_judge_touchdown)
         self._track: deque = deque(maxlen=TRACK_SAMPLES)
         self._still_since: float | None = None  # _on_ground: standing still since (loop clock s)
-        self._carry = LowThrustCarry(self.ctl.params.g)  # _on_ground: pressed, low thrust, not falling
+        self._carry = ThrustShortfall(self.ctl.params.g)  # _on_ground: less thrust than hover, not falling
         self._target_seen = 0
 
     # -- helpers -----------------------------------------------------------------
@@ -246,12 +250,12 @@ class Bridge:
         self.crosscheck.sent(now, sp.q, sp.thrust)
         self.result.steps += 1
 
-    def _on_ground(self, now: float | None = None, pressing: bool = False, u1: float | None = None) -> bool:
+    def _on_ground(self, now: float | None = None, pressing: bool = False, carried: bool = False) -> bool:
         """The vehicle's land detector says ON_GROUND; or the vehicle has stood still (vertical
         speed below GROUND_STILL_MPS) for GROUND_STILL_S, near the take-off ground or while the
         reference presses it down (``pressing``: then its height estimate may be off); or,
-        pressed with little thrust ``u1`` (m/s^2), it does not fall
-        (:class:`mavbridge.ground.LowThrustCarry`). Without ``now``: the instant check, for
+        given less thrust than it hovers with, it does not fall (``carried``: the verdict of
+        :class:`mavbridge.ground.ThrustShortfall`). Without ``now``: the instant check, for
         telling where a vehicle disarmed itself."""
         t = self.telem
         if t.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
@@ -261,7 +265,6 @@ class Bridge:
             pressing or t.pos[2] - self._ground_z < GROUND_HEIGHT_M)
         if now is None:
             return still
-        carried = self._carry.update(now, vz, u1, pressing)
         if not still:
             self._still_since = None
             return carried
@@ -463,8 +466,10 @@ class Bridge:
             r_next = (loop.next_t, *self._references(plan, loop.next_t - t0))
             # the touchdown leg presses the vehicle onto the ground (gs_core.reference.flight_plan):
             # look for the ground once its reference is below it
-            if phase in ("touchdown", "ground") and r[2] < self._ground_z:
-                if self._on_ground(now, pressing=r[2] < telem.pos[2] - PRESS_MARGIN_M, u1=float(u[0])):
+            below = phase in ("touchdown", "ground") and r[2] < self._ground_z
+            carried = self._carry.update(now, float(telem.vel[2]), float(u[0]), armed=below)
+            if below:
+                if self._on_ground(now, pressing=r[2] < telem.pos[2] - PRESS_MARGIN_M, carried=carried):
                     res.touchdown = ("plan complete, on the ground" if t >= plan.duration
                                      else "on the ground")
                     self._touchdown(hs)
@@ -472,7 +477,7 @@ class Bridge:
             if t >= plan.duration:
                 if ended_at is None:
                     ended_at = t
-                if t - ended_at > 3.0:
+                if t - ended_at > PLAN_END_WAIT_S:
                     self._handover("the plan ended but the vehicle is not on the ground",
                                    "airborne-at-end")
                     return
