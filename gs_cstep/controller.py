@@ -4,7 +4,9 @@ The same configuration, validation and start-up checks as the numpy core (it *is
 ``Controller``: the constructor is the core's), with the step, the reset and the state held in
 the compiled C step (``gs_cstep/c/gs_step.c``, the source ``gsq export`` ships). The table is
 passed to it as data: the K, L, psi* arrays of every sector and the metadata, in a
-``gs_table_t`` built here from the :class:`gs_core.table.GainTable`.
+``gs_table_t`` built here from the :class:`gs_core.table.GainTable`. :func:`table_fields`
+computes that struct's values, for this backend and for ``gsq export``, whose gs_table.h
+initialises the same struct with the same numbers (thesis and profile tables alike).
 
 What the C step supports (:func:`unsupported` tells why not otherwise): the thesis model (4.4)
 and the profile model of a vehicle-profile table (its state predictor over a transport delay of
@@ -25,7 +27,8 @@ import numpy as np
 from gs_core.controller import Controller
 from gs_core.schedule import FixedScheduler, Scheduler, SectorScheduler
 
-__all__ = ["CController", "unsupported", "SUPPORTED_SCHEDULERS"]
+__all__ = ["CController", "unsupported", "table_fields", "SUPPORTED_SCHEDULERS", "TABLE_FIELDS",
+           "ARRAY_FIELDS", "ENUM_FIELDS", "MAX_DELAY"]
 
 #: schedulers the C step implements
 SUPPORTED_SCHEDULERS = ("sector", "fixed")
@@ -56,6 +59,78 @@ def unsupported(table, feedback: str = "output", scheduler="sector") -> str:
         return (f"the C step implements the {' and '.join(SUPPORTED_SCHEDULERS)} schedulers, "
                 f"not {name!r}")
     return ""
+
+
+#: gs_table_t's fields in the order of gs_step.h (the exported header initialises it in this order)
+TABLE_FIELDS = ("n_sectors", "nk", "dt", "g", "drag", "u_lo", "u_hi", "sector_width", "keep",
+                "psi_star", "K", "L", "K_fixed", "L_fixed", "hash", "scheduler", "ny", "psi_fixed",
+                "max_tilt", "brake", "model", "coef", "n_delay", "hold", "preview", "max_yaw_offset")
+#: the fields that point to arrays of doubles
+ARRAY_FIELDS = ("psi_star", "K", "L", "K_fixed", "L_fixed")
+#: the fields whose values are C enum constants (given by name)
+ENUM_FIELDS = ("scheduler", "model")
+
+
+def table_fields(ctl: Controller) -> dict:
+    """The value of every ``gs_table_t`` field for a configured controller: the one computation
+    behind the runtime backend (:class:`CController` fills the struct with it) and the firmware
+    export (``gsq export`` writes it into gs_table.h and gs_table.json).
+
+    Parameters
+    ----------
+    ctl : gs_core.controller.Controller
+        Its table, feedback, scheduler (``sector`` or ``fixed``, the core's scheduler object),
+        limits and ``preview``; a configuration :func:`unsupported` accepts.
+
+    Returns
+    -------
+    dict
+        Keyed by field name in :data:`TABLE_FIELDS` order: ints, floats and lists of them; the
+        :data:`ARRAY_FIELDS` as C-contiguous float64 arrays (new copies, in the struct's
+        row-major layout), ``hash`` as a str, the :data:`ENUM_FIELDS` as the names of their C
+        constants (``"GS_SCHED_SECTOR"``, ``"GS_MODEL_PROFILE"``, ...). The profile fields are
+        zero for a thesis-model table (as a zero-initialised struct has them).
+    """
+    tab, lim, sched = ctl.table, ctl.limits, ctl.scheduler
+    if sched.name not in SUPPORTED_SCHEDULERS:
+        raise ValueError(f"the C step implements the {' and '.join(SUPPORTED_SCHEDULERS)} "
+                         f"schedulers, not {sched.name!r}")
+
+    def arr(a):
+        return np.ascontiguousarray(a, dtype=np.float64).copy()
+
+    prof = bool(ctl.profile_model)
+    f = {
+        "n_sectors": int(tab.n_sectors),
+        "nk": int(tab.K.shape[2]),
+        "dt": float(ctl.dt),
+        "g": float(ctl.params.g),                    # the model's params (profile: its drag too)
+        "drag": [float(v) for v in ctl.params.drag],
+        "u_lo": [float(v) for v in lim.lower],
+        "u_hi": [float(v) for v in lim.upper],
+        "sector_width": float(tab.sector_width),
+        # SectorScheduler: 0.5 sector_width + hysteresis; the fixed gain is kept everywhere
+        "keep": float(sched.worst_deviation) if sched.name == "sector" else math.inf,
+        "psi_star": arr(tab.psi_star),
+        "K": arr(tab.K),
+        "L": arr(tab.L),
+        "K_fixed": arr(tab.K_fixed),
+        "L_fixed": arr(tab.L_fixed),
+        "hash": tab.content_hash,
+        "scheduler": "GS_SCHED_SECTOR" if sched.name == "sector" else "GS_SCHED_FIXED",
+        "ny": 12 if ctl.feedback == "state" else int(ctl.model.C_meas.shape[0]),
+        "psi_fixed": float(tab.meta.get("psi_fixed", 0.0)),
+        "max_tilt": float(lim.max_tilt),
+        "brake": [0.5 * float(a) for a in lim.u_ang_max[:2]],  # = Controller._brake
+        "model": "GS_MODEL_PROFILE" if prof else "GS_MODEL_THESIS",
+        "coef": [float(v) for v in ctl.model.coef] if prof else [0.0] * 6,
+        "n_delay": int(ctl.n_delay) if prof else 0,
+        "hold": [int(h) for h in ctl._hold] if prof else [0] * 4,  # = Controller's hold-back
+        "preview": int(ctl.preview) if prof else 0,
+        "max_yaw_offset": float(lim.max_yaw_offset) if prof else 0.0,
+    }
+    assert tuple(f) == TABLE_FIELDS
+    return f
 
 
 class _CScheduler(Scheduler):
@@ -145,53 +220,19 @@ class CController(Controller):
 
     # -- the table as data -----------------------------------------------------------------
     def _build_table(self) -> None:
-        ffi = self._ffi
-        tab = self.table
-        lim = self.limits
+        ffi, lib = self._ffi, self._lib
         keep = []  # the arrays the struct points into live as long as the controller
-
-        def arr(a):
-            a = np.ascontiguousarray(a, dtype=np.float64).copy()
-            keep.append(a)
-            return ffi.cast("const double *", ffi.from_buffer("double[]", a))
-
         t = ffi.new("gs_table_t *")
-        t.n_sectors = tab.n_sectors
-        t.nk = int(tab.K.shape[2])
-        t.dt = self.dt
-        t.g = self.params.g
-        t.drag = list(self.params.drag)
-        t.u_lo = list(lim.lower)
-        t.u_hi = list(lim.upper)
-        t.sector_width = tab.sector_width
-        sched = self.scheduler
-        if sched.name == "sector":
-            t.scheduler = self._lib.GS_SCHED_SECTOR
-            t.keep = sched.worst_deviation  # 0.5 sector_width + hysteresis (SectorScheduler)
-        else:
-            t.scheduler = self._lib.GS_SCHED_FIXED
-            t.keep = math.inf
-        t.psi_star = arr(tab.psi_star)
-        t.K = arr(tab.K)
-        t.L = arr(tab.L)
-        t.K_fixed = arr(tab.K_fixed)
-        t.L_fixed = arr(tab.L_fixed)
-        h = ffi.new("char[]", tab.content_hash.encode())
-        keep.append(h)
-        t.hash = h
-        t.ny = self._ny_c
-        t.psi_fixed = float(tab.meta.get("psi_fixed", 0.0))
-        t.max_tilt = float(lim.max_tilt)
-        t.brake = [0.5 * a for a in lim.u_ang_max[:2]]
-        if self.profile_model:
-            t.model = self._lib.GS_MODEL_PROFILE
-            t.coef = list(self.model.coef)
-            t.n_delay = self.n_delay
-            t.hold = list(self._hold)
-            t.preview = int(self.preview)
-            t.max_yaw_offset = float(lim.max_yaw_offset)
-        else:
-            t.model = self._lib.GS_MODEL_THESIS
+        for name, v in table_fields(self).items():
+            if name in ARRAY_FIELDS:  # new arrays, kept alive with the controller
+                keep.append(v)
+                v = ffi.cast("const double *", ffi.from_buffer("double[]", v))
+            elif name == "hash":
+                v = ffi.new("char[]", v.encode())
+                keep.append(v)
+            elif name in ENUM_FIELDS:
+                v = getattr(lib, v)
+            setattr(t, name, v)
         self._table_c, self._keep = t, keep
         self._c = ffi.new("gs_ctl_t *")
         self._u_out = np.empty(4)
