@@ -120,6 +120,12 @@ class Trajectory:
         """
         return full_reference(self.flat(t), p)
 
+    def z_steps(self) -> tuple:
+        """The height steps of a piecewise-constant z: (t, z_before, z_after) per step, times
+        increasing; () when the height has none (the default). A flight plan flies them as
+        smooth transitions (:mod:`gs_core.step_shaping`)."""
+        return ()
+
     def params_dict(self) -> dict:
         """The scenario's parameters (JSON-serialisable: numbers, strings, lists)."""
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self._params.items()}
@@ -291,6 +297,11 @@ class LissajousTrajectory(Trajectory):
                              "(tangent yaw undefined); change delta or the frequencies")
         self._tg = tg
         self._psi_grid = np.unwrap(np.arctan2(vy, vx))
+
+    def z_steps(self) -> tuple:
+        z = self._z_levels
+        return tuple((t, z[i], z[i + 1]) for i, t in enumerate(self._z_times)
+                     if 0.0 < t < self.duration and z[i + 1] != z[i])
 
     def _flat(self, t: float) -> FlatSample:
         arg = self.wx * t + self.delta
@@ -769,12 +780,22 @@ class FlightPlan(Trajectory):
     ----------
     legs : sequence of (str, Trajectory)
         Phase name and trajectory, in order; each leg's own time starts at 0.
+    scored : dict of str to Trajectory, optional
+        Per leg name, the reference tracking is scored against where it differs from the one
+        flown (the mission before its height steps were shaped, :mod:`gs_core.step_shaping`);
+        same duration as the leg.
     """
 
-    def __init__(self, legs) -> None:
+    def __init__(self, legs, scored: dict | None = None) -> None:
         legs = [(str(n), tr) for n, tr in legs]
         if not legs:
             raise ValueError("a flight plan needs at least one leg")
+        self.scored = dict(scored or {})
+        for name, tr in self.scored.items():
+            flown = [t for n, t in legs if n == name]
+            if not flown or any(abs(f.duration - tr.duration) > 1e-9 for f in flown):
+                raise ValueError(f"flight plan: the scored reference of leg {name!r} needs a leg "
+                                 "of that name and its duration")
         self.legs = legs
         self.starts = np.cumsum([0.0] + [tr.duration for _, tr in legs[:-1]]).tolist()
         total = self.starts[-1] + legs[-1][1].duration
@@ -800,6 +821,15 @@ class FlightPlan(Trajectory):
     def _flat(self, t: float) -> FlatSample:
         i = self._index(t)
         return self.legs[i][1].flat(t - self.starts[i])
+
+    def scored_output(self, t: float) -> np.ndarray:
+        """The reference tracking is scored against at plan time t, (x, y, z, psi) (4,): the
+        flown :meth:`output`, except in a leg with a ``scored`` reference (time clamped like
+        :meth:`flat`)."""
+        t = min(max(float(t), 0.0), self.duration)
+        i = self._index(t)
+        alt = self.scored.get(self.legs[i][0])
+        return self.output(t) if alt is None else alt.output(t - self.starts[i])
 
 
 #: the take-off leg climbs at least this high before it moves sideways, m
@@ -839,8 +869,13 @@ def run_duration(sample: FlatSample, run_accel: float) -> float:
 
 def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: float = 1.0,
                 descent_rate: float = 0.5, hold: float = 2.0, spool: float = 0.0,
-                run_accel: float = RUN_ACCEL) -> FlightPlan:
+                run_accel: float = RUN_ACCEL, step_accel: float | None = None) -> FlightPlan:
     """Take off from ``start``, fly ``mission``, land below its end point.
+
+    The mission's height steps (``mission.z_steps()``, the Lissajous') are flown as smooth
+    transitions centred on each step with a peak vertical acceleration ``step_accel``
+    (:mod:`gs_core.step_shaping`); the plan's :meth:`FlightPlan.scored_output` is the mission
+    as given, steps and all.
 
     Legs: ``spool`` (``spool`` seconds on the ground at ``start``, left out when 0: the motors of
     a real autopilot spool up before the reference climbs; ArduCopter lifts off 1.5-2 s after
@@ -877,7 +912,12 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
         Seconds on the ground before the take-off (>= 0).
     run_accel : float
         Mean acceleration of the run-in and run-out legs, m/s^2 (>= 0; 0: no run legs).
+    step_accel : float, optional
+        Peak vertical acceleration of a shaped height step, m/s^2 (>= 0; 0: the steps as
+        they are; default :data:`gs_core.step_shaping.STEP_ACCEL`).
     """
+    from .step_shaping import STEP_ACCEL, shaped
+
     for name, v in (("climb_rate", climb_rate), ("descent_rate", descent_rate), ("hold", hold)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"flight plan: {name} must be > 0, got {v!r}")
@@ -886,10 +926,14 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
     if not (math.isfinite(spool) and spool >= 0):
         raise ValueError(f"flight plan: spool must be >= 0, got {spool!r}")
     start = np.array(start, dtype=float)
+    given = mission
+    mission = shaped(mission, STEP_ACCEL if step_accel is None else step_accel)
+    is_shaped = mission is not given
     first = mission.flat(0.0)
     k = round((psi_start - first.psi) / (2.0 * math.pi))
     if k:
         mission = YawShifted(mission, 2.0 * math.pi * k)
+        given = YawShifted(given, 2.0 * math.pi * k)
         first = mission.flat(0.0)
     last = mission.flat(mission.duration)
     floor = float(start[2]) + TAKEOFF_MIN_HEIGHT
@@ -922,4 +966,4 @@ def flight_plan(mission: Trajectory, start, psi_start: float, *, climb_rate: flo
         ("settle", settle),
         ("land", TransferTrajectory(rest, rest_psi, flare, rest_psi, t_down, "land")),
         ("touchdown", DescentTrajectory(flare, rest_psi, TOUCHDOWN_RATE, TOUCHDOWN_RAMP, t_touch, "touchdown")),
-    ])
+    ], scored={"mission": given} if is_shaped else None)

@@ -456,10 +456,11 @@ class Bridge:
             if not event:
                 res.period_jitter_us.append((mono - slot) * 1e6)
             phase = plan.phase(t) if t <= plan.duration else "ground"
+            r4 = r if r.shape[0] == 4 else r[[0, 1, 2, 5]]
             res.log.append(t=t, phase=phase, new_meas=new,
                            step_time=slot if event else telem.vehicle_time,
                            meas=telem.measurement(), meas_time=telem.pos_time,
-                           ref=(r if r.shape[0] == 4 else r[[0, 1, 2, 5]]), u=u,
+                           ref=plan.scored_output(t) if phase == "mission" else r4, plan=r4, u=u,
                            sector=self.ctl.sector, switches=self.ctl.switches, sigma=self.ctl.sigma,
                            x_hat=self.ctl.x_hat, sp=sp, latency_us=lat)
             # the next slot's references now, off the path from a sample to its setpoint

@@ -56,6 +56,10 @@ class BridgeConfig:
         Mean acceleration of the plan's run-in leg into a mission that starts moving and its
         run-out leg after one that ends moving, m/s^2 (0: none; the reference's velocity then
         jumps at the mission's start and end). gs_core.reference.flight_plan.
+    step_accel : float
+        Peak vertical acceleration of the smooth transitions the plan flies for a mission's
+        height steps (the Lissajous'), m/s^2 (0: the steps as they are); tracking is still
+        scored against the steps. gs_core.step_shaping.
     spool_s : float
         Seconds the plan holds the vehicle on the ground before it climbs (its motors spool up;
         ArduCopter lifts off 1.5-2 s after its first command), s (0: none).
@@ -113,6 +117,7 @@ class BridgeConfig:
     climb_rate: float = 1.0
     spool_s: float = 2.0
     run_accel: float = 1.0
+    step_accel: float = 4.9
     air_u1_min: float = 0.3
     telemetry_hz: float = 50.0
     signing_key: str = ""
@@ -153,7 +158,7 @@ class BridgeConfig:
             object.__setattr__(self, name, float(v))
         if not 0.0 <= self.thrust_min < self.thrust_max <= 1.0 or not 0 < self.hover_thrust < 1:
             raise ValueError("bridge: need 0 <= thrust_min < thrust_max <= 1 and 0 < hover_thrust < 1")
-        for name in ("spool_s", "air_u1_min", "run_accel"):
+        for name in ("spool_s", "air_u1_min", "run_accel", "step_accel"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"bridge.{name} must be a finite number >= 0, got {v!r}")

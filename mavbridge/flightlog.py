@@ -7,7 +7,12 @@ Columns (SI, model frame ENU unless named otherwise)::
     new_meas, meas_x, meas_y, meas_z, meas_psi, meas_time,
     ref_x, ref_y, ref_z, ref_psi, u1..u4, sector, switches, sigma_x..sigma_psi,
     xhat_0..xhat_11 (the prediction for the next step), q_w..q_z (NED/FRD), rate_p, rate_q, rate_r,
-    thrust, latency_us (telemetry arrival -> setpoint sent, steps with a new measurement)
+    thrust, latency_us (telemetry arrival -> setpoint sent, steps with a new measurement),
+    plan_x, plan_y, plan_z, plan_psi (the reference the controller was given)
+
+``ref_*`` is the reference tracking is scored against: the plan's, except in the mission leg,
+where it is the mission as given (its height steps; the controller flew them as the plan's
+smooth transitions, ``plan_*``: gs_core.step_shaping).
 
 The same file is what ``gsq replay`` compares against and ``tools/plots.py`` draws; the
 MAVLink traffic itself goes to the ``.tlog`` next to it.
@@ -25,7 +30,8 @@ COLUMNS = (["t", "phase", "step_time", "new_meas", "meas_x", "meas_y", "meas_z",
             "ref_x", "ref_y", "ref_z", "ref_psi", "u1", "u2", "u3", "u4", "sector", "switches",
             "sigma_x", "sigma_y", "sigma_z", "sigma_psi"]
            + [f"xhat_{i}" for i in range(12)]
-           + ["q_w", "q_x", "q_y", "q_z", "rate_p", "rate_q", "rate_r", "thrust", "latency_us"])
+           + ["q_w", "q_x", "q_y", "q_z", "rate_p", "rate_q", "rate_r", "thrust", "latency_us",
+              "plan_x", "plan_y", "plan_z", "plan_psi"])
 
 
 class FlightLog:
@@ -35,9 +41,9 @@ class FlightLog:
         self.rows: list[list] = []
 
     def append(self, *, t, phase, step_time, new_meas, meas, meas_time, ref, u, sector, switches, sigma,
-               x_hat, sp, latency_us) -> None:
+               x_hat, sp, latency_us, plan) -> None:
         self.rows.append([t, phase, step_time, int(new_meas), *meas, meas_time, *ref, *u, sector, switches,
-                          *sigma, *x_hat, *sp.q, *sp.body_rates, sp.thrust, latency_us])
+                          *sigma, *x_hat, *sp.q, *sp.body_rates, sp.thrust, latency_us, *plan])
 
     def column(self, name: str) -> np.ndarray:
         i = COLUMNS.index(name)

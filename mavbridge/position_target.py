@@ -71,7 +71,7 @@ TYPE_MASK_FULL = 0
 
 #: the CSV: the bridge's first columns (same names, same meaning), then our own
 CSV_COLUMNS = list(BRIDGE_COLUMNS[:13]) + ["meas_vx", "meas_vy", "meas_vz", "ref_vx", "ref_vy", "ref_vz",
-                                            "mode", "armed"]
+                                            "mode", "armed", "plan_x", "plan_y", "plan_z", "plan_psi"]
 assert CSV_COLUMNS[:13] == ["t", "phase", "step_time", "new_meas", "meas_x", "meas_y", "meas_z", "meas_psi",
                             "meas_time", "ref_x", "ref_y", "ref_z", "ref_psi"]
 
@@ -161,6 +161,9 @@ class FlyConfig:
     run_accel : float
         Mean acceleration of the plan's run-in and run-out legs, m/s^2 (>= 0; 0: none), as
         ``gsq fly``'s: both fly the same plan.
+    step_accel : float
+        Peak vertical acceleration of the plan's transitions for the mission's height steps,
+        m/s^2 (>= 0; 0: the steps), as ``gsq fly``'s; tracking is scored against the steps.
     takeoff_timeout, handshake_timeout, land_timeout : float
         Vehicle seconds; land_timeout is added to height / descent_rate.
     connect_timeout, stale_timeout : float
@@ -177,6 +180,7 @@ class FlyConfig:
     descent_rate: float = 0.5
     hold: float = 2.0
     run_accel: float = 1.0
+    step_accel: float = 4.9
     takeoff_timeout: float = 30.0
     handshake_timeout: float = 20.0
     land_timeout: float = 30.0
@@ -195,9 +199,10 @@ class FlyConfig:
         if self.silence is not None and (len(self.silence) != 2 or not all(
                 math.isfinite(float(v)) and float(v) >= 0 for v in self.silence)):
             raise ValueError(f"silence must be (plan time, duration) >= 0, got {self.silence!r}")
-        if isinstance(self.run_accel, bool) or not isinstance(self.run_accel, (int, float)) or not (
-                math.isfinite(self.run_accel) and self.run_accel >= 0):
-            raise ValueError(f"run_accel must be a finite number >= 0, got {self.run_accel!r}")
+        for name in ("run_accel", "step_accel"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
 
 
 @dataclass
@@ -251,12 +256,16 @@ class PositionTargetFlight:
         for rx in self.link.poll():
             self.telem.update(rx)
 
-    def _row(self, t: float, phase: str, step_us: int, new: bool, ref: FlatSample | None) -> None:
+    def _row(self, t: float, phase: str, step_us: int, new: bool, ref: FlatSample | None,
+             scored=None) -> None:
+        """One CSV row: ``ref`` the target sent (None: none), ``scored`` the reference tracking
+        is scored against (default: the target's position and yaw)."""
         tm = self.telem
         r = ([*ref.p.tolist(), ref.psi, *ref.v.tolist()] if ref is not None else [math.nan] * 7)
+        score = r[:4] if scored is None else list(scored)
         self.record.rows.append([t, phase, step_us * 1e-6, int(new), *tm.pos.tolist(), tm.euler[2], tm.pos_time,
-                                 *r[:4], *tm.vel.tolist(), *r[4:],
-                                 mode_name(self.cfg.profile, tm.custom_mode), int(tm.armed)])
+                                 *score, *tm.vel.tolist(), *r[4:],
+                                 mode_name(self.cfg.profile, tm.custom_mode), int(tm.armed), *r[:4]])
 
     # -- the flight ------------------------------------------------------------------
     def run(self) -> FlightRecord:
@@ -396,7 +405,7 @@ class PositionTargetFlight:
                 plan = flight_plan(self.mission, tm.pos.copy() if airborne else ground,
                                    float(tm.euler[2]) if airborne else psi0,
                                    climb_rate=cfg.climb_rate, descent_rate=cfg.descent_rate, hold=cfg.hold,
-                                   run_accel=cfg.run_accel)
+                                   run_accel=cfg.run_accel, step_accel=cfg.step_accel)
                 plan_end = plan.leg_start("land")
                 rec.plan_duration = plan_end
                 rec.mission_start = plan.leg_start("mission")
@@ -415,7 +424,7 @@ class PositionTargetFlight:
                 else:
                     s = plan.flat(t)
                     target = position_target(s, feedforward=cfg.feedforward)
-                    self._row(t, plan.phase(t), step_us, new, s)
+                    self._row(t, plan.phase(t), step_us, new, s, plan.scored_output(t))
             if phase == "silent":
                 t = (step_us - t0_us) * 1e-6
                 self._row(t, "silent", step_us, new, None)

@@ -33,6 +33,8 @@ def add_bridge_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--descent-rate", type=float, help="speed of the landing leg and the failsafe descent, m/s")
     g.add_argument("--run-accel", type=float, metavar="M_S2",
                    help="mean acceleration of the run-in leg into a mission that starts moving and the run-out leg after one that ends moving, m/s^2 (0: none, the reference's velocity jumps there; default 1)")
+    g.add_argument("--step-accel", type=float, metavar="M_S2",
+                   help="peak vertical acceleration of the smooth transitions flown for the mission's height steps (the Lissajous'), centred on each step; tracking is scored against the steps, m/s^2 (0: fly the steps as they are; default 4.9)")
 
 
 def bridge_config_from_args(args):
@@ -44,7 +46,8 @@ def bridge_config_from_args(args):
                               timing=args.timing, stale_timeout=args.stale_timeout,
                               hover_thrust=args.hover_thrust, signing_key=args.signing_key,
                               connect_timeout=args.connect_timeout, climb_rate=args.climb_rate,
-                              descent_rate=args.descent_rate, run_accel=args.run_accel)
+                              descent_rate=args.descent_rate, run_accel=args.run_accel,
+                              step_accel=args.step_accel)
 
 
 def register(sub) -> None:
@@ -115,7 +118,8 @@ def run(args) -> int:
 
     def plan(start, psi):
         return flight_plan(mission, start, psi, climb_rate=cfg.climb_rate,
-                           descent_rate=cfg.descent_rate, spool=cfg.spool_s, run_accel=cfg.run_accel)
+                           descent_rate=cfg.descent_rate, spool=cfg.spool_s, run_accel=cfg.run_accel,
+                           step_accel=cfg.step_accel)
 
     bridge = Bridge(cfg, link, ctl, plan, feedforward=args.feedforward,
                     echo=lambda s: print(s, flush=True))

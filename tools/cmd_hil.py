@@ -66,6 +66,8 @@ def register(sub) -> None:
     g.add_argument("--descent-rate", type=float, default=0.5)
     g.add_argument("--run-accel", type=float, default=1.0, metavar="M_S2",
                    help="mean acceleration of the run-in leg into a mission that starts moving and the run-out leg after one that ends moving, m/s^2 (0: none, the reference's velocity jumps there; default 1)")
+    g.add_argument("--step-accel", type=float, default=4.9, metavar="M_S2",
+                   help="peak vertical acceleration of the smooth transitions flown for the mission's height steps (the Lissajous'), centred on each step; tracking is scored against the steps, m/s^2 (0: fly the steps as they are; default 4.9)")
     g = p.add_argument_group("faults (seeded)")
     g.add_argument("--drop-motor", type=float, default=0.0, metavar="P",
                    help="drop this fraction of the motor commands")
@@ -198,7 +200,8 @@ class Firmware:
         t_wall0 = time.monotonic()
         self.connect()
         plan = flight_plan(self.mission, self.telem.pos.copy(), float(self.telem.euler[2]),
-                           climb_rate=a.climb_rate, descent_rate=a.descent_rate, run_accel=a.run_accel)
+                           climb_rate=a.climb_rate, descent_rate=a.descent_rate, run_accel=a.run_accel,
+                           step_accel=a.step_accel)
         m0 = plan.leg_start("mission")
         m1 = m0 + self.mission.duration
         k = 0

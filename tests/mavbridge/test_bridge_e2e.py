@@ -8,6 +8,7 @@ the thesis' direct angular accelerations).
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 
 import numpy as np
@@ -104,6 +105,43 @@ def test_the_run_in_leg_enters_the_moving_lissajous_without_the_start_transient(
     assert xy(run_in) < 0.4 * xy(jump), (xy(run_in), xy(jump))
     assert xy(run_in) < 0.3
     assert "runin" in (tmp_path / f"flight-{port_a}.csv").read_text()
+
+
+def _mission_rows(path):
+    import csv
+
+    with open(path, newline="") as fh:
+        return [r for r in csv.DictReader(fh) if r["phase"] == "mission"]
+
+
+def test_the_plans_shaped_height_steps_keep_the_thrust_off_its_limits(tmp_path, vehicle):
+    """The Lissajous' 4 m height steps: flown as they are (--step-accel 0) the core's thrust
+    goes bang-bang between its limits and the tilt swings after each step; flown as the plan's
+    centred transitions (default) the thrust stays well inside them, and the height error
+    scored against the steps (the CSV's ref_z) is smaller, not larger (docs/bridge.md)."""
+    port_a, port_b = vehicle(), vehicle()
+    args = ("--scenario", "lissajous", "--set", "z_levels=[2.0, 6.0, 10.0]", "--feedforward")
+    rc, smooth, out = fly(tmp_path, port_a, *args)
+    rc0, steps, out0 = fly(tmp_path, port_b, *args, "--step-accel", "0")
+    assert rc == 0 and rc0 == 0, (out, out0)
+    assert smooth["outcome"] == "landed" and steps["outcome"] == "landed"
+    rows, rows0 = (_mission_rows(tmp_path / f"flight-{p}.csv") for p in (port_a, port_b))
+    u1, u1_0 = (np.array([float(r["u1"]) for r in rs]) for rs in (rows, rows0))
+    g = 9.80665
+    at_limit = lambda u: int(np.sum((u > 1.99 * g) | (u < 0.31 * g)))   # 2 g and the 0.3 g floor
+    assert at_limit(u1_0) > 100 and at_limit(u1) == 0, (at_limit(u1_0), u1.min(), u1.max())
+    assert u1.min() > 0.45 * g
+    # scored against the steps in both logs; the flown reference differs only in the shaped one
+    for rs in (rows, rows0):
+        assert {float(r["ref_z"]) for r in rs} <= {2.0, 6.0, 10.0}
+    assert any(float(r["plan_z"]) not in (2.0, 6.0, 10.0) for r in rows)
+    assert smooth["rmse_z_m"] < 0.6 * steps["rmse_z_m"], (smooth["rmse_z_m"], steps["rmse_z_m"])
+    xy = lambda m: float(np.hypot(m["rmse_x_m"], m["rmse_y_m"]))
+    assert xy(smooth) < xy(steps), (xy(smooth), xy(steps))
+    # the Lissajous itself asks for up to 30 deg; at the 35 deg limit less often
+    at_tilt_limit = lambda rs: sum(math.hypot(float(r["u2"]), float(r["u3"])) > 0.99 * math.radians(35)
+                                   for r in rs)
+    assert at_tilt_limit(rows) < at_tilt_limit(rows0)
 
 
 def test_a_wandering_height_estimate_like_px4_sihs_still_lands_gently(tmp_path, vehicle):

@@ -79,14 +79,16 @@ def test_bad_profile_and_misuse_are_one_line_errors(tmp_path, profile_file, caps
     assert "--design-model needs --vehicle-profile" in capsys.readouterr().err
 
 
-def test_export_refuses_a_profile_table(tmp_path, profile_file, capsys):
+def test_export_writes_a_profile_table_of_a_profile_file(tmp_path, profile_file, capsys):
+    """A table designed for a profile TOML file exports with its profile model (the export
+    itself is checked against the core in tests/tools/test_export_c.py)."""
     table = tmp_path / "t.npz"
     assert main(["design", "--vehicle-profile", str(profile_file), "--out", str(table),
                  "--quiet"]) == 0
     capsys.readouterr()
-    assert main(["export", "--table", str(table), "--out", str(tmp_path / "c")]) == 2
-    err = capsys.readouterr().err
-    assert "thesis model" in err and "Traceback" not in err
+    assert main(["export", "--table", str(table), "--out", str(tmp_path / "c")]) == 0
+    header = (tmp_path / "c" / "gs_table.h").read_text()
+    assert "GS_MODEL_PROFILE" in header and "GS_MODEL_THESIS, /* model */" not in header
 
 
 def test_the_hil_path_refuses_a_profile_table(tmp_path, profile_file):
