@@ -215,6 +215,13 @@ def _osc(v: dict | None) -> str:
     return ("YES, " if v["oscillation"] else "no; peak ") + peak
 
 
+def trajectories(args) -> tuple:
+    """The TRAJECTORIES flown: the first with ``--quick``, those of ``--scenario`` if given."""
+    trajs = TRAJECTORIES[:1] if getattr(args, "quick", False) else TRAJECTORIES
+    only = getattr(args, "scenario", None)
+    return tuple(t for t in trajs if t[1] in only) if only else trajs
+
+
 def run(args) -> list[dict]:
     from tools import autopilots
 
@@ -222,7 +229,7 @@ def run(args) -> list[dict]:
     if reason:
         print(f"(skipped: {reason})")
         return []
-    trajs = TRAJECTORIES[:1] if getattr(args, "quick", False) else TRAJECTORIES
+    trajs = trajectories(args)
     rows = []
     keep = os.environ.get("GSQ_BENCH_LOGS")
     with tempfile.TemporaryDirectory(prefix="gsq-bench-autopilots-") as d:

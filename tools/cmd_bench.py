@@ -22,6 +22,9 @@ def register(sub) -> None:
                    help="run only this group (repeatable); default: every group present")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
     p.add_argument("--json", help="also write all rows to this JSON file")
+    p.add_argument("--scenario", action="append", metavar="NAME",
+                   choices=("circle-tangent", "helix", "lissajous"),
+                   help="autopilots group: fly only this trajectory (repeatable; default all three)")
     p.set_defaults(func=run)
 
 

@@ -91,16 +91,22 @@ def test_lissajous_pi_output_sector(tmp_path, vehicle):
     assert m["rmse_pos_m"] < 1.5 * ref["rmse_pos_m"] + 0.3, (m["rmse_pos_m"], ref["rmse_pos_m"])
 
 
+def fly_with_and_without(tmp_path, vehicle, option: str, z_levels: str):
+    """The Lissajous with feed-forward on two vehicles: by default and with ``option`` 0; both
+    must land. Returns ((metrics, port) by default, (metrics, port) with the option at 0)."""
+    port_a, port_b = vehicle(), vehicle()
+    args = ("--scenario", "lissajous", "--set", z_levels, "--feedforward")
+    (rc, m, out), (rc0, m0, out0) = fly(tmp_path, port_a, *args), fly(tmp_path, port_b, *args, option, "0")
+    assert rc == 0 and rc0 == 0, (out, out0)
+    assert m["outcome"] == "landed" and m0["outcome"] == "landed"
+    return (m, port_a), (m0, port_b)
+
+
 def test_the_run_in_leg_enters_the_moving_lissajous_without_the_start_transient(tmp_path, vehicle):
     """The Lissajous starts at 5 m/s. With the plan's run-in (default) the vehicle arrives on
     its first state; without it (--run-accel 0) the reference's velocity jumps from rest and the
     vehicle lags metres behind for seconds (docs/bridge.md: x, y RMSE 0.08 vs 0.5 m)."""
-    port_a, port_b = vehicle(), vehicle()
-    args = ("--scenario", "lissajous", "--set", "z_levels=[2.0, 4.0, 8.0]", "--feedforward")
-    rc, run_in, out = fly(tmp_path, port_a, *args)
-    rc0, jump, out0 = fly(tmp_path, port_b, *args, "--run-accel", "0")
-    assert rc == 0 and rc0 == 0, (out, out0)
-    assert run_in["outcome"] == "landed" and jump["outcome"] == "landed"
+    (run_in, port_a), (jump, _) = fly_with_and_without(tmp_path, vehicle, "--run-accel", "z_levels=[2.0, 4.0, 8.0]")
     xy = lambda m: float(np.hypot(m["rmse_x_m"], m["rmse_y_m"]))
     assert xy(run_in) < 0.4 * xy(jump), (xy(run_in), xy(jump))
     assert xy(run_in) < 0.3
@@ -119,12 +125,8 @@ def test_the_plans_shaped_height_steps_keep_the_thrust_off_its_limits(tmp_path, 
     goes bang-bang between its limits and the tilt swings after each step; flown as the plan's
     centred transitions (default) the thrust stays well inside them, and the height error
     scored against the steps (the CSV's ref_z) is smaller, not larger (docs/bridge.md)."""
-    port_a, port_b = vehicle(), vehicle()
-    args = ("--scenario", "lissajous", "--set", "z_levels=[2.0, 6.0, 10.0]", "--feedforward")
-    rc, smooth, out = fly(tmp_path, port_a, *args)
-    rc0, steps, out0 = fly(tmp_path, port_b, *args, "--step-accel", "0")
-    assert rc == 0 and rc0 == 0, (out, out0)
-    assert smooth["outcome"] == "landed" and steps["outcome"] == "landed"
+    (smooth, port_a), (steps, port_b) = fly_with_and_without(tmp_path, vehicle, "--step-accel",
+                                                             "z_levels=[2.0, 6.0, 10.0]")
     rows, rows0 = (_mission_rows(tmp_path / f"flight-{p}.csv") for p in (port_a, port_b))
     u1, u1_0 = (np.array([float(r["u1"]) for r in rs]) for rs in (rows, rows0))
     g = 9.80665

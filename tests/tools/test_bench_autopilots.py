@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gs_core.reference import make_scenario
-from tools.bench_autopilots import TARGET_DT, _osc, _verdict_of, attitude_target_tilt
+from tools.bench_autopilots import TARGET_DT, _osc, _verdict_of, attitude_target_tilt, trajectories
 from tools.synthlog import write_synthetic_tlog
 
 
@@ -58,3 +58,16 @@ def test_every_stack_names_a_shipped_profile_and_known_flights():
         assert resolve_profile(profile).name == profile
         assert set(start) <= {"sih_kdv"}
     assert ("px4 SIH drag off", "px4", {"sih_kdv": 0.0}) == STACKS[2][:3]
+
+
+def test_the_bench_flies_the_trajectories_asked_for():
+    from tools.cli import build_parser
+
+    args = build_parser().parse_args(["bench", "--only", "autopilots", "--scenario", "lissajous"])
+    assert [t[1] for t in trajectories(args)] == ["lissajous"]
+    args = build_parser().parse_args(["bench", "--only", "autopilots"])
+    assert [t[1] for t in trajectories(args)] == ["circle-tangent", "helix", "lissajous"]
+    args = build_parser().parse_args(["bench", "--quick", "--scenario", "helix", "--scenario", "circle-tangent"])
+    assert [t[1] for t in trajectories(args)] == ["circle-tangent"]
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["bench", "--scenario", "hover"])
