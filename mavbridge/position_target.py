@@ -71,7 +71,7 @@ TYPE_MASK_FULL = 0
 
 #: the CSV: the bridge's first columns (same names, same meaning), then our own
 CSV_COLUMNS = list(BRIDGE_COLUMNS[:13]) + ["meas_vx", "meas_vy", "meas_vz", "ref_vx", "ref_vy", "ref_vz",
-                                            "mode", "armed", "plan_x", "plan_y", "plan_z", "plan_psi"]
+                                            "plan_x", "plan_y", "plan_z", "plan_psi", "mode", "armed"]
 assert CSV_COLUMNS[:13] == ["t", "phase", "step_time", "new_meas", "meas_x", "meas_y", "meas_z", "meas_psi",
                             "meas_time", "ref_x", "ref_y", "ref_z", "ref_psi"]
 
@@ -264,8 +264,8 @@ class PositionTargetFlight:
         r = ([*ref.p.tolist(), ref.psi, *ref.v.tolist()] if ref is not None else [math.nan] * 7)
         score = r[:4] if scored is None else list(scored)
         self.record.rows.append([t, phase, step_us * 1e-6, int(new), *tm.pos.tolist(), tm.euler[2], tm.pos_time,
-                                 *score, *tm.vel.tolist(), *r[4:],
-                                 mode_name(self.cfg.profile, tm.custom_mode), int(tm.armed), *r[:4]])
+                                 *score, *tm.vel.tolist(), *r[4:], *r[:4],
+                                 mode_name(self.cfg.profile, tm.custom_mode), int(tm.armed)])
 
     # -- the flight ------------------------------------------------------------------
     def run(self) -> FlightRecord:

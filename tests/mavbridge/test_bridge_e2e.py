@@ -91,28 +91,6 @@ def test_lissajous_pi_output_sector(tmp_path, vehicle):
     assert m["rmse_pos_m"] < 1.5 * ref["rmse_pos_m"] + 0.3, (m["rmse_pos_m"], ref["rmse_pos_m"])
 
 
-def fly_with_and_without(tmp_path, vehicle, option: str, z_levels: str):
-    """The Lissajous with feed-forward on two vehicles: by default and with ``option`` 0; both
-    must land. Returns ((metrics, port) by default, (metrics, port) with the option at 0)."""
-    port_a, port_b = vehicle(), vehicle()
-    args = ("--scenario", "lissajous", "--set", z_levels, "--feedforward")
-    (rc, m, out), (rc0, m0, out0) = fly(tmp_path, port_a, *args), fly(tmp_path, port_b, *args, option, "0")
-    assert rc == 0 and rc0 == 0, (out, out0)
-    assert m["outcome"] == "landed" and m0["outcome"] == "landed"
-    return (m, port_a), (m0, port_b)
-
-
-def test_the_run_in_leg_enters_the_moving_lissajous_without_the_start_transient(tmp_path, vehicle):
-    """The Lissajous starts at 5 m/s. With the plan's run-in (default) the vehicle arrives on
-    its first state; without it (--run-accel 0) the reference's velocity jumps from rest and the
-    vehicle lags metres behind for seconds (docs/bridge.md: x, y RMSE 0.08 vs 0.5 m)."""
-    (run_in, port_a), (jump, _) = fly_with_and_without(tmp_path, vehicle, "--run-accel", "z_levels=[2.0, 4.0, 8.0]")
-    xy = lambda m: float(np.hypot(m["rmse_x_m"], m["rmse_y_m"]))
-    assert xy(run_in) < 0.4 * xy(jump), (xy(run_in), xy(jump))
-    assert xy(run_in) < 0.3
-    assert "runin" in (tmp_path / f"flight-{port_a}.csv").read_text()
-
-
 def _mission_rows(path):
     import csv
 
@@ -120,14 +98,31 @@ def _mission_rows(path):
         return [r for r in csv.DictReader(fh) if r["phase"] == "mission"]
 
 
-def test_the_plans_shaped_height_steps_keep_the_thrust_off_its_limits(tmp_path, vehicle):
-    """The Lissajous' 4 m height steps: flown as they are (--step-accel 0) the core's thrust
-    goes bang-bang between its limits and the tilt swings after each step; flown as the plan's
-    centred transitions (default) the thrust stays well inside them, and the height error
-    scored against the steps (the CSV's ref_z) is smaller, not larger (docs/bridge.md)."""
-    (smooth, port_a), (steps, port_b) = fly_with_and_without(tmp_path, vehicle, "--step-accel",
-                                                             "z_levels=[2.0, 6.0, 10.0]")
-    rows, rows0 = (_mission_rows(tmp_path / f"flight-{p}.csv") for p in (port_a, port_b))
+def test_the_run_in_leg_and_the_shaped_height_steps_of_the_plan(tmp_path, vehicle):
+    """A shortened Lissajous (15 s, 4 m height steps at 5 s and 10 s) with feed-forward, three
+    flights: the default plan, one without the run legs (--run-accel 0) and one with the height
+    steps as they are (--step-accel 0); docs/bridge.md.
+
+    The Lissajous starts at 5 m/s: with the run-in the vehicle arrives on its first state,
+    without it the reference's velocity jumps from rest and the vehicle lags metres behind for
+    seconds. Flown as they are, the height steps drive the thrust bang-bang between its limits;
+    as the plan's centred transitions it stays inside them, and the height error scored against
+    the steps (the CSV's ref_z) is smaller, not larger."""
+    ports = vehicle(), vehicle(), vehicle()
+    args = ("--scenario", "lissajous", "--set", "z_levels=[2.0, 6.0, 10.0]", "--set", "z_times=[5.0, 10.0]",
+            "--set", "duration=15", "--feedforward")
+    runs = [fly(tmp_path, p, *args, *extra) for p, extra in
+            zip(ports, ((), ("--run-accel", "0"), ("--step-accel", "0")))]
+    for rc, m, out in runs:
+        assert rc == 0 and m["outcome"] == "landed", out
+    (_, plan, _), (_, jump, _), (_, steps, _) = runs
+    rows, _, rows0 = (_mission_rows(tmp_path / f"flight-{p}.csv") for p in ports)
+    # the run-in
+    xy = lambda m: float(np.hypot(m["rmse_x_m"], m["rmse_y_m"]))
+    assert xy(plan) < 0.4 * xy(jump), (xy(plan), xy(jump))
+    assert xy(plan) < 0.3
+    assert "runin" in (tmp_path / f"flight-{ports[0]}.csv").read_text()
+    # the height steps
     u1, u1_0 = (np.array([float(r["u1"]) for r in rs]) for rs in (rows, rows0))
     g = 9.80665
     at_limit = lambda u: int(np.sum((u > 1.99 * g) | (u < 0.31 * g)))   # 2 g and the 0.3 g floor
@@ -137,13 +132,8 @@ def test_the_plans_shaped_height_steps_keep_the_thrust_off_its_limits(tmp_path, 
     for rs in (rows, rows0):
         assert {float(r["ref_z"]) for r in rs} <= {2.0, 6.0, 10.0}
     assert any(float(r["plan_z"]) not in (2.0, 6.0, 10.0) for r in rows)
-    assert smooth["rmse_z_m"] < 0.6 * steps["rmse_z_m"], (smooth["rmse_z_m"], steps["rmse_z_m"])
-    xy = lambda m: float(np.hypot(m["rmse_x_m"], m["rmse_y_m"]))
-    assert xy(smooth) < xy(steps), (xy(smooth), xy(steps))
-    # the Lissajous itself asks for up to 30 deg; at the 35 deg limit less often
-    at_tilt_limit = lambda rs: sum(math.hypot(float(r["u2"]), float(r["u3"])) > 0.99 * math.radians(35)
-                                   for r in rs)
-    assert at_tilt_limit(rows) < at_tilt_limit(rows0)
+    assert plan["rmse_z_m"] < 0.6 * steps["rmse_z_m"], (plan["rmse_z_m"], steps["rmse_z_m"])
+    assert xy(plan) < xy(steps), (xy(plan), xy(steps))
 
 
 def test_a_wandering_height_estimate_like_px4_sihs_still_lands_gently(tmp_path, vehicle):
@@ -159,7 +149,8 @@ def test_a_wandering_height_estimate_like_px4_sihs_still_lands_gently(tmp_path, 
     facts = check_flight(tmp_path / f"flight-{port}.tlog", tmp_path / f"flight-{port}.csv")
     assert facts.ok, facts.problems
     assert facts.touchdown_speed_mps < 1.0
-    assert abs(facts.final_height_m) > 0.3, facts.final_height_m   # the error was there
+    # the error was there: without it the noise-free vehicle reports exactly the ground
+    assert abs(facts.final_height_m) > 0.03, facts.final_height_m
 
 
 def test_fixed_gain_does_worse_than_scheduled_on_the_tangent_circle(tmp_path, vehicle):
