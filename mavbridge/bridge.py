@@ -460,7 +460,7 @@ class Bridge:
             res.log.append(t=t, phase=phase, new_meas=new,
                            step_time=slot if event else telem.vehicle_time,
                            meas=telem.measurement(), meas_time=telem.pos_time,
-                           ref=plan.scored_output(t) if phase == "mission" else r4, plan=r4, u=u,
+                           ref=plan.scored_output(t) if phase in plan.scored else r4, plan=r4, u=u,
                            sector=self.ctl.sector, switches=self.ctl.switches, sigma=self.ctl.sigma,
                            x_hat=self.ctl.x_hat, sp=sp, latency_us=lat)
             # the next slot's references now, off the path from a sample to its setpoint

@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from gs_core.config import from_table, load_toml
+from gs_core.step_shaping import STEP_ACCEL
 
 __all__ = ["BridgeConfig", "PROFILES", "TIMING_MODES"]
 
@@ -117,7 +118,7 @@ class BridgeConfig:
     climb_rate: float = 1.0
     spool_s: float = 2.0
     run_accel: float = 1.0
-    step_accel: float = 4.9
+    step_accel: float = STEP_ACCEL
     air_u1_min: float = 0.3
     telemetry_hz: float = 50.0
     signing_key: str = ""

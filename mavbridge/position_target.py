@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from gs_core.reference import FlatSample, Trajectory, flight_plan
+from gs_core.step_shaping import STEP_ACCEL
 from mavwire import frames
 from mavwire.modes import ARDUCOPTER, arducopter_mode_name, px4_mode, px4_mode_name
 
@@ -180,7 +181,7 @@ class FlyConfig:
     descent_rate: float = 0.5
     hold: float = 2.0
     run_accel: float = 1.0
-    step_accel: float = 4.9
+    step_accel: float = STEP_ACCEL
     takeoff_timeout: float = 30.0
     handshake_timeout: float = 20.0
     land_timeout: float = 30.0
@@ -424,7 +425,8 @@ class PositionTargetFlight:
                 else:
                     s = plan.flat(t)
                     target = position_target(s, feedforward=cfg.feedforward)
-                    self._row(t, plan.phase(t), step_us, new, s, plan.scored_output(t))
+                    leg = plan.phase(t)
+                    self._row(t, leg, step_us, new, s, plan.scored_output(t) if leg in plan.scored else None)
             if phase == "silent":
                 t = (step_us - t0_us) * 1e-6
                 self._row(t, "silent", step_us, new, None)

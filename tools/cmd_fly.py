@@ -17,6 +17,10 @@ import argparse
 import sys
 
 
+#: help of the flight plan's options, shared with gsq hil
+RUN_ACCEL_HELP = ("mean acceleration of the run-in leg into a mission that starts moving and the run-out leg after one that ends moving, m/s^2 (0: none, the reference's velocity jumps there; default 1)")
+STEP_ACCEL_HELP = ("peak vertical acceleration of the smooth transitions flown for the mission's height steps (the Lissajous'), centred on each step; tracking is scored against the steps, m/s^2 (0: fly the steps as they are; default 4.9)")
+
 def add_bridge_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("vehicle link (defaults: [bridge] of --config, else docs/bridge.md)")
     g.add_argument("--connect", help="pymavlink connection string (default udpout:127.0.0.1:14540)")
@@ -31,10 +35,8 @@ def add_bridge_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--connect-timeout", type=float, help="seconds to wait for the vehicle")
     g.add_argument("--climb-rate", type=float, help="average speed of the take-off leg, m/s")
     g.add_argument("--descent-rate", type=float, help="speed of the landing leg and the failsafe descent, m/s")
-    g.add_argument("--run-accel", type=float, metavar="M_S2",
-                   help="mean acceleration of the run-in leg into a mission that starts moving and the run-out leg after one that ends moving, m/s^2 (0: none, the reference's velocity jumps there; default 1)")
-    g.add_argument("--step-accel", type=float, metavar="M_S2",
-                   help="peak vertical acceleration of the smooth transitions flown for the mission's height steps (the Lissajous'), centred on each step; tracking is scored against the steps, m/s^2 (0: fly the steps as they are; default 4.9)")
+    g.add_argument("--run-accel", type=float, metavar="M_S2", help=RUN_ACCEL_HELP)
+    g.add_argument("--step-accel", type=float, metavar="M_S2", help=STEP_ACCEL_HELP)
 
 
 def bridge_config_from_args(args):

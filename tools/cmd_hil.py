@@ -33,6 +33,9 @@ SPIN_S = 0.001
 
 
 def register(sub) -> None:
+    from gs_core.reference import RUN_ACCEL
+    from gs_core.step_shaping import STEP_ACCEL
+    from tools.cmd_fly import RUN_ACCEL_HELP, STEP_ACCEL_HELP
     from tools.cmd_simulate import add_controller_options, add_scenario_options
 
     p = sub.add_parser("hil", help="run the core as firmware: motor commands on a CAN bus",
@@ -64,10 +67,8 @@ def register(sub) -> None:
     g.add_argument("--connect-timeout", type=float, default=15.0)
     g.add_argument("--climb-rate", type=float, default=1.0)
     g.add_argument("--descent-rate", type=float, default=0.5)
-    g.add_argument("--run-accel", type=float, default=1.0, metavar="M_S2",
-                   help="mean acceleration of the run-in leg into a mission that starts moving and the run-out leg after one that ends moving, m/s^2 (0: none, the reference's velocity jumps there; default 1)")
-    g.add_argument("--step-accel", type=float, default=4.9, metavar="M_S2",
-                   help="peak vertical acceleration of the smooth transitions flown for the mission's height steps (the Lissajous'), centred on each step; tracking is scored against the steps, m/s^2 (0: fly the steps as they are; default 4.9)")
+    g.add_argument("--run-accel", type=float, default=RUN_ACCEL, metavar="M_S2", help=RUN_ACCEL_HELP)
+    g.add_argument("--step-accel", type=float, default=STEP_ACCEL, metavar="M_S2", help=STEP_ACCEL_HELP)
     g = p.add_argument_group("faults (seeded)")
     g.add_argument("--drop-motor", type=float, default=0.0, metavar="P",
                    help="drop this fraction of the motor commands")

@@ -36,6 +36,18 @@ TOL = 1e-12
 HIL_LIMITS = Limits(u1_min=0.0, u1_max=15.0, u_ang_max=(8.0, 8.0, 2.0))
 
 
+def _noisy(x, feedback: str, rng, out: list, std: list):
+    """The measurement of state x: the outputs ``out`` with noise ``std`` (output feedback) or
+    the whole state with 1e-3 noise; the yaw (the last output, state 5) wrapped."""
+    if feedback == "output":
+        y = x[out] + rng.normal(0.0, 1.0, len(out)) * std
+        y[-1] = wrap_pi(float(y[-1]))
+    else:
+        y = x + rng.normal(0.0, 1e-3, 12)
+        y[5] = wrap_pi(float(y[5]))
+    return y
+
+
 def record(table, n=1000, *, feedback="output", scheduler="sector", limits=None, full=False, seed=0):
     """(ys, rs, brake_active) of a closed loop of the numpy core against the plant (the fixed
     gain: at a constant yaw, its design's)."""
@@ -56,12 +68,7 @@ def record(table, n=1000, *, feedback="output", scheduler="sector", limits=None,
         else:  # steps that saturate and tilt, yaw 2.2 -> 4.6 rad (crosses pi)
             pos = (0.0, 0.0, 1.0) if t < 1.0 else (3.0, -2.0, 1.8) if t < 5.0 else (0.0, 0.2, 1.5)
             r = np.array([*pos, yaw0 + yaw_rate * t])
-        if feedback == "output":
-            y = x[[0, 1, 2, 5]] + rng.normal(0.0, 1.0, 4) * [0.005, 0.005, 0.005, 0.002]
-            y[3] = wrap_pi(float(y[3]))
-        else:
-            y = x + rng.normal(0.0, 1e-3, 12)
-            y[5] = wrap_pi(float(y[5]))
+        y = _noisy(x, feedback, rng, [0, 1, 2, 5], [0.005, 0.005, 0.005, 0.002])
         if k and k % 5 == 3:
             y = None
         u = ctl.step(y, r)
@@ -227,12 +234,7 @@ def record_profile(table, n=1500, *, feedback="output", full=False, preview=Fals
         else:
             pos = (0.0, 0.0, 1.0) if t < 1.0 else (3.0, -2.0, 1.8) if t < 7.0 else (0.0, 0.2, 1.5)
             r = np.array([*pos, 2.2 + 0.16 * t])
-        if feedback == "output":
-            y = x[:6] + rng.normal(0.0, 1.0, 6) * [0.005, 0.005, 0.005, 0.002, 0.002, 0.002]
-            y[5] = wrap_pi(float(y[5]))
-        else:
-            y = x + rng.normal(0.0, 1e-3, 12)
-            y[5] = wrap_pi(float(y[5]))
+        y = _noisy(x, feedback, rng, [0, 1, 2, 3, 4, 5], [0.005, 0.005, 0.005, 0.002, 0.002, 0.002])
         if k and k % 7 == 3:
             y = None
         sent = sent[1:] + [ctl.step(y, r)]
