@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gs_core.feasibility import ReferenceLimits, check_reference
+from gs_core.flatness import full_reference
 from gs_core.loop import ControlLoop, LoopBounds
 from gs_core.model import IPSI, NX
 from gs_core.reference import FlightPlan
@@ -46,6 +47,7 @@ from gs_core.reference import FlightPlan
 from .config import BridgeConfig
 from .crosscheck import CrossCheck
 from .ground import ThrustShortfall
+from .ground_offset import GroundOffset
 from .flightlog import FlightLog
 from .handover import Handover, mode_command
 from .link import Link, mavlink
@@ -165,6 +167,7 @@ class Bridge:
         self._stops = 0
         self.plan: FlightPlan | None = None
         self._ground_z = 0.0
+        self._ground_offset: GroundOffset | None = None  # the take-off from the estimate at the start
         # (vehicle time s, vertical speed m/s up) of every position
         # sample from the take-off on: the touchdown is judged from it (_judge_touchdown)
         self._track: deque = deque(maxlen=TRACK_SAMPLES)
@@ -222,7 +225,10 @@ class Bridge:
         height dipped 0.6 m at a touchdown: the reference stopped above it and the vehicle
         stood on the ground at hover thrust until the bridge handed over)."""
         tp = min(t, plan.duration)
-        r = plan.full(tp, self.ctl.params) if self.feedforward else plan.output(tp)
+        s = plan.flat(tp)
+        if self._ground_offset is not None:
+            s = self._ground_offset.apply(s, tp)
+        r = full_reference(s, self.ctl.params) if self.feedforward else np.array([*s.p.tolist(), s.psi])
         if t > tp:
             r[:3] += (t - tp) * plan.flat(plan.duration).v
         return r
@@ -367,12 +373,28 @@ class Bridge:
                 return hs
 
     # -- the flight ------------------------------------------------------------------
+    def _take_off_ground(self, plan: FlightPlan) -> GroundOffset | None:
+        """The spool and take-off legs moved to the height estimate now, faded out over the
+        take-off (mavbridge.ground_offset); None when the plan does not start with them.
+        Raises ValueError when the estimate moved too far since the plan was checked."""
+        names = [n for n, _ in plan.legs]
+        if "takeoff" not in names or plan.phase(0.0) not in ("spool", "takeoff"):
+            return None
+        t_fade = plan.leg_start("takeoff")
+        t_end = t_fade + plan.legs[names.index("takeoff")][1].duration
+        return GroundOffset(float(self.telem.pos[2]) - self._ground_z, t_fade, t_end)
+
     def _fly(self, hs) -> None:
         cfg, loop, telem, res = self.cfg, self.loop, self.telem, self.result
         dt = cfg.dt
         event = cfg.timing == "event"
         plan = self.plan
         loop.reset()
+        try:
+            self._ground_offset = self._take_off_ground(plan)
+        except ValueError as e:
+            hs.disarm()
+            raise BridgeError(f"take-off refused: {e}") from None
         # start the estimate from the latest sample. Event timing: the first slot is one period
         # after the vehicle's time now, where the handshake's last setpoint takes a lockstep
         # vehicle (so it is one period ahead after each setpoint, never more); rate: now

@@ -118,8 +118,9 @@ def register(subparsers) -> None:
     g.add_argument("--noise", metavar="POS_STD,YAW_STD",
                    help="telemetry noise std: position m, yaw rad")
     g.add_argument("--height-error", metavar="STD,TAU",
-                   help="estimator height error on the reported z: Gauss-Markov std m, correlation "
-                        "time s (PX4 SIH's EKF: about 0.35,6)")
+                   help="estimator height error on the reported z: std m, correlation time s; 0,0: "
+                        "none; auto (default): the inner loop's (px4: PX4 SIH's EKF, 0.35,6; "
+                        "ardupilot, ideal: none)")
     g.add_argument("--wind", metavar="WX,WY,WZ",
                    help="constant disturbance acceleration, world ENU, m/s^2")
     g.add_argument("--latency", type=float, metavar="S", help="added telemetry latency, s")
@@ -162,7 +163,8 @@ def config_from_args(args):
     if args.wind is not None:
         ch["wind"] = _floats(args.wind, 3, "--wind")
     if args.height_error is not None:
-        ch["height_error"] = _floats(args.height_error, 2, "--height-error")
+        ch["height_error"] = ("auto" if args.height_error.strip() == "auto"
+                              else _floats(args.height_error, 2, "--height-error"))
     return cfg.replace(**ch) if ch else cfg
 
 

@@ -38,8 +38,10 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     speed_up = 2.5              # ArduPilot WPNAV_SPEED_UP (thrust 1 -> climb at this), m/s
     speed_down = 1.5            # ArduPilot WPNAV_SPEED_DN (thrust 0 -> descend at this), m/s
     noise = [0.0, 0.0]          # telemetry noise std: position m, yaw rad (seeded)
-    height_error = [0.0, 0.0]   # estimator height error, Gauss-Markov: std m, correlation time s
-                                # (seeded; PX4 SIH's EKF: about [0.35, 6]; docs/vehicle.md)
+    height_error = "auto"       # estimator height error on the reported z: [std m, correlation
+                                # time s] (seeded), [0, 0] none; "auto": the inner loop's
+                                # (px4: PX4 SIH's EKF, [0.35, 6]; ardupilot, ideal: none;
+                                # docs/vehicle.md)
     wind = [0.0, 0.0, 0.0]      # constant disturbance acceleration, world ENU, m/s^2
     latency = 0.0               # added telemetry latency, s (outgoing packets, wall clock)
     loss_in = 0.0               # probability of dropping an incoming datagram
@@ -88,12 +90,15 @@ from typing import Any
 from gs_core.config import Limits, build, check_table, from_table, load_toml
 from gs_core.params import Params
 
-__all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "STREAM_NAMES", "load_config",
+__all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "PX4_HEIGHT_ERROR", "STREAM_NAMES", "load_config",
            "vehicle_limits"]
 
 PERSONALITIES = ("px4", "ardupilot")
 #: values of ``inner_loop`` (sim.vehicle.inner_loop.INNER_LOOPS plus "auto")
 INNER_LOOP_CHOICES = ("ideal", "ardupilot", "px4", "auto")
+#: PX4 SIH's EKF height error, (std m, correlation time s): measured on three Lissajous flights
+#: of PX4 SIH (0.31-0.39 m, 5.6-6.9 s; docs/vehicle.md, "Height estimate error")
+PX4_HEIGHT_ERROR = (0.35, 6.0)
 #: PX4 SITL's default home (Zurich), harmless and familiar to every PX4 user
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 #: messages the vehicle can stream (names as in pymavlink)
@@ -170,7 +175,7 @@ class VehicleConfig:
     speed_up: float = 2.5
     speed_down: float = 1.5
     noise: tuple[float, float] = (0.0, 0.0)
-    height_error: tuple[float, float] = (0.0, 0.0)
+    height_error: tuple[float, float] | str = "auto"
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     latency: float = 0.0
     loss_in: float = 0.0
@@ -252,11 +257,15 @@ class VehicleConfig:
         if min(noise) < 0:
             raise ValueError(f"vehicle.noise must be >= 0, got {noise}")
         set_("noise", noise)
-        he = _vec("height_error", self.height_error, 2)
-        if min(he) < 0 or (he[0] == 0) != (he[1] == 0):
-            raise ValueError(f"vehicle.height_error must be [std m, correlation time s], both > 0 "
-                             f"or both 0, got {he}")
-        set_("height_error", he)
+        if isinstance(self.height_error, str) and self.height_error != "auto":
+            raise ValueError(f"vehicle.height_error must be \"auto\" or [std m, correlation time s], "
+                             f"got {self.height_error!r}")
+        if self.height_error != "auto":
+            he = _vec("height_error", self.height_error, 2)
+            if min(he) < 0 or (he[0] == 0) != (he[1] == 0):
+                raise ValueError(f"vehicle.height_error must be \"auto\" or [std m, correlation time "
+                                 f"s], both > 0 or both 0, got {he}")
+            set_("height_error", he)
         set_("wind", _vec("wind", self.wind, 3))
         for k in ("loss_in", "loss_out"):
             set_(k, _num(k, getattr(self, k), lo=0.0, hi=1.0))
@@ -281,6 +290,15 @@ class VehicleConfig:
         if self.inner_loop == "auto":
             return "ideal" if self.motor_input else self.autopilot
         return self.inner_loop
+
+    @property
+    def height_error_in_force(self) -> tuple[float, float]:
+        """The estimator height error in force, (std m, correlation time s): ``height_error``
+        with "auto" resolved by the inner loop in force (px4: ``PX4_HEIGHT_ERROR``, the others:
+        none, (0, 0))."""
+        if self.height_error == "auto":
+            return PX4_HEIGHT_ERROR if self.inner == "px4" else (0.0, 0.0)
+        return self.height_error
 
     @property
     def hover(self) -> float:

@@ -153,6 +153,26 @@ def test_a_wandering_height_estimate_like_px4_sihs_still_lands_gently(tmp_path, 
     assert abs(facts.final_height_m) > 0.03, facts.final_height_m
 
 
+def test_the_take_off_starts_from_the_height_estimate_at_the_first_step(tmp_path, vehicle):
+    """The default vehicle's height estimate wanders on the ground (PX4 SIH's EKF) while the
+    handshake runs: the plan checked at connect has a stale ground. The spool and take-off
+    start from the estimate at the flight's first step (mavbridge.ground_offset); held at the
+    stale ground, the thesis design lifted the vehicle off for an instant and PX4's land
+    detector disarmed it 2 s later ("the vehicle disarmed itself")."""
+    import csv
+    import re
+
+    port = vehicle()
+    rc, m, out = fly(tmp_path, port, "--scenario", "hover", "--set", "duration=2", profile=None)
+    assert rc == 0 and m["outcome"] == "landed", out
+    z_connect = float(re.search(r"position \(\S+, \S+, (\S+)\) m ENU", out).group(1))
+    with open(tmp_path / f"flight-{port}.csv") as f:
+        first = next(csv.DictReader(f))
+    z0 = float(first["meas_z"])
+    assert abs(z0 - z_connect) > 0.02, (z0, z_connect)       # the estimate did move
+    assert abs(float(first["plan_z"]) - z0) < 0.005, (first["plan_z"], z0)
+
+
 def test_fixed_gain_does_worse_than_scheduled_on_the_tangent_circle(tmp_path, vehicle):
     port_a, port_b = vehicle(), vehicle()
     _, sched, out_s = fly(tmp_path, port_a, "--scenario", "circle-tangent", "--scheduler", "sector")

@@ -110,7 +110,8 @@ def test_ardupilot_inner_loop_over_udp(vehicle, quat):
 
 
 def test_px4_inner_loop_over_udp(vehicle, quat):
-    v = vehicle("--inner-loop", "px4", "--lockstep")
+    # the true height (no estimator error): the lift-off is timed from the reported z
+    v = vehicle("--inner-loop", "px4", "--lockstep", "--height-error", "0,0")
     c = v.client()
     c.tick(0.5)
     assert c.arm().result == M.MAV_RESULT_ACCEPTED
