@@ -28,6 +28,24 @@ def test_flags_override_the_config_file(tmp_path):
     assert d.connect == "udpin:127.0.0.1:14540" and d.autopilot == "px4" and not d.lockstep
 
 
+def test_the_height_error_is_the_inner_loops_by_default(tmp_path):
+    from sim.vehicle.config import PX4_HEIGHT_ERROR, load_config
+
+    assert config_from_args(parse()).height_error_in_force == PX4_HEIGHT_ERROR == (0.35, 6.0)
+    assert config_from_args(parse("--autopilot", "ardupilot")).height_error_in_force == (0.0, 0.0)
+    assert config_from_args(parse("--inner-loop", "ideal")).height_error_in_force == (0.0, 0.0)
+    assert config_from_args(parse("--height-error", "0,0")).height_error_in_force == (0.0, 0.0)
+    assert config_from_args(parse("--height-error", "0.2,3")).height_error_in_force == (0.2, 3.0)
+    # "auto" resolves against the inner loop in force, also after a replace()
+    assert config_from_args(parse()).replace(inner_loop="ideal").height_error_in_force == (0.0, 0.0)
+    p = tmp_path / "v.toml"
+    p.write_text('[vehicle]\nheight_error = [0.1, 2.0]\n')
+    assert load_config(p).height_error_in_force == (0.1, 2.0)
+    p.write_text('[vehicle]\nheight_error = "big"\n')
+    with pytest.raises(ValueError, match=r'height_error must be "auto" or \[std m'):
+        load_config(p)
+
+
 def test_help_documents_the_parameters(capsys):
     with pytest.raises(SystemExit):
         parse("--help")
@@ -44,6 +62,8 @@ def test_help_documents_the_parameters(capsys):
     (["--sysid", "0"], "sysid"),
     (["--lockstep-period", "0.0005"], "lockstep_period"),
     (["--signing-key", "/nonexistent/key"], "signing key"),
+    (["--height-error", "0.3"], "--height-error"),
+    (["--height-error", "0.3,0"], "height_error"),
 ])
 def test_user_errors_are_one_line(capsys, argv, msg):
     assert main(["vehicle", *argv, "--duration", "0.01", "--connect", "udpin:127.0.0.1:0"]) == 2
