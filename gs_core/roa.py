@@ -38,11 +38,16 @@ the controller's exact discrete law and its saturation; not the nonlinear terms 
 (the sampled estimate of :mod:`tools.roa_sample` flies the nonlinear plant and must contain
 it), and the switched case on the psi grid (not between grid points).
 
-**Output feedback** (:func:`output_loop`, :func:`output_roa`; frozen only): the loop of
-:func:`gs_core.design.closed_loop` with the observer (plant, prediction, integrator) and, as
-four more states, the tilt brake's commanded-attitude proxy of the controller (what its brake
-reads instead of the unmeasured attitude); the inputs U z and the brake box on the proxy bound
-c, and the bounds are those of a plant error with the estimate from the first measurement.
+**Output feedback** (:func:`output_loop`, :func:`output_roa`, ``switched_roa(...,
+feedback="output")``): the loop of :func:`gs_core.design.closed_loop` with the observer
+(plant, prediction, integrator) and, as four more states, the tilt brake's commanded-attitude
+proxy of the controller (what its brake reads instead of the unmeasured attitude); the inputs
+U z and the brake box on the proxy bound c, and the bounds are those of a plant error with the
+estimate from the first measurement. Frozen: the Lyapunov equation of the centre's loop;
+switched: one P for the loops of the keep band with the plant and the observer's model at the
+yaw psi and K, L of the sectors held (every ordered pair at a shared yaw: a switching step
+corrects with the old L and applies the new K), by the same SDP in the P form (32 states) and
+the same verification.
 
 Frames and units: the model's state order (4.4), deviations from the hover equilibrium
 x_ss = C' r, u_ss = (g, 0, 0, 0): m, rad, m/s, rad/s; sigma in m s and rad s.
@@ -61,7 +66,7 @@ from .model import IPHI, IPHID, IPSI, ITHETA, ITHETAD, NU, NX, NY
 __all__ = [
     "lyapunov_matrix", "level_in_halfspaces", "axis_bounds", "along_direction",
     "input_halfspaces", "brake_box", "SectorROA", "frozen_roa", "switched_roa", "table_roa",
-    "output_loop", "output_roa",
+    "output_loop", "output_roa", "lyapunov_decrease",
     "STATE_NAMES",
 ]
 
@@ -246,6 +251,10 @@ class SectorROA:
     init : ndarray, shape (n, 12), optional
         The loop's state z0 = init @ d when the controller starts from the plant's initial
         error d (output feedback: the estimate from the first measurement); None: z0 = (d, 0).
+    yaw : ndarray, shape (m, n), optional
+        Switched: the rows y of the yaw deviations (rad) the certificate keeps within the keep
+        band (the plant's; with output feedback also the corrected estimate's, which the
+        scheduler reads); None for a frozen estimate.
     """
 
     k: int
@@ -257,6 +266,7 @@ class SectorROA:
     binding: str
     note: str = ""
     init: np.ndarray | None = None
+    yaw: np.ndarray | None = None
 
     @property
     def x_block(self) -> np.ndarray:
@@ -419,7 +429,8 @@ def frozen_roa(table, k: int, psi: float | None = None) -> SectorROA:
     return SectorROA(k, centre, "frozen", P, float(c), r, name, note)
 
 
-def output_loop(table, k: int, psi: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def output_loop(table, k: int, psi: float | None = None, *, l_sector: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The discrete closed loop of sector ``k`` under observer-based output feedback, with the
     tilt brake's commanded-attitude proxy as states (the thesis model's
     ``Controller(feedback="output")``, no transport delay).
@@ -442,7 +453,14 @@ def output_loop(table, k: int, psi: float | None = None) -> tuple[np.ndarray, np
     k : int
         Sector index.
     psi : float, optional
-        Hover yaw of the plant, rad (default psi*_k).
+        Hover yaw of the plant, rad (default psi*_k). The observer predicts with the nonlinear
+        model at its own estimate, whose linearisation is the plant's Ad(psi), Bd(psi) (the
+        estimate's yaw differs from the plant's by a state of the loop: second order).
+    l_sector : int, optional
+        The sector whose L corrects the estimate (default ``k``): the controller corrects with
+        the L of the gain it held at the previous step and then schedules K on the corrected
+        yaw, so at a step where the scheduler switches from sector i to k the loop is
+        ``output_loop(table, k, psi, l_sector=i)``.
 
     Returns
     -------
@@ -459,7 +477,9 @@ def output_loop(table, k: int, psi: float | None = None) -> tuple[np.ndarray, np
     from .model import C_OUT
 
     _, psi = _sector(table, k, psi)
-    K, L, dt = table.K[k], table.L[k], table.dt
+    l_sector = k if l_sector is None else l_sector
+    _sector(table, l_sector)
+    K, L, dt = table.K[k], table.L[l_sector], table.dt
     if L.shape != (NX, NY):
         raise ValueError(f"output feedback: L of shape (12, 4) expected, got {L.shape}")
     Ad, Bd = _plant(table, psi)
@@ -563,9 +583,188 @@ def _family(table, k: int, hysteresis: float, n_grid: int):
     return out, band
 
 
+#: per feedback: the SDP's form, its decrease margin and the solvers tried in order (docs/roa.md)
+_SWITCHED = {"state": ("S", 1e-4, ("CLARABEL",)),
+             "output": ("P", 1e-3, ("CLARABEL", "SCS"))}
+
+
+#: options per cvxpy solver for the switched SDP (SCS: bounded; with its default of 10^5
+#: iterations it ran more than 13 min on the 32-state problem without an answer)
+_SOLVER_OPTIONS = {"SCS": {"max_iters": 5000, "eps_abs": 1e-7, "eps_rel": 1e-7}}
+
+
+def _switched_loops(table, k: int, h: float, n_grid: int, feedback: str):
+    """The loops of sector k's switched family (:func:`_family`) as they run in the controller.
+
+    Returns
+    -------
+    loops : list of (psi, i_K, i_L, A, U)
+        Plant yaw (rad), the sector of the gain K and of the observer gain L (``i_L = i_K``
+        with state feedback), the loop matrix and the input deviation u - u_ss = U z. With
+        output feedback every ordered pair (i_L, i_K) of the gains held at psi: the step at
+        which the scheduler switches corrects with the old L and applies the new K.
+    band : float
+        The keep band's half width, rad.
+    """
+    fam, band = _family(table, k, h, n_grid)
+    loops = []
+    if feedback == "state":
+        plants = {}
+        for psi, i in fam:
+            if psi not in plants:
+                plants[psi] = _plant(table, psi)
+            Ad, Bd = plants[psi]
+            loops.append((psi, i, i, _loop(Ad, Bd, table.K[i], table.dt), -table.K[i]))
+        return loops, band
+    by_psi: dict = {}
+    for psi, i in fam:
+        by_psi.setdefault(psi, []).append(i)
+    for psi, held in by_psi.items():
+        for i_k in held:
+            for i_l in held:
+                A, U, _ = output_loop(table, i_k, psi, l_sector=i_l)
+                loops.append((psi, i_k, i_l, A, U))
+    return loops, band
+
+
+def _yaw_rows(table, n: int, feedback: str, l_sectors) -> np.ndarray:
+    """Rows y (m, n) of the yaw deviations a switched certificate keeps within the band: the
+    plant's yaw and, with output feedback, the corrected estimate's the scheduler reads
+    (x^ = L C x + (I - L C) x^-, for every L of the family)."""
+    from .model import C_OUT
+
+    ey = np.zeros(n)
+    ey[IPSI] = 1.0
+    rows = [ey]
+    if feedback == "output":
+        for i in sorted(set(l_sectors)):
+            LC = table.L[i] @ C_OUT
+            r = np.zeros(n)
+            r[:NX] = LC[IPSI]
+            r[NX:2 * NX] = -LC[IPSI]
+            r[NX + IPSI] += 1.0
+            rows.append(r)
+    return np.array(rows)
+
+
+def lyapunov_decrease(P: np.ndarray, loops) -> float:
+    """The verification of a common Lyapunov function: max over the loops of
+    max eig(A' P A - P), relative to |P|_2; P certifies the family iff P > 0 and this is
+    < -1e-12 (negative beyond the rounding of A' P A - P).
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+        Symmetric.
+    loops : iterable of ndarray, shape (n, n)
+        The loop matrices A_j.
+
+    Returns
+    -------
+    float
+        The worst relative eigenvalue; ``inf`` when P is not positive definite.
+    """
+    P = _square("P", P)
+    P = 0.5 * (P + P.T)
+    if np.min(np.linalg.eigvalsh(P)) <= 0.0:
+        return math.inf
+    nrm = float(np.linalg.norm(P, 2))
+    return max(float(np.max(np.linalg.eigvalsh(A.T @ P @ A - P))) for A in loops) / nrm
+
+
+def _common_lyapunov(As, rows, S0, margin: float, form: str, solver: str, scale: str):
+    """One SDP for a common P of the loops ``As`` whose level set {z' P z <= 1} satisfies the
+    half-spaces ``rows`` ((h, b) with |h z| <= b) and contains the largest multiple
+    sqrt(tau) of the reference ellipsoid {z' S0^-1 z <= 1} (the frozen one).
+
+    In coordinates scaled by the reference ellipsoid, z = W w (``scale``: ``"diag"``,
+    W = diag(sqrt(diag S0)); ``"chol"``, W W' = S0, the reference a unit ball):
+
+    - form ``"S"`` (S = P^-1): maximise tau, [[(1 - margin) S, A S], [S A', S]] >= 0,
+      h S h' <= b^2, S >= tau S0 (blocks of 2n);
+    - form ``"P"``: minimise t = 1 / tau, A' P A <= (1 - margin) P, h Y h' <= b^2 with one
+      Y >= P^-1 ([[Y, I], [I, P]] >= 0; exact, Y = P^-1 is feasible), P <= t S0^-1 (blocks
+      of n and one of 2n; the same problem in P: for the 32 states of output feedback the S
+      form's 64 x 64 block per loop failed in Clarabel after 6 minutes).
+
+    Returns
+    -------
+    (P or None, tau, status)
+        P in the original coordinates (unverified).
+    """
+    import cvxpy as cp
+
+    n = S0.shape[0]
+    if scale == "diag":
+        D = np.sqrt(np.diag(S0))
+        Di = 1.0 / D
+        S0s = Di[:, None] * S0 * Di[None, :]
+        Ws = [Di[:, None] * A * D[None, :] for A in As]
+        hs = [(h * D, b) for h, b in rows]
+    else:
+        W = np.linalg.cholesky(0.5 * (S0 + S0.T))
+        Wi = np.linalg.inv(W)
+        S0s = np.eye(n)
+        Ws = [Wi @ A @ W for A in As]
+        hs = [(h @ W, b) for h, b in rows]
+    X = cp.Variable((n, n), symmetric=True)
+    tv = cp.Variable()
+    if form == "S":
+        cons = [X >> tv * S0s, tv >= 0]
+        for A in Ws:
+            M = cp.bmat([[(1.0 - margin) * X, A @ X], [X @ A.T, X]])
+            cons.append(0.5 * (M + M.T) >> 0)
+        for h, b in hs:
+            cons.append(h @ X @ h <= b ** 2)
+        prob = cp.Problem(cp.Maximize(tv), cons)
+    else:
+        cons = [X << tv * np.linalg.inv(S0s), X >> 1e-9 * np.eye(n)]
+        for A in Ws:
+            M = A.T @ X @ A - (1.0 - margin) * X
+            cons.append(0.5 * (M + M.T) << 0)
+        # h P^-1 h' <= b^2 for every row through one Y >= P^-1 ([[Y, I], [I, P]] >= 0, exact:
+        # Y = P^-1 is feasible) instead of one (n + 1)-block per row
+        Y = cp.Variable((n, n), symmetric=True)
+        cons.append(cp.bmat([[Y, np.eye(n)], [np.eye(n), X]]) >> 0)
+        for h, b in hs:
+            cons.append(h @ Y @ h <= b ** 2)
+        prob = cp.Problem(cp.Minimize(tv), cons)
+    with warnings.catch_warnings():  # "inaccurate" is judged by the verification
+        warnings.simplefilter("ignore", UserWarning)
+        prob.solve(solver=solver, **_SOLVER_OPTIONS.get(solver, {}))
+    if prob.status not in ("optimal", "optimal_inaccurate") or X.value is None:
+        return None, 0.0, str(prob.status)
+    Xv = 0.5 * (X.value + X.value.T)
+    if scale == "diag":
+        Xx = D[:, None] * Xv * D[None, :] if form == "S" else Di[:, None] * Xv * Di[None, :]
+    else:
+        Xx = W @ Xv @ W.T if form == "S" else Wi.T @ Xv @ Wi
+    if form == "S":
+        tau = float(tv.value)
+        P = np.linalg.inv(0.5 * (Xx + Xx.T))
+    else:
+        tau = 1.0 / float(tv.value) if tv.value > 0 else math.inf
+        P = Xx
+    return 0.5 * (P + P.T), tau, str(prob.status)
+
+
 def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7,
-                 margin: float = 1e-4, *, retry: bool = True) -> SectorROA:
+                 margin: float | None = None, *, feedback: str = "state",
+                 solvers: tuple | None = None, retry: bool = True) -> SectorROA:
     """The certified estimate of sector ``k`` under the switched schedule (module docstring).
+
+    One P common to every loop of the keep band psi*_k +- (psi_tol / 2 + h): the plant
+    linearised at psi (yaw samples) under every gain the sector scheduler may hold there.
+    ``feedback="state"``: the loops Ad(psi) - Bd K_i (z = (x_delta, [sigma])).
+    ``feedback="output"``: the loops of :func:`output_loop` (plant, observer prediction,
+    [sigma], brake proxy; 32 states for PI), the plant and the observer's model at psi (the
+    observer predicts with the nonlinear model at its own estimate), K and L those of the
+    sectors held (every ordered pair at a yaw two sectors share: a switching step corrects
+    with the old L). Found by an SDP (:func:`_common_lyapunov`; cvxpy) in coordinates scaled
+    by the frozen estimate (:func:`frozen_roa` or :func:`output_roa`), **verified
+    independently** by :func:`lyapunov_decrease` on 3 n_grid - 2 yaw samples, c from the
+    verified P (:func:`_constrained_level`: the inputs of every loop, the brake box (on the
+    proxy p with output feedback) and the yaw rows of :func:`_yaw_rows` within the band).
 
     Parameters
     ----------
@@ -576,97 +775,102 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
         The sector scheduler's h, rad (default: the table's ``schedule.hysteresis``).
     n_grid : int
         Yaw samples across the keep band for the SDP (verification: 3 n_grid - 2).
-    margin : float
-        Required contraction A S A' <= (1 - margin) S in the SDP.
+    margin : float, optional
+        Required contraction A' P A <= (1 - margin) P in the SDP (default 1e-4 for state,
+        1e-3 for output feedback: at 1e-4 the 32-state P is refused by the verification).
+    feedback : {"state", "output"}
+    solvers : tuple of str, optional
+        cvxpy solvers in order: the next one is tried when a solver fails (an error, or no
+        solution without a certificate of infeasibility); default ("CLARABEL",) for state,
+        ("CLARABEL", "SCS") for output feedback.
     retry : bool
-        When the verification refuses the SDP's P, solve once more on the verification grid.
+        When no solver's P is verified, solve once more on the verification grid.
 
     Returns
     -------
     SectorROA
-        ``c = 0`` with a ``note`` when the SDP finds no common Lyapunov function or the
-        verification refuses it.
+        ``kind`` ``"switched"`` or ``"switched_output"`` (with ``init`` as
+        :func:`output_roa`'s). ``c = 0`` with a ``note`` when the SDP finds no common
+        Lyapunov function or the verification refuses every P found: never an unverified c.
     """
     import cvxpy as cp
 
     _sector(table, k)
+    if feedback not in _SWITCHED:
+        raise ValueError(f"feedback must be 'state' or 'output', got {feedback!r}")
     if not (isinstance(n_grid, int) and n_grid >= 2):
         raise ValueError(f"n_grid must be an integer >= 2, got {n_grid!r}")
     h = float(table.meta.get("schedule", {}).get("hysteresis", 0.0)) if hysteresis is None \
         else float(hysteresis)
     if not (math.isfinite(h) and 0.0 <= h < 0.5 * table.sector_width):
         raise ValueError(f"hysteresis must be in [0, psi_tol / 2), got {h}")
-    fro = frozen_roa(table, k)
+    form, margin0, solvers0 = _SWITCHED[feedback]
+    margin = margin0 if margin is None else float(margin)
+    if not (math.isfinite(margin) and 0.0 <= margin < 1.0):
+        raise ValueError(f"margin must be in [0, 1), got {margin}")
+    solvers = solvers0 if solvers is None else tuple(solvers)
+    out = feedback == "output"
+    kind = "switched_output" if out else "switched"
+    fro = output_roa(table, k) if out else frozen_roa(table, k)
+    init = fro.init
     dt = table.dt
     u_ss = (table.params.g, 0.0, 0.0, 0.0)
-    fam, band = _family(table, k, h, n_grid)
-    plants = {}
+    loops, band = _switched_loops(table, k, h, n_grid, feedback)
+    n = loops[0][3].shape[0]
 
-    def loop(psi, i):
-        if psi not in plants:
-            plants[psi] = _plant(table, psi)
-        Ad, Bd = plants[psi]
-        return _loop(Ad, Bd, table.K[i], dt)
+    def refused(P, note):
+        return SectorROA(k, fro.psi_star, kind, P, 0.0, 0.0, "", note, init)
 
-    As = [loop(p, i) for p, i in fam]
-    gains = sorted({i for _, i in fam})
-    n = As[0].shape[0]
-    ey = np.zeros(n)
-    ey[IPSI] = 1.0
-    extra = [("yaw band", ey, band)]
-    # scaled coordinates z = D^-1 x, D from the frozen ellipsoid, for the solver's conditioning
+    if fro.c <= 0.0:
+        return refused(fro.P, f"no frozen estimate to scale by: {fro.note}")
+    Us = dict(sorted({(ik, il): U for _, ik, il, _, U in loops}.items()))
+    yaw = _yaw_rows(table, n, feedback, [il for _, _, il, _, _ in loops])
+    rows = []
+    for U in Us.values():
+        H, b = input_halfspaces(-U, table.limits.lower, table.limits.upper, u_ss)
+        rows += [(H[j], b[j]) for j in range(NU)]
+    rows += [(y, band) for y in yaw]
     S0 = np.linalg.inv(fro.P) * fro.c
-    D = np.sqrt(np.diag(S0))
-    Di = 1.0 / D
-    S0s = Di[:, None] * S0 * Di[None, :]
-    S = cp.Variable((n, n), symmetric=True)
-    tau = cp.Variable()
-    cons = [S >> tau * S0s, tau >= 0]
-    for A in As:
-        As_ = Di[:, None] * A * D[None, :]
-        M = cp.bmat([[(1.0 - margin) * S, As_ @ S], [S @ As_.T, S]])
-        cons.append(0.5 * (M + M.T) >> 0)
-    Hs = []
-    for i in gains:
-        H, b = input_halfspaces(table.K[i], table.limits.lower, table.limits.upper, u_ss)
-        Hs += [(H[j], b[j]) for j in range(NU)]
-    Hs.append((ey, band))
-    for hrow, b in Hs:
-        hs = hrow * D
-        cons.append(hs @ S @ hs <= b ** 2)
-    prob = cp.Problem(cp.Maximize(tau), cons)
-    note = ""
-    try:
-        with warnings.catch_warnings():  # "inaccurate" is judged by the verification below
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver="CLARABEL")
-    except cp.error.SolverError as e:  # pragma: no cover - solver failure
-        note = f"SDP failed: {e}"
-    if prob.status not in ("optimal", "optimal_inaccurate") or S.value is None:
-        return SectorROA(k, fro.psi_star, "switched", fro.P, 0.0, 0.0, "",
-                         note or f"no common Lyapunov function (SDP {prob.status})")
-    Sx = D[:, None] * S.value * D[None, :]
-    P = np.linalg.inv(0.5 * (Sx + Sx.T))
-    P = 0.5 * (P + P.T)
-    # independent verification on a denser grid (every gain of the band)
-    ver, _ = _family(table, k, h, 3 * n_grid - 2)
-    worst = max(float(np.max(np.linalg.eigvalsh(
-        (lambda A: A.T @ P @ A - P)(loop(p, i))))) for p, i in ver)
-    # strictly negative beyond the rounding of A'PA - P (relative to |P|)
-    if worst >= -1e-12 * float(np.linalg.norm(P, 2)):
-        if retry and float(tau.value) > 1e-6:
-            # the SDP found a P but a yaw between its samples refuses it: once more with the
-            # verification grid as the SDP's (bounded: one retry; tau ~ 0 is infeasibility)
-            return switched_roa(table, k, h, 3 * n_grid - 2, margin, retry=False)
-        return SectorROA(k, fro.psi_star, "switched", P, 0.0, 0.0, "",
-                         f"no verified common Lyapunov function (SDP {prob.status}, tau = "
-                         f"{float(tau.value):.3g}; on {len(ver)} loops max eig(A'PA - P) = "
-                         f"{worst:.3g}, not < 0)")
-    c, r, name = _constrained_level(P, [table.K[i] for i in gains], table.limits, u_ss, dt,
-                                    extra)
-    note = f"SDP {prob.status}, tau = {float(tau.value):.4g}, {len(As)} loops, " \
-           f"verified on {len(ver)}"
-    return SectorROA(k, fro.psi_star, "switched", P, float(c), r, name, note)
+    ver, _ = _switched_loops(table, k, h, 3 * n_grid - 2, feedback)
+    tried, best_tau = [], 0.0
+    for solver in solvers:
+        try:
+            P, tau, status = _common_lyapunov([A for *_, A, _ in loops], rows, S0, margin, form,
+                                              solver, "chol" if out else "diag")
+        except cp.error.SolverError as e:
+            tried.append(f"{solver}: failed ({e})")
+            continue
+        if P is None:
+            tried.append(f"{solver}: {status}")
+            if status.startswith("infeasible"):
+                break  # a certified infeasibility: no other solver can do better
+            continue
+        best_tau = max(best_tau, tau)
+        worst = lyapunov_decrease(P, [A for *_, A, _ in ver])
+        if worst < -1e-12:
+            extra = [("yaw band", y, band) for y in yaw]
+            if out:
+                extra[1:] = [("yaw band (estimate)", y, band) for y in yaw[1:]]
+            ip = n - 4
+            c, r, name = _constrained_level(
+                P, [-U for U in Us.values()], table.limits, u_ss, dt, extra,
+                **({"brake": ((ip, ip + 1), (ip + 2, ip + 3))} if out else {}))
+            note = f"SDP {status}" + (f" ({solver})" if out else "") + \
+                f", tau = {tau:.4g}, {len(loops)} loops, verified on {len(ver)}"
+            if out:
+                note += f" (max eig(A'PA - P) / |P| = {worst:.3g}, margin {margin:g})"
+            return SectorROA(k, fro.psi_star, kind, P, float(c), r, name, note, init, yaw)
+        tried.append(f"{solver}: SDP {status}, tau = {tau:.3g}; on {len(ver)} loops "
+                     f"max eig(A'PA - P) / |P| = {worst:.3g}, not < 0")
+        break  # a P refused between the samples: the retry below, not a less accurate solver
+    if retry and best_tau > 1e-6:
+        # the SDP found a P but a yaw between its samples refuses it: once more with the
+        # verification grid as the SDP's (bounded: one retry; tau ~ 0 is infeasibility)
+        return switched_roa(table, k, h, 3 * n_grid - 2, margin, feedback=feedback,
+                            solvers=solvers, retry=False)
+    found = "" if any("max eig" in t for t in tried) else "found "
+    return refused(fro.P, f"no {'verified ' if not found else ''}common Lyapunov function "
+                          f"{found}(" + "; ".join(tried) + ")")
 
 
 def table_roa(table, *, switched: bool = True, sectors=None, hysteresis: float | None = None
@@ -698,5 +902,6 @@ def table_roa(table, *, switched: bool = True, sectors=None, hysteresis: float |
         out["switched"].append(SectorROA(k, float(table.psi_star[k]), "switched",
                                          T.T @ s0.P @ T, s0.c, s0.rate_box, s0.binding,
                                          s0.note + ("" if k == 0 else
-                                                    " (sector 1 rotated by T(psi*))")))
+                                                    " (sector 1 rotated by T(psi*))"),
+                                         yaw=None if s0.yaw is None else s0.yaw @ T))
     return out

@@ -181,6 +181,8 @@ def _roa(args, table, out):
     summary["frozen"] = {k: data["frozen"][0][k] for k in ("c", "binding", "bounds")}
     summary["switched"] = {k: data["switched"][0][k] for k in ("c", "binding", "bounds", "note")}
     summary["output"] = {k: data["output"][k] for k in ("c", "binding", "bounds")}
+    summary["output_switched"] = {k: data["output_switched"][k]
+                                  for k in ("c", "binding", "bounds", "note")}
     if "sampled" in data:
         summary["sampled"] = {r["name"]: r["s"] for r in data["sampled"]["directions"]}
         summary["certified_inside_sampled"] = data["sampled"]["certified_inside_sampled"]

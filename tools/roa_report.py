@@ -23,16 +23,20 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
     and output feedback with the observer) and the containment checks; ``plot_rays`` > 0 also
     bisects that many rays per plot slice (:data:`SLICES`, state feedback).
 
-    The certified output-feedback estimate (:func:`gs_core.roa.output_roa`, sector 1, frozen)
-    is always in the report (``"output"``).
+    The certified output-feedback estimates of sector 1 are always in the report: frozen
+    (:func:`gs_core.roa.output_roa`, ``"output"``) and switched
+    (:func:`gs_core.roa.switched_roa` with ``feedback="output"``, ``"output_switched"``; c = 0
+    with its note when no common Lyapunov function is verified).
 
     ``at``: the hover yaw of the comparison: ``"centre"`` (psi*_1) or ``"edge"`` (just inside
     sector 1's upper edge, the largest frozen deviation psi_tol / 2 of (6.1)). At the edge
     the frozen estimate is that of the plant linearised there under sector 1's gain, and the
-    switched one keeps the yaw within the hysteresis h past the edge (the band it was
-    certified on): c = min(c, h^2 / (P^-1)_psi,psi).
+    switched ones keep the yaw within the hysteresis h past the edge (the band they were
+    certified on): c = min(c, h^2 / (y P^-1 y')) over their yaw rows y (the plant's yaw; with
+    output feedback also the corrected estimate's).
     """
     from gs_core import roa
+    from gs_core.model import IPSI
 
     from tools import roa_sample
 
@@ -43,21 +47,23 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
     fro, sw = cert["frozen"], cert["switched"]
     psi_ref = float(table.psi_star[0])
     if at == "edge":
-        from gs_core.model import IPSI
-
         off = 0.5 * table.sector_width - 1e-6
         psi_ref += off
         fro = [roa.frozen_roa(table, r.k, r.psi_star + off) for r in fro]
 
-        def at_edge(s):
-            if s.c <= 0:
-                return s
-            c = min(s.c, h * h / float(np.linalg.inv(s.P)[IPSI, IPSI])) if h > 0 else 0.0
-            return roa.SectorROA(s.k, s.psi_star, s.kind, s.P, c, s.rate_box,
-                                 s.binding if c == s.c else "yaw band (edge)", s.note)
+    def at_edge(s):
+        if s.c <= 0 or at != "edge":
+            return s
+        Pi = np.linalg.inv(s.P)
+        rows = s.yaw if s.yaw is not None else np.eye(s.P.shape[0])[[IPSI]]
+        c = min(s.c, h * h / max(float(y @ Pi @ y) for y in rows)) if h > 0 else 0.0
+        return roa.SectorROA(s.k, s.psi_star, s.kind, s.P, c, s.rate_box,
+                             s.binding if c == s.c else "yaw band (edge)", s.note, s.init,
+                             s.yaw)
 
-        sw = [at_edge(s) for s in sw]
+    sw = [at_edge(s) for s in sw]
     out = roa.output_roa(table, 0, psi_ref if at == "edge" else None)
+    out_sw = at_edge(roa.switched_roa(table, 0, feedback="output"))
     rep = {
         "feedback": "state", "control": table.control, "sector_width": table.sector_width,
         "n_sectors": table.n_sectors, "hysteresis": h,
@@ -66,6 +72,7 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
         "frozen": [r.to_dict() for r in fro], "switched": [r.to_dict() for r in sw],
         "frozen_c_min": min(r.c for r in fro), "switched_c_min": min(r.c for r in sw),
         "at": at, "psi_ref": psi_ref, "output": out.to_dict(),
+        "output_switched": out_sw.to_dict(),
     }
     rep["_P"] = {"frozen": fro[0].P, "switched": sw[0].P}  # for the plot, not in the JSON
     if not sample:
@@ -80,8 +87,12 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
                      "inside": bool(max(cf, cs) <= r.s)})
     res_o = roa_sample.sample_roa(table, workers=workers, table_path=table_path,
                                   feedback="output", **kw)
-    rows_o = [{**r.to_dict(), "certified_output": out.along(np.asarray(r.d)),
-               "inside": bool(out.along(np.asarray(r.d)) <= r.s)} for r in res_o]
+    rows_o = []
+    for r in res_o:
+        d = np.asarray(r.d)
+        co, cos = out.along(d), out_sw.along(d)
+        rows_o.append({**r.to_dict(), "certified_output": co, "certified_output_switched": cos,
+                       "inside": bool(max(co, cos) <= r.s)})
     rep["sampled"] = {"psi_ref": psi_ref, "duration": duration, "directions": rows,
                       "runs": sum(r.runs for r in res) + sum(r.runs for r in res_o),
                       "certified_inside_sampled": all(x["inside"] for x in rows),
@@ -146,6 +157,14 @@ def format_report(rep: dict) -> list[str]:
             f"  output feedback (observer, estimate from the first measurement; frozen, sector 1): "
             + (f"c = {o['c']:.4g} (binding {o['binding']}); {_fmt_bounds(o['bounds'])}" if o["c"] > 0
                else f"none: {o['note']}"))
+    o = rep.get("output_switched")
+    if o:
+        lines.append(
+            f"  output feedback, switched (yaw free in psi*_k +- {rep['yaw_band']:.3f} rad, the "
+            f"neighbours' K and L): "
+            + (f"c = {o['c']:.4g} (binding {o['binding']}; {o['note']}); "
+               f"{_fmt_bounds(o['bounds'])}" if o["c"] > 0
+               else f"none certified: {o['note']}"))
     smp = rep.get("sampled")
     if smp:
         lines.append(f"  sampled (nonlinear plant, saturated, hover at psi = "
@@ -163,7 +182,9 @@ def format_report(rep: dict) -> list[str]:
             lines.append("  sampled with output feedback (the observer; same runs otherwise):")
             for r in so["directions"]:
                 lines.append(f"    {r['name']:>8}: {r['s']:.4g} ({_limit(r)}); certified output "
-                             f"{r['certified_output']:.3g}{'' if r['inside'] else '  NOT INSIDE'}")
+                             f"frozen {r['certified_output']:.3g}, switched "
+                             f"{r.get('certified_output_switched', 0.0):.3g}"
+                             f"{'' if r['inside'] else '  NOT INSIDE'}")
             lines.append("  certified output feedback inside sampled output feedback: "
                          + ("yes, along every direction" if so["certified_inside_sampled"]
                             else "NO (see the directions marked)"))

@@ -227,3 +227,158 @@ def test_points_of_the_output_feedback_set_stay_unsaturated_in_the_controller(ta
         roa.output_roa(table, k, w_est=0.0)
     with pytest.raises(ValueError, match="sector index"):
         roa.output_loop(table, 99)
+
+
+@pytest.fixture(scope="module")
+def switched_output(table):
+    # 3 yaw samples for the SDP (edges and centre), verified on 7; the report uses 7 / 19
+    return roa.switched_roa(table, 0, n_grid=3, feedback="output")
+
+
+def _band_loops(table, psis):
+    """The output-feedback loops at these yaws as the test builds them: every ordered pair
+    (L's sector, K's sector) of the sectors whose keep band contains psi."""
+    band = table.sector_width / 2 + 0.03
+    out = []
+    for psi in psis:
+        held = [i for i in range(table.n_sectors)
+                if abs((psi - table.psi_star[i] + math.pi) % (2 * math.pi) - math.pi) <= band]
+        out += [roa.output_loop(table, ik, float(psi), l_sector=il)[0]
+                for ik in held for il in held]
+    return out
+
+
+def test_switched_output_certificate_decreases_on_the_band(table, switched_output):
+    """The switched output-feedback certificate's claim, checked here on loops the test builds
+    itself (yaws off the SDP's grid, the neighbours' K and L and the switching steps' mixed
+    pairs), and its level against the limits."""
+    s = switched_output
+    assert s.kind == "switched_output" and s.c > 0 and "verified on 13" in s.note, s.note
+    assert s.P.shape == (32, 32) and s.init is not None and s.yaw.shape == (1 + 3, 32)  # plant; estimate with L_8, L_1, L_2
+    band = table.sector_width / 2 + 0.03
+    c0 = float(table.psi_star[0])
+    loops = _band_loops(table, np.linspace(c0 - band, c0 + band, 11))
+    assert len(loops) > 11
+    for A in loops:
+        assert np.max(np.linalg.eigvalsh(A.T @ s.P @ A - s.P)) < 0
+    # the plant's and the estimate's yaw stay in the band, the brake box holds on the proxy
+    Pi = np.linalg.inv(s.P)
+    for y in s.yaw:
+        assert math.sqrt(s.c * float(y @ Pi @ y)) <= band * (1 + 1e-9)
+    a_b = roa.brake_box(table.limits.max_tilt, 20.0, table.dt, s.rate_box)
+    ext = np.sqrt(s.c * np.diag(Pi))
+    assert ext[28] <= a_b + 1e-12 and ext[29] <= s.rate_box + 1e-12   # the proxy's theta, theta'
+    # every input of every loop within its limit on the ellipsoid
+    lim = np.array([9.8, 20.0, 20.0, 10.0])
+    for ik, il in ((0, 0), (0, 1), (1, 0), (0, 7), (7, 0)):
+        U = roa.output_loop(table, ik, l_sector=il)[1]
+        assert np.all(np.sqrt(s.c * np.einsum("ij,jk,ik->i", U, Pi, U)) <= lim * (1 + 1e-9))
+
+
+def test_the_verification_refuses_a_P_that_is_not_a_Lyapunov_function(table, switched_output,
+                                                                       monkeypatch):
+    """lyapunov_decrease is what decides: the frozen output-feedback P (a Lyapunov function of
+    the centre's loop only) is refused on the band, and switched_roa then reports no
+    certificate whatever the solver said; a later solver's verified P is taken."""
+    band = table.sector_width / 2 + 0.03
+    c0 = float(table.psi_star[0])
+    loops = _band_loops(table, np.linspace(c0 - band, c0 + band, 7))
+    fro = roa.output_roa(table, 0)
+    assert roa.lyapunov_decrease(fro.P, [roa.output_loop(table, 0)[0]]) < 0
+    assert roa.lyapunov_decrease(fro.P, loops) > 0
+    assert roa.lyapunov_decrease(-switched_output.P, loops) == math.inf
+    assert roa.lyapunov_decrease(switched_output.P, loops) < -1e-12
+
+    import cvxpy as cp
+
+    calls = []
+
+    def fake(As, rows, S0, margin, form, solver, scale):
+        calls.append(solver)
+        assert form == "P" and scale == "chol" and margin == 1e-3
+        if mode == "bad":
+            return fro.P, 0.5, "optimal"
+        if solver == "CLARABEL":
+            raise cp.error.SolverError("Solver 'CLARABEL' failed.")
+        return switched_output.P, 0.5, "optimal_inaccurate"
+
+    monkeypatch.setattr(roa, "_common_lyapunov", fake)
+    mode = "bad"
+    bad = roa.switched_roa(table, 0, n_grid=3, feedback="output")
+    assert bad.c == 0.0 and bad.bounds()["x"]["along"] == 0.0
+    assert "no verified common Lyapunov function" in bad.note and "not < 0" in bad.note
+    assert calls == ["CLARABEL", "CLARABEL"]          # the SDP's grid, then the retry's
+    mode, calls[:] = "fallback", []
+    good = roa.switched_roa(table, 0, n_grid=3, feedback="output")
+    assert calls == ["CLARABEL", "SCS"]
+    assert good.c == pytest.approx(switched_output.c) and "(SCS)" in good.note
+    with pytest.raises(ValueError, match="feedback"):
+        roa.switched_roa(table, 0, feedback="observer")
+
+
+@pytest.mark.parametrize("where", ["inside", "neighbour"])
+def test_points_of_the_switched_output_set_stay_unsaturated_in_the_controller(
+        table, switched_output, where):
+    """The switched certificate's claim on the real Controller (output feedback) at a yaw of
+    the band away from the sector's centre: off-centre inside sector 1 (the scheduler holds
+    K_1, L_1) or in the neighbour's sector within sector 1's keep band (it holds K_2, L_2):
+    from plant errors on the certified boundary (estimate from the first measurement) the
+    inputs and the tilt brake never saturate, and V falls."""
+    from gs_core.controller import Controller
+    from gs_core.design import discretise
+    from gs_core.model import linearise_hover
+
+    s = switched_output
+    w = table.sector_width
+    psi = float(table.psi_star[0]) + (0.4 * w if where == "inside" else 0.5 * w + 0.02)
+    held = 0 if where == "inside" else 1
+    assert table.sector_of(psi) == held
+    Ad, Bd = discretise(*linearise_hover(psi, table.params), table.dt)
+    Lx = np.linalg.cholesky(np.linalg.inv(s.x_block))
+    x_ss = np.zeros(NX)
+    x_ss[IPSI] = psi
+    ref = np.array([0.0, 0.0, 0.0, psi])
+    rng = np.random.default_rng(17)
+    for _ in range(4):
+        v = rng.normal(size=NX)
+        d = Lx @ (v / np.linalg.norm(v)) * math.sqrt(s.c) * 0.999
+        z0 = s.init @ d
+        c = Controller(table, feedback="output", scheduler="sector")
+        x = d.copy()
+        for _step in range(150):
+            u = c.step((x_ss + x)[[0, 1, 2, IPSI]], ref)
+            assert not c.saturated.any()
+            assert c.scheduler.sector == held
+            x = Ad @ x + Bd @ (u - np.array([9.8, 0, 0, 0]))
+        z = np.concatenate([x, c.x_hat - x_ss, c.sigma, c._att])
+        assert float(z @ s.P @ z) < float(z0 @ s.P @ z0)
+
+
+def test_the_output_loop_off_centre_is_the_controllers(table):
+    """The switched family's loop at a yaw off the design point: the plant and the observer's
+    model at psi (the observer predicts with the nonlinear model at its own estimate), K and L
+    of the sector held: output_loop(table, 1, psi) against the Controller step for step."""
+    from gs_core.controller import Controller
+    from gs_core.design import discretise
+    from gs_core.model import linearise_hover
+
+    psi = float(table.psi_star[0]) + 0.5 * table.sector_width + 0.02   # held: sector 2
+    A, U, init = roa.output_loop(table, 1, psi)
+    Ad, Bd = discretise(*linearise_hover(psi, table.params), table.dt)
+    d = 1e-4 * np.random.default_rng(6).normal(size=NX)
+    c = Controller(table, feedback="output", scheduler="sector")
+    x_ss = np.zeros(NX)
+    x_ss[IPSI] = psi
+    ref = np.array([0.0, 0.0, 0.0, psi])
+    x, z = d.copy(), init @ d
+    for _ in range(300):
+        u = c.step((x_ss + x)[[0, 1, 2, IPSI]], ref)
+        assert np.allclose(u - np.array([9.8, 0, 0, 0]), U @ z, rtol=0, atol=1e-5)
+        x = Ad @ x + Bd @ (u - np.array([9.8, 0, 0, 0]))
+        z = A @ z
+        assert np.allclose(x, z[:NX], rtol=0, atol=1e-3 * np.max(np.abs(d)))
+    assert np.allclose(c.x_hat - x_ss, z[NX:2 * NX], atol=1e-3 * np.max(np.abs(d)))
+    assert np.allclose(c._att, z[28:], atol=1e-3 * np.max(np.abs(d)))
+    # the mixed loop of a switching step: L of the sector held before, K of the new one
+    Am, Um, _ = roa.output_loop(table, 1, psi, l_sector=0)
+    assert not np.allclose(Am, A) and np.allclose(Um[:, 24:], U[:, 24:])

@@ -71,25 +71,29 @@ def test_certified_lies_inside_sampled(table):
 
 
 def test_certified_output_feedback_lies_inside_sampled_output_feedback(table):
-    """The output-feedback certificate (gs_core.roa.output_roa) against the nonlinear
+    """The output-feedback certificates (gs_core.roa.output_roa, frozen, and switched_roa
+    with feedback="output", here on 3 yaw samples verified on 7) against the nonlinear
     closed loop with the observer (run_from(feedback="output"): the estimate starts from the
-    first measurement, as the certificate's init map assumes): every certified bound along
-    a direction converges, and so do points drawn inside the certified set."""
+    first measurement, as the certificates' init map assumes): every certified bound along
+    a direction converges, and so do points drawn inside each certified set."""
     psi = float(table.psi_star[0])
     out = roa.output_roa(table, 0)
-    assert out.c > 0
+    sw = roa.switched_roa(table, 0, n_grid=3, feedback="output")
+    assert out.c > 0 and sw.c > 0, sw.note
     for name in ("x", "vz", "theta", "psi", "x+vx"):
         d = roa_sample.DIRECTIONS[name]
-        cert = out.along(d)
+        cert = max(out.along(d), sw.along(d))
         r = roa_sample.bisect_direction(table, name, d, s0=cert, max_doublings=0, n_bisect=0,
                                         psi_ref=psi, duration=8.0, feedback="output")
         assert r.s >= cert > 0, (name, r)
     rng = np.random.default_rng(1)
-    Lc = np.linalg.cholesky(np.linalg.inv(out.x_block))
-    for _ in range(3):
-        v = rng.normal(size=12)
-        x = Lc @ (v / np.linalg.norm(v)) * math.sqrt(out.c) * rng.uniform(0.5, 1.0)
-        assert roa_sample.run_from(table, x, psi_ref=psi, duration=8.0, feedback="output"), x
+    for s in (out, sw):
+        Lc = np.linalg.cholesky(np.linalg.inv(s.x_block))
+        for _ in range(3):
+            v = rng.normal(size=12)
+            x = Lc @ (v / np.linalg.norm(v)) * math.sqrt(s.c) * rng.uniform(0.5, 1.0)
+            assert roa_sample.run_from(table, x, psi_ref=psi, duration=8.0,
+                                       feedback="output"), (s.kind, x)
 
 
 def test_gsq_design_roa(tmp_path, capsys):
@@ -103,11 +107,15 @@ def test_gsq_design_roa(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "region of attraction" in text and "frozen   sector 1: c = " in text
     assert "output feedback (observer, estimate from the first measurement; frozen, sector 1): c = " in text
+    assert "output feedback, switched (yaw free in psi*_k +- 0.423 rad, the neighbours' K and L): c = " in text
     data = json.loads(js.read_text())
     assert len(data["frozen"]) == 8 and data["switched"][0]["c"] > 0 and data["frozen"][0]["c"] > 0
     assert data["output"]["kind"] == "output" and data["output"]["c"] > 0
+    o = data["output_switched"]
+    assert o["kind"] == "switched_output" and o["c"] > 0 and "verified" in o["note"]
     assert png.stat().st_size > 10_000
     t = GainTable.load(out)
     assert t.meta["roa"]["frozen"]["c"] == pytest.approx(data["frozen"][0]["c"])
+    assert t.meta["roa"]["output_switched"]["c"] == pytest.approx(o["c"])
     assert main(["design", "--out", str(out), "--roa-json", str(js)]) == 2
     assert "need --roa" in capsys.readouterr().err
