@@ -23,10 +23,13 @@ from mavwire.tlog import TlogWriter
 
 from .setpoint import AttitudeSetpoint
 
-__all__ = ["Link", "Received", "mavlink"]
+__all__ = ["Link", "Received", "mavlink", "POLL_BUDGET_S"]
 
 mavlink = mavutil.mavlink
 
+#: longest a poll parses what is waiting, s: under a flood the control loop (10 ms period)
+#: still ticks; normally a poll takes microseconds
+POLL_BUDGET_S = 0.003
 #: setpoint messages: another source sending them to our vehicle is a second controller
 _SETPOINTS = {"SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"}
 
@@ -139,8 +142,9 @@ class Link:
         except (OSError, ValueError):
             time.sleep(min(timeout, 0.001))
 
-    def _messages(self, limit: int):
-        """Yield (message, arrival time) for what is waiting now.
+    def _messages(self, limit: int, budget: float = math.inf):
+        """Yield (message, arrival time) for what is waiting now, for at most ``budget`` s (the
+        datagram or message under way is finished).
 
         On UDP every datagram is parsed on its own: a MAVLink packet never spans datagrams,
         so the bytes of an incomplete packet left by one datagram (junk, a truncated packet)
@@ -151,13 +155,17 @@ class Link:
         """
         conn = self.conn
         datagrams = isinstance(conn, mavutil.mavudp)
+        t_end = time.monotonic() + budget
         for _ in range(limit):
             try:
                 if not datagrams:
                     msg = conn.recv_msg()
                     if msg is None:
                         return
-                    yield msg, time.monotonic()
+                    t = time.monotonic()
+                    yield msg, t
+                    if t >= t_end:
+                        return
                     continue
                 data = conn.recv()
             except (ConnectionError, OSError) as e:  # e.g. ICMP port unreachable on udpout
@@ -176,12 +184,16 @@ class Link:
             for msg in msgs:
                 conn.post_message(msg)
                 yield msg, t
+            if t >= t_end:
+                return
 
-    def poll(self, limit: int = 1000) -> list[Received]:
-        """Every message waiting now (at most ``limit`` datagrams or messages), filtered to
-        the vehicle."""
+    def poll(self, limit: int = 1000, budget: float = POLL_BUDGET_S) -> list[Received]:
+        """Every message waiting now (at most ``limit`` datagrams or messages, and for at most
+        ``budget`` s: a flood of datagrams that the process cannot parse as fast as they come
+        must not stop the control loop; what is left waits in the socket for the next poll, or
+        the kernel drops it), filtered to the vehicle."""
         out = []
-        for msg, t in self._messages(limit):
+        for msg, t in self._messages(limit, budget):
             typ = msg.get_type()
             if typ == "BAD_DATA":  # junk, bad CRC or signature: never into the tlog, whose
                 # reader would lose its framing on it and drop the good records after it

@@ -15,8 +15,8 @@ a PX4 (default) or ArduCopter multicopter; the bridge (gsq fly) flies it."""
 _EPILOG = """\
 configuration file (--config FILE, table [vehicle]; the flags below override it):
   connect, gcs, autopilot, sysid, gcs_sysids, lockstep, lockstep_period, plant_rate,
-  hover_thrust, inner_loop, home, noise, height_error, wind, latency, loss_in, loss_out, seed, log, signing_key,
-  duration, ready_file, stats_file, stats_interval           (same meaning as the flags)
+  hover_thrust, inner_loop, home, noise, height_error, horizontal_error, wind, latency, loss_in,
+  loss_out, seed, log, signing_key, duration, ready_file, stats_file, stats_interval           (same meaning as the flags)
   att_wn = 25.0, att_zeta = 0.8    roll/pitch attitude loop natural frequency rad/s, damping
   yaw_wn = 12.0, yaw_zeta = 0.9    yaw loop
   motor_tau = 0.02                 motor time constant, s
@@ -121,6 +121,9 @@ def register(subparsers) -> None:
                    help="estimator height error on the reported z: std m, correlation time s; 0,0: "
                         "none; auto (default): the inner loop's (px4: PX4 SIH's EKF, 0.35,6; "
                         "ardupilot, ideal: none)")
+    g.add_argument("--horizontal-error", metavar="STD,TAU",
+                   help="the same on the reported x and y; auto (default): px4: PX4 SIH's EKF, "
+                        "0.04,3; ardupilot, ideal: none")
     g.add_argument("--wind", metavar="WX,WY,WZ",
                    help="constant disturbance acceleration, world ENU, m/s^2")
     g.add_argument("--latency", type=float, metavar="S", help="added telemetry latency, s")
@@ -162,9 +165,10 @@ def config_from_args(args):
         ch["noise"] = _floats(args.noise, 2, "--noise")
     if args.wind is not None:
         ch["wind"] = _floats(args.wind, 3, "--wind")
-    if args.height_error is not None:
-        ch["height_error"] = ("auto" if args.height_error.strip() == "auto"
-                              else _floats(args.height_error, 2, "--height-error"))
+    for key, flag in (("height_error", "--height-error"), ("horizontal_error", "--horizontal-error")):
+        v = getattr(args, key)
+        if v is not None:
+            ch[key] = "auto" if v.strip() == "auto" else _floats(v, 2, flag)
     return cfg.replace(**ch) if ch else cfg
 
 

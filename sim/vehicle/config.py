@@ -42,6 +42,8 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
                                 # time s] (seeded), [0, 0] none; "auto": the inner loop's
                                 # (px4: PX4 SIH's EKF, [0.35, 6]; ardupilot, ideal: none;
                                 # docs/vehicle.md)
+    horizontal_error = "auto"   # the same on the reported x and y ("auto": px4: PX4 SIH's EKF,
+                                # [0.04, 3]; ardupilot, ideal: none)
     wind = [0.0, 0.0, 0.0]      # constant disturbance acceleration, world ENU, m/s^2
     latency = 0.0               # added telemetry latency, s (outgoing packets, wall clock)
     loss_in = 0.0               # probability of dropping an incoming datagram
@@ -90,7 +92,7 @@ from typing import Any
 from gs_core.config import Limits, build, check_table, from_table, load_toml
 from gs_core.params import Params
 
-__all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "PX4_HEIGHT_ERROR", "STREAM_NAMES", "load_config",
+__all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "PX4_HEIGHT_ERROR", "PX4_HORIZONTAL_ERROR", "STREAM_NAMES", "load_config",
            "vehicle_limits"]
 
 PERSONALITIES = ("px4", "ardupilot")
@@ -99,6 +101,9 @@ INNER_LOOP_CHOICES = ("ideal", "ardupilot", "px4", "auto")
 #: PX4 SIH's EKF height error, (std m, correlation time s): measured on three Lissajous flights
 #: of PX4 SIH (0.31-0.39 m, 5.6-6.9 s; docs/vehicle.md, "Height estimate error")
 PX4_HEIGHT_ERROR = (0.35, 6.0)
+#: PX4 SIH's EKF horizontal position error, (std m, correlation time s): measured on the ground,
+#: disarmed, over 120 s (x 0.044 m, 3.7 s; y 0.036 m, 1.9 s; docs/vehicle.md)
+PX4_HORIZONTAL_ERROR = (0.04, 3.0)
 #: PX4 SITL's default home (Zurich), harmless and familiar to every PX4 user
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 #: messages the vehicle can stream (names as in pymavlink)
@@ -176,6 +181,7 @@ class VehicleConfig:
     speed_down: float = 1.5
     noise: tuple[float, float] = (0.0, 0.0)
     height_error: tuple[float, float] | str = "auto"
+    horizontal_error: tuple[float, float] | str = "auto"
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     latency: float = 0.0
     loss_in: float = 0.0
@@ -257,15 +263,17 @@ class VehicleConfig:
         if min(noise) < 0:
             raise ValueError(f"vehicle.noise must be >= 0, got {noise}")
         set_("noise", noise)
-        if isinstance(self.height_error, str) and self.height_error != "auto":
-            raise ValueError(f"vehicle.height_error must be \"auto\" or [std m, correlation time s], "
-                             f"got {self.height_error!r}")
-        if self.height_error != "auto":
-            he = _vec("height_error", self.height_error, 2)
-            if min(he) < 0 or (he[0] == 0) != (he[1] == 0):
-                raise ValueError(f"vehicle.height_error must be \"auto\" or [std m, correlation time "
-                                 f"s], both > 0 or both 0, got {he}")
-            set_("height_error", he)
+        for k in ("height_error", "horizontal_error"):
+            v = getattr(self, k)
+            if isinstance(v, str) and v != "auto":
+                raise ValueError(f"vehicle.{k} must be \"auto\" or [std m, correlation time s], "
+                                 f"got {v!r}")
+            if v != "auto":
+                he = _vec(k, v, 2)
+                if min(he) < 0 or (he[0] == 0) != (he[1] == 0):
+                    raise ValueError(f"vehicle.{k} must be \"auto\" or [std m, correlation time "
+                                     f"s], both > 0 or both 0, got {he}")
+                set_(k, he)
         set_("wind", _vec("wind", self.wind, 3))
         for k in ("loss_in", "loss_out"):
             set_(k, _num(k, getattr(self, k), lo=0.0, hi=1.0))
@@ -291,14 +299,22 @@ class VehicleConfig:
             return "ideal" if self.motor_input else self.autopilot
         return self.inner_loop
 
+    def _error_in_force(self, value, px4: tuple[float, float]) -> tuple[float, float]:
+        if value == "auto":
+            return px4 if self.inner == "px4" else (0.0, 0.0)
+        return value
+
     @property
     def height_error_in_force(self) -> tuple[float, float]:
         """The estimator height error in force, (std m, correlation time s): ``height_error``
         with "auto" resolved by the inner loop in force (px4: ``PX4_HEIGHT_ERROR``, the others:
         none, (0, 0))."""
-        if self.height_error == "auto":
-            return PX4_HEIGHT_ERROR if self.inner == "px4" else (0.0, 0.0)
-        return self.height_error
+        return self._error_in_force(self.height_error, PX4_HEIGHT_ERROR)
+
+    @property
+    def horizontal_error_in_force(self) -> tuple[float, float]:
+        """The same for ``horizontal_error`` (px4: ``PX4_HORIZONTAL_ERROR``)."""
+        return self._error_in_force(self.horizontal_error, PX4_HORIZONTAL_ERROR)
 
     @property
     def hover(self) -> float:
@@ -337,7 +353,7 @@ class VehicleConfig:
                                       base=dataclasses.asdict(vehicle_limits()))
         if "params" in kw:
             kw["params"] = from_table(Params, kw["params"], "vehicle.params", source=source)
-        for k in ("home", "noise", "height_error", "wind", "gcs_sysids"):
+        for k in ("home", "noise", "height_error", "horizontal_error", "wind", "gcs_sysids"):
             if k in kw and isinstance(kw[k], list):
                 kw[k] = tuple(kw[k])
         return build(cls, kw, source=source)

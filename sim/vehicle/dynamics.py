@@ -36,12 +36,41 @@ from sim.plant import Plant
 
 from .attitude import AttitudeCommand, AttitudeLoop
 
-__all__ = ["Airframe"]
+__all__ = ["Airframe", "WanderingError"]
 
 
-#: frequencies x tau of the height error's six sines: log-spaced over a factor 4, scaled so
+#: frequencies x tau of an estimate error's six sines: log-spaced over a factor 4, scaled so
 #: that the mean of cos(2 pi c_i lag / tau) (the autocorrelation) is 1/e at lag = tau
 HEIGHT_ERROR_SHAPE = (0.0817238, 0.1078352, 0.1422893, 0.1877519, 0.2477401, 0.3268951)
+
+
+class WanderingError:
+    """An autopilot estimator's slowly wandering error on one axis, smooth like a filter's: a
+    sum of six sines of std ``sigma`` (m) whose frequencies (``HEIGHT_ERROR_SHAPE / tau``) give
+    an autocorrelation that falls to 1/e at ``tau`` (s), their phases drawn from
+    ``numpy.random.default_rng(stream)``. ``(0, 0)``: none (always 0).
+
+    Raises
+    ------
+    ValueError
+        ``sigma``, ``tau`` not finite, negative, or one of them 0 and not the other.
+    """
+
+    def __init__(self, sigma: float, tau: float, stream, name: str = "error") -> None:
+        sigma, tau = float(sigma), float(tau)
+        if not (math.isfinite(sigma) and math.isfinite(tau) and sigma >= 0 and tau >= 0
+                and (sigma == 0) == (tau == 0)):
+            raise ValueError(f"{name} must be (sigma, tau), both > 0 or both 0, got {(sigma, tau)!r}")
+        self.amp = sigma * math.sqrt(2.0 / len(HEIGHT_ERROR_SHAPE))
+        self.w = [2.0 * math.pi * c / tau for c in HEIGHT_ERROR_SHAPE] if tau else []
+        self.phi = (2.0 * math.pi * np.random.default_rng(stream).random(len(HEIGHT_ERROR_SHAPE))).tolist()
+
+    def __bool__(self) -> bool:
+        return bool(self.w)
+
+    def __call__(self, t: float) -> float:
+        """The error at simulated time t, m."""
+        return self.amp * sum(math.sin(w * t + p) for w, p in zip(self.w, self.phi))
 
 
 class Airframe:
@@ -64,11 +93,13 @@ class Airframe:
     noise : (pos_std, yaw_std)
         Measurement noise of :meth:`measure` (m, rad), seeded with ``seed``.
     height_error : (sigma, tau)
-        An autopilot estimator's slowly wandering height error added to the measured z, smooth
-        like a filter's: a sum of six sines of std ``sigma`` (m) whose frequencies (log-spaced,
-        ``HEIGHT_ERROR_SHAPE / tau``) give an autocorrelation that falls to 1/e at ``tau``
-        (s), their phases seeded with ``seed`` (its own stream); (0, 0): none. PX4 SIH's EKF
-        measured 0.31-0.39 m, 5.6-6.9 s and about 0.011 m per 0.1 s (docs/vehicle.md).
+        An autopilot estimator's slowly wandering height error added to the measured z
+        (:class:`WanderingError`: std ``sigma`` m, 1/e time ``tau`` s, phases seeded with
+        ``seed``, its own stream); (0, 0): none. PX4 SIH's EKF measured 0.31-0.39 m, 5.6-6.9 s
+        and about 0.011 m per 0.1 s in the air (docs/vehicle.md).
+    horizontal_error : (sigma, tau)
+        The same on the measured x and on y (each its own stream); (0, 0): none. PX4 SIH's EKF
+        on the ground: 0.044 / 0.036 m, 3.7 / 1.9 s (docs/vehicle.md).
     x0 : (12,), optional
         Initial state (default: at rest on the ground at the origin, yaw 0).
     """
@@ -76,7 +107,8 @@ class Airframe:
     def __init__(self, params: Params | None = None, *, rate: float = 1000.0,
                  limits: Limits | None = None, motor_tau: float = 0.02,
                  loop: AttitudeLoop | None = None, wind=None, noise=(0.0, 0.0),
-                 height_error=(0.0, 0.0), seed: int | None = 0, x0=None) -> None:
+                 height_error=(0.0, 0.0), horizontal_error=(0.0, 0.0), seed: int | None = 0,
+                 x0=None) -> None:
         self.params = Params() if params is None else params
         pos, yaw = (float(v) for v in noise)
         self.plant = Plant(self.params, rate=rate, wind=wind, output_noise=(pos, pos, pos, yaw),
@@ -93,14 +125,12 @@ class Airframe:
         self.loop = loop if loop is not None else AttitudeLoop(drag=self.params.drag[3:])
         self._wind = self.plant.wind  # validated (None when zero)
         self._wz = 0.0 if self._wind is None else float(self._wind[2])
-        sigma, tau = (float(v) for v in height_error)
-        if not (math.isfinite(sigma) and math.isfinite(tau) and sigma >= 0 and tau >= 0
-                and (sigma == 0) == (tau == 0)):
-            raise ValueError(f"height_error must be (sigma, tau), both > 0 or both 0, got {height_error!r}")
-        self._h_amp = sigma * math.sqrt(2.0 / len(HEIGHT_ERROR_SHAPE))
-        self._h_w = [2.0 * math.pi * c / tau for c in HEIGHT_ERROR_SHAPE] if tau else []
-        rng = np.random.default_rng([0 if seed is None else int(seed), 1])
-        self._h_phi = (2.0 * math.pi * rng.random(len(HEIGHT_ERROR_SHAPE))).tolist()
+        s0 = 0 if seed is None else int(seed)
+        # per axis x, y, z: streams [seed, 2], [seed, 3], [seed, 1] (z's as before x and y came)
+        self._est_err = [WanderingError(*horizontal_error, [s0, 2], "horizontal_error"),
+                         WanderingError(*horizontal_error, [s0, 3], "horizontal_error"),
+                         WanderingError(*height_error, [s0, 1], "height_error")]
+        self._est_err_on = [(i, e) for i, e in enumerate(self._est_err) if e]
         self.reset(x0)
 
     def set_motor_tau(self, tau: float) -> None:
@@ -139,16 +169,22 @@ class Airframe:
         return list(self._x)
 
     def measure(self) -> list[float]:
-        """(x, y, z, psi) plus the seeded noise and the height error; psi wrapped to (-pi, pi]."""
+        """(x, y, z, psi) plus the seeded noise and the estimate errors (``horizontal_error`` on
+        x, y, ``height_error`` on z); psi wrapped to (-pi, pi]."""
         self.plant.x = np.array(self._x)
         y = self.plant.measure_output().tolist()
-        if self._h_w:
-            y[2] += self.height_error(self.t)
+        t = self.t
+        for i, e in self._est_err_on:
+            y[i] += e(t)
         return y
 
     def height_error(self, t: float) -> float:
         """The estimator's height error at simulated time t, m (``height_error``; 0 if none)."""
-        return self._h_amp * sum(math.sin(w * t + p) for w, p in zip(self._h_w, self._h_phi))
+        return self._est_err[2](t)
+
+    def horizontal_error(self, t: float) -> tuple[float, float]:
+        """The estimator's (x, y) error at simulated time t, m (``horizontal_error``; 0 if none)."""
+        return self._est_err[0](t), self._est_err[1](t)
 
     def _settle(self) -> None:
         """Rest on the ground: z = 0, level, no motion (x, y, yaw kept)."""

@@ -111,3 +111,38 @@ def test_junk_flood_leaves_every_sent_setpoint_readable_in_the_tlog(tmp_path):
     assert log.targets is not None and len(log.targets) == sent
     assert not log.rejected.get("file"), log.rejected
 
+
+
+def test_a_poll_stops_at_its_time_budget_and_the_rest_waits_for_the_next():
+    """Under a flood the process cannot parse as fast as datagrams come (junk-flood probe on a
+    loaded machine: the loop stalled 2.7 s and the vehicle climbed on the last setpoint); a
+    poll parses for at most its budget, the datagram under way finished, and the rest stays
+    queued for the next poll."""
+    port = _free_port()
+    link = Link(f"udpin:127.0.0.1:{port}")
+    veh_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    veh = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    try:
+        hb = veh.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                                  mavlink.MAV_STATE_STANDBY).pack(veh)
+        deadline = time.monotonic() + 10.0
+        while not link.locked and time.monotonic() < deadline:
+            veh_sock.sendto(hb, ("127.0.0.1", port))
+            link.wait_readable(0.05)
+            link.poll()
+        assert link.locked
+        for _ in range(20):  # drain the HEARTBEATs still queued (bounded)
+            link.wait_readable(0.05)
+            if not link.poll(budget=float("inf")):
+                break
+        for k in range(50):
+            veh_sock.sendto(veh.local_position_ned_encode(k, 0.01 * k, 0, -1, 0, 0, 0).pack(veh),
+                            ("127.0.0.1", port))
+        time.sleep(0.2)  # all 50 queued on loopback
+        first = link.poll(budget=0.0)
+        assert [rx.msg.time_boot_ms for rx in first] == [0]   # one datagram, then the budget
+        rest = link.poll(budget=float("inf"))
+        assert [rx.msg.time_boot_ms for rx in rest] == list(range(1, 50))
+    finally:
+        link.close()
+        veh_sock.close()

@@ -29,9 +29,12 @@ def test_flags_override_the_config_file(tmp_path):
 
 
 def test_the_height_error_is_the_inner_loops_by_default(tmp_path):
-    from sim.vehicle.config import PX4_HEIGHT_ERROR, load_config
+    from sim.vehicle.config import PX4_HEIGHT_ERROR, PX4_HORIZONTAL_ERROR, load_config
 
     assert config_from_args(parse()).height_error_in_force == PX4_HEIGHT_ERROR == (0.35, 6.0)
+    assert config_from_args(parse()).horizontal_error_in_force == PX4_HORIZONTAL_ERROR == (0.04, 3.0)
+    assert config_from_args(parse("--autopilot", "ardupilot")).horizontal_error_in_force == (0.0, 0.0)
+    assert config_from_args(parse("--horizontal-error", "0.1,2")).horizontal_error_in_force == (0.1, 2.0)
     assert config_from_args(parse("--autopilot", "ardupilot")).height_error_in_force == (0.0, 0.0)
     assert config_from_args(parse("--inner-loop", "ideal")).height_error_in_force == (0.0, 0.0)
     assert config_from_args(parse("--height-error", "0,0")).height_error_in_force == (0.0, 0.0)
@@ -64,6 +67,7 @@ def test_help_documents_the_parameters(capsys):
     (["--signing-key", "/nonexistent/key"], "signing key"),
     (["--height-error", "0.3"], "--height-error"),
     (["--height-error", "0.3,0"], "height_error"),
+    (["--horizontal-error=-1,2"], "horizontal_error"),
 ])
 def test_user_errors_are_one_line(capsys, argv, msg):
     assert main(["vehicle", *argv, "--duration", "0.01", "--connect", "udpin:127.0.0.1:0"]) == 2

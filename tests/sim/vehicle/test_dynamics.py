@@ -187,3 +187,27 @@ def test_height_error_is_smooth_seeded_and_on_the_measured_z_only():
     for bad in ((0.3, 0.0), (-0.1, 5.0), (math.nan, 5.0)):
         with pytest.raises(ValueError, match="height_error"):
             Airframe(height_error=bad)
+
+
+def test_horizontal_error_on_x_and_y_each_its_own():
+    """horizontal_error = (sigma, tau) on the measured x and y (PX4 SIH's EKF on the ground,
+    about 0.04 m, 2-4 s): std sigma and 1/e at tau on each axis, x and y independent, z and
+    the true state untouched; the height error's values do not change with it."""
+    af = Airframe(rate=1000.0, horizontal_error=(0.04, 3.0), seed=5)
+    af.step(None)
+    y = af.measure()
+    ex, ey = af.horizontal_error(af.t)
+    assert y[0] == ex and y[1] == ey and y[2] == 0.0 and af.x[0] == af.x[1] == 0.0
+    t = np.arange(0.0, 2000.0, 0.25)
+    e = np.array([af.horizontal_error(s) for s in t])
+    for k in range(2):
+        assert e[:, k].std() == pytest.approx(0.04, rel=0.1)
+        lag = int(round(3.0 / 0.25))
+        x = e[:, k] - e[:, k].mean()
+        assert float(np.mean(x[:-lag] * x[lag:]) / x.var()) == pytest.approx(math.exp(-1), abs=0.1)
+    assert abs(np.corrcoef(e[:, 0], e[:, 1])[0, 1]) < 0.2
+    both = Airframe(rate=1000.0, height_error=(0.35, 6.0), horizontal_error=(0.04, 3.0), seed=5)
+    alone = Airframe(rate=1000.0, height_error=(0.35, 6.0), seed=5)
+    assert both.height_error(7.5) == alone.height_error(7.5)
+    with pytest.raises(ValueError, match="horizontal_error"):
+        Airframe(horizontal_error=(0.04, 0.0))
