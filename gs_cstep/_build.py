@@ -48,6 +48,8 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
 double gs_wrap_pi(double a);
 void gs_rk4_steps(double g, const double drag[6], double x[12], const double u[4],
                   const double *w, double h, long n);
+void gs_rk4_steps_batch(long n_runs, const double *g, const double *drag, double *x,
+                        const double *u, const double *w, double h, long n);
 """
 
 #: the sources compiled in (their hash is compiled in too: gs_cstep.available() refuses a module

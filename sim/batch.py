@@ -130,6 +130,36 @@ def _rk4(x, u, h, d, g, w):
     return x + h6 * (k1 + 2.0 * (k2 + k3) + k4)
 
 
+def _rk4_steps_numpy(x, u, h, n, d, g, w):
+    """``n`` steps of :func:`_rk4` over runs: x (12, N), u (4, N), d (6, N) or (6, 1), g a
+    number or (N,), w None or (3, N); a new (12, N) array."""
+    for _ in range(n):
+        x = _rk4(x, u, h, d, g, w)
+    return x if n else x.copy()
+
+
+def _rk4_steps_c(c_batch):
+    """:func:`_rk4_steps_numpy`'s signature over gs_cstep's ``rk4_steps_batch`` (run-major
+    arrays: the transposes are copies of 12 N numbers, small beside the RK4)."""
+    def steps(x, u, h, n, d, g, w):
+        return c_batch(x.T, u.T, g, d.T, h, n, None if w is None else w.T).T
+    return steps
+
+
+def integrator():
+    """The RK4 of the batch, ``steps(x, u, h, n, d, g, w)`` as :func:`_rk4_steps_numpy`:
+    gs_cstep's compiled ``rk4_steps_batch`` where the C module is available (not disabled by
+    ``GSQ_CSTEP_DISABLE``), else :func:`_rk4_steps_numpy`. The same bits either way: both
+    follow :func:`gs_core.model.rk4_lists` of ``gs_core.model._f`` operation for operation
+    (tests/sim/test_batch.py runs the batch both ways)."""
+    try:
+        from gs_cstep.plant import batch_integrator
+    except ImportError:  # pragma: no cover - gs_cstep is part of the project
+        return _rk4_steps_numpy
+    c_batch = batch_integrator()
+    return _rk4_steps_numpy if c_batch is None else _rk4_steps_c(c_batch)
+
+
 class _Schedule:
     """The controller's scheduler over runs (gs_core.schedule, rule by rule)."""
 
@@ -283,6 +313,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     g = params.g
     d_nom = np.array(params.drag)[:, None]
     k_att = dt / _ATT_TAU
+    rk4 = integrator()  # the plant's and the observer's RK4: C where built, else numpy
 
     # per run plant data
     for pl in plants:
@@ -440,7 +471,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
             else:
                 sigma_new = sigma
             # 6. the observer's prediction and the commanded attitude
-            x_next = _rk4(x_hat, u, dt, d_nom, g, None)
+            x_next = rk4(x_hat, u, dt, 1, d_nom, g, None)
             a_th = u[1] - d_nom[3] * att_k[1]
             a_ph = u[2] - d_nom[4] * att_k[3]
             att_n = np.array([att_k[0] + dt * (att_k[1] + 0.5 * dt * a_th), att_k[1] + dt * a_th,
@@ -495,9 +526,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
             # plant: Plant.advance (input gain after the limits), RK4 at its rate
             ua = u * gain if gain is not None else u
             fin = np.all(np.isfinite(X), axis=0)
-            Xn = X
-            for _ in range(n_sub):
-                Xn = _rk4(Xn, ua, h, d_pl, g_pl, w_pl)
+            Xn = rk4(X, ua, h, n_sub, d_pl, g_pl, w_pl)
             ok = fin & np.all(np.isfinite(Xn), axis=0)
             if every and ok.all():
                 X = Xn

@@ -216,6 +216,17 @@ void gs_rk4_steps(double g, const double drag[6], double x[GS_NX], const double 
     }
 }
 
+/* gs_rk4_steps for each of n_runs runs, run after run: run r's state x[12 r .. 12 r + 11] (in
+ * place), input u[4 r ..], gravity g[r], drag[6 r ..] and wind w[3 r ..] (w NULL: none) */
+void gs_rk4_steps_batch(long n_runs, const double *g, const double *drag, double *x,
+                        const double *u, const double *w, double h, long n)
+{
+    long r;
+    for (r = 0; r < n_runs; r++)
+        gs_rk4_steps(g[r], drag + 6 * r, x + GS_NX * r, u + GS_NU * r,
+                     (w != NULL) ? w + 3 * r : NULL, h, n);
+}
+
 /* columns of L: the measured outputs of the table's model (4, or 6 for the profile model) */
 static int l_cols(const gs_table_t *t)
 {

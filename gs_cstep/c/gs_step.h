@@ -159,6 +159,12 @@ void gs_sector_update(gs_ctl_t *c, double psi);
 void gs_rk4_steps(double g, const double drag[6], double x[GS_NX], const double u[GS_NU],
                   const double *w, double h, long n);
 
+/* gs_rk4_steps for each of n_runs independent runs (the batched plant and observer,
+ * sim/batch.py), arrays run-major: g (n_runs), drag (n_runs x 6), x (n_runs x 12, in place),
+ * u (n_runs x 4), w (n_runs x 3) or NULL. Each run gives the bits gs_rk4_steps gives it. */
+void gs_rk4_steps_batch(long n_runs, const double *g, const double *drag, double *x,
+                        const double *u, const double *w, double h, long n);
+
 #ifdef __cplusplus
 }
 #endif

@@ -1,6 +1,7 @@
 """sim.batch: every batched run equals sim.closed_loop.simulate with the same inputs, array for
 array (np.array_equal), over the scheduler, control, feedback and reference variants, noise,
-wind, model error, an initial estimate error and divergence."""
+wind, model error, an initial estimate error and divergence; each test twice, with the C RK4
+(gs_cstep) and with numpy's (GSQ_CSTEP_DISABLE=1), for the batch and the scalar path alike."""
 from __future__ import annotations
 
 import math
@@ -8,6 +9,8 @@ import math
 import numpy as np
 import pytest
 
+import gs_cstep
+import sim.batch
 from gs_core.config import Config
 from gs_core.controller import Controller
 from gs_core.design import build_table
@@ -19,6 +22,21 @@ from sim.plant import Plant
 
 ARRAYS = ("t", "x", "x_hat", "r", "u", "sector", "psi_star", "saturated")
 SCALARS = ("switches", "diverged", "reason", "t_end", "n_sectors", "psi_tol", "start")
+
+
+@pytest.fixture(autouse=True, params=["c", "numpy"])
+def rk4_backend(request, monkeypatch):
+    """Every test with the C integrator (skipped where it is not built) and with numpy's."""
+    if request.param == "numpy":
+        monkeypatch.setenv(gs_cstep.DISABLE_ENV, "1")
+        assert sim.batch.integrator() is sim.batch._rk4_steps_numpy
+    else:
+        monkeypatch.delenv(gs_cstep.DISABLE_ENV, raising=False)
+        why = gs_cstep.available()
+        if why:
+            pytest.skip(f"C step: {why}")
+        assert sim.batch.integrator() is not sim.batch._rk4_steps_numpy
+    return request.param
 
 
 @pytest.fixture(scope="module")

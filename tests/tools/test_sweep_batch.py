@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import csv
 
+import pytest
+
+import gs_cstep
+
 from tools.cli import main
 
 SPEC = """
@@ -29,7 +33,15 @@ def _rows(path):
         return list(csv.DictReader(fh))
 
 
-def test_batched_sweep_equals_one_at_a_time(tmp_path):
+@pytest.mark.parametrize("rk4", ["c", "numpy"])
+def test_batched_sweep_equals_one_at_a_time(tmp_path, monkeypatch, rk4):
+    """With the C RK4 (batch and plant) and with numpy's (GSQ_CSTEP_DISABLE=1)."""
+    if rk4 == "numpy":
+        monkeypatch.setenv(gs_cstep.DISABLE_ENV, "1")
+    else:
+        monkeypatch.delenv(gs_cstep.DISABLE_ENV, raising=False)
+        if gs_cstep.available():
+            pytest.skip(f"C step: {gs_cstep.available()}")
     spec = tmp_path / "spec.toml"
     spec.write_text(SPEC)
     for d, extra in (("b", []), ("s", ["--no-batch"])):
