@@ -77,6 +77,8 @@ def _per_run(name: str, v, shape: tuple) -> np.ndarray:
     """``v`` broadcast to ``shape`` as a C-contiguous float64 array (one value per run or
     one shared by all)."""
     a = np.asarray(v, dtype=np.float64)
+    if a.shape == shape and a.flags.c_contiguous:
+        return a
     try:
         return np.ascontiguousarray(np.broadcast_to(a, shape))
     except ValueError:

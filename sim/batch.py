@@ -140,9 +140,20 @@ def _rk4_steps_numpy(x, u, h, n, d, g, w):
 
 def _rk4_steps_c(c_batch):
     """:func:`_rk4_steps_numpy`'s signature over gs_cstep's ``rk4_steps_batch`` (run-major
-    arrays: the transposes are copies of 12 N numbers, small beside the RK4)."""
+    arrays: x and u are transposed at every call, copies of 16 N numbers, small beside the
+    RK4; d, g and w, which a batch passes the same arrays of at every step, once)."""
+    held = {}  # id -> (the array, its run-major copy); the array is kept, so its id stays
+
+    def run_major(a):
+        if a is None or np.ndim(a) == 0:
+            return a
+        hit = held.get(id(a))
+        if hit is None or hit[0] is not a:
+            hit = held[id(a)] = (a, np.ascontiguousarray(np.asarray(a).T, dtype=np.float64))
+        return hit[1]
+
     def steps(x, u, h, n, d, g, w):
-        return c_batch(x.T, u.T, g, d.T, h, n, None if w is None else w.T).T
+        return c_batch(x.T, u.T, run_major(g), run_major(d), h, n, run_major(w)).T
     return steps
 
 

@@ -442,13 +442,15 @@ def _summary(m: dict, res) -> list[str]:
     return lines
 
 
-def prepare_case(args, design=None) -> dict:
+def prepare_case(args, design=None, trajectory=None) -> dict:
     """Everything ``gsq simulate`` builds from ``args`` before it flies: ``trajectory``,
     ``table``, ``controller``, ``plant`` and the keyword arguments ``sim_kw`` of
     :func:`sim.closed_loop.simulate` (duration, feedforward, start, x_hat0_error).
 
     ``design``: the ``(table, scheduler, switch_tol, force)`` of :func:`table_and_config` for
     these ``args`` (``gsq sweep`` designs each table once); default: designed here.
+    ``trajectory``: the trajectory of these ``args`` when already built (``gsq sweep`` builds
+    one per batch family: the same scenario, parameters and files); default: built here.
     """
     from tools.cli import UserError
     from tools.step_backend import make_controller
@@ -461,7 +463,8 @@ def prepare_case(args, design=None) -> dict:
     wind = _floats("--wind", args.wind, (3,)) if args.wind else None
     x_err = _x_hat_error(args.x_hat_error)
     model_error = _model_error(getattr(args, "model_error", None))
-    trajectory = _trajectory(args)  # cheap checks before the table design
+    if trajectory is None:
+        trajectory = _trajectory(args)  # cheap checks before the table design
 
     table, scheduler, switch_tol, force = design if design is not None else \
         _table_and_config(args, profile_ok=True)

@@ -6,7 +6,8 @@ is given) share a task of up to :data:`BATCH_MAX` runs; cases that name a vehicl
 and every case with ``batch=False``, go in small tasks of one-at-a-time runs.
 
 :func:`run_items` runs one task. It builds every case exactly as ``gsq simulate`` does
-(:func:`tools.cmd_simulate.prepare_case`), steps the cases :func:`sim.batch.batchable`
+(:func:`tools.cmd_simulate.prepare_case`; the cases of one family share one trajectory, built
+once, as its key fixes everything the trajectory is built from), steps the cases :func:`sim.batch.batchable`
 accepts together with :func:`sim.batch.simulate_batch` (row ``engine = batch``) and runs the
 others, and any run the batch marks ``redo``, one at a time (``engine = single``). Both give
 the same metrics for the same case (tests/tools/test_sweep_batch.py).
@@ -72,17 +73,20 @@ def run_items(items, batch: bool = True) -> list:
 
     rows: dict = {}
     families: dict = {}
+    trajectories: dict = {}  # one per family (its key fixes everything the trajectory reads)
     for key, argv in items:
         if not batch:
             rows[key] = run_case(argv)
             continue
         try:
             args = parse_case(argv)
-            case = prepare_case(args, _design(args))
+            fam = _family(args)
+            case = prepare_case(args, _design(args), trajectories.get(fam))
         except (UserError, ValueError, FileNotFoundError):
             rows[key] = run_case(argv)  # the same error, as the one-at-a-time row
             continue
-        fam = _family(args)
+        if fam is not None:
+            trajectories.setdefault(fam, case["trajectory"])
         if fam is None or batchable(case["controller"], case["plant"]):
             rows[key] = run_case(argv)
         else:
