@@ -10,9 +10,13 @@ How it stays bit-identical (docs/sweep.md): every quantity is computed with the 
 operations in the same order as the scalar path, elementwise over the runs:
 
 - the dynamics (4.4) and RK4 of :func:`gs_core.model.rk4_lists` / ``_f`` term by term
-  (``u1 * (cps * sth * cph + sps * sph) - d1 * vx`` ...), ``np.cos``/``np.sin`` for
-  ``math.cos``/``math.sin`` (both correctly rounded libm calls on the machines tested; the
-  test ``tests/sim/test_batch.py`` checks it on the machine it runs on);
+  (``u1 * (cps * sth * cph + sps * sph) - d1 * vx`` ...), for the plant (its steps of a
+  control period) and the observer's prediction: where the C module is built, in one call of
+  gs_cstep's ``rk4_steps_batch`` for all runs (``gs_rk4_steps`` of ``c/gs_step.c`` run by
+  run, the RK4 :class:`sim.plant.Plant` and the C step use; compiled without FMA contraction
+  or fast-math), else vectorised in numpy (:func:`integrator`), ``np.cos``/``np.sin`` for
+  ``math.cos``/``math.sin``; the same libm either way (the test ``tests/sim/test_batch.py``
+  runs both and checks it on the machine it runs on);
 - the gains' products ``K @ xi``, ``L @ innov``, ``K[:, 12:] @ d_sigma`` as a stacked
   ``np.matmul`` over the runs, which calls the same BLAS kernel per run as the scalar
   2-D @ 1-D product;
