@@ -14,52 +14,62 @@ from .angles import wrap_pi_array
 __all__ = ["tracking_metrics", "json_safe"]
 
 
-def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndarray) -> dict:
+def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndarray):
     """Position/yaw tracking errors and input peaks and jumps.
 
     Parameters
     ----------
-    pos : ndarray, shape (N, 3)
+    pos : ndarray, shape (N, 3) or (R, N, 3)
         Position, m, world ENU.
-    psi : ndarray, shape (N,)
+    psi : ndarray, shape (N,) or (R, N)
         Yaw, rad (any wrapping).
-    r : ndarray, shape (N, 4)
+    r : ndarray, shape (N, 4) or (R, N, 4)
         Output reference (x, y, z, psi) at the same instants.
-    u : ndarray, shape (M, 4)
+    u : ndarray, shape (M, 4) or (R, M, 4)
         Inputs at consecutive control steps (u_jump_max is over consecutive rows).
+
+    With a leading axis (``pos`` of shape (R, N, 3)), R runs of the same length at once: a list
+    of R dicts, each equal to the run's own call (the reductions run along each run's rows as
+    they do for one run).
 
     Returns
     -------
-    dict
+    dict, or a list of R dicts
         rmse_pos_m, rmse_x_m, rmse_y_m, rmse_z_m, rmse_yaw_rad, max_pos_err_m, lag_m (mean
         position error over the second half), final_pos_err_m, final_yaw_err_rad, u_peak (4),
         u_jump_max (4); ``None`` entries for empty input.
     """
     pos, psi, r, u = (np.asarray(a, dtype=float) for a in (pos, psi, r, u))
-    n = pos.shape[0]
+    one = pos.ndim == 2
+    if one:
+        pos, psi, r, u = pos[None], psi[None], r[None], u[None]
+    R, n = pos.shape[0], pos.shape[1]
+    m = u.shape[1]
+    u_peak = np.max(np.abs(u), axis=1) if m else None        # (R, 4)
     if n == 0:
         none4 = [None] * 4
-        return dict(rmse_pos_m=None, rmse_x_m=None, rmse_y_m=None, rmse_z_m=None,
+        out = [dict(rmse_pos_m=None, rmse_x_m=None, rmse_y_m=None, rmse_z_m=None,
                     rmse_yaw_rad=None, max_pos_err_m=None, lag_m=None, final_pos_err_m=None,
                     final_yaw_err_rad=None,
-                    u_peak=none4 if u.shape[0] == 0 else np.max(np.abs(u), axis=0).tolist(),
-                    u_jump_max=none4)
-    e = pos - r[:, :3]
-    e_norm = np.linalg.norm(e, axis=1)
-    e_psi = wrap_pi_array(psi - r[:, 3])
+                    u_peak=none4 if u_peak is None else u_peak[j].tolist(),
+                    u_jump_max=none4) for j in range(R)]
+        return out[0] if one else out
+    e = pos - r[..., :3]                                       # (R, N, 3)
+    e_norm = np.linalg.norm(e, axis=-1)                        # (R, N)
+    e_psi = wrap_pi_array(psi - r[..., 3])
 
-    def rms(a):
-        return float(np.sqrt(np.mean(np.square(a))))
+    def rms(a):  # (R, N) -> (R,), each row as np.mean of that row alone
+        return np.sqrt(np.mean(np.square(a), axis=-1))
 
-    jumps = np.max(np.abs(np.diff(u, axis=0)), axis=0) if u.shape[0] > 1 else np.zeros(4)
-    return dict(
-        rmse_pos_m=rms(e_norm), rmse_x_m=rms(e[:, 0]), rmse_y_m=rms(e[:, 1]), rmse_z_m=rms(e[:, 2]),
-        rmse_yaw_rad=rms(e_psi), max_pos_err_m=float(np.max(e_norm)),
-        lag_m=float(np.mean(e_norm[n // 2:])), final_pos_err_m=float(e_norm[-1]),
-        final_yaw_err_rad=float(abs(e_psi[-1])),
-        u_peak=np.max(np.abs(u), axis=0).tolist() if u.shape[0] else [None] * 4,
-        u_jump_max=jumps.tolist(),
-    )
+    jumps = np.max(np.abs(np.diff(u, axis=1)), axis=1) if m > 1 else np.zeros((R, 4))
+    cols = dict(rmse_pos_m=rms(e_norm), rmse_x_m=rms(e[..., 0]), rmse_y_m=rms(e[..., 1]),
+                rmse_z_m=rms(e[..., 2]), rmse_yaw_rad=rms(e_psi),
+                max_pos_err_m=np.max(e_norm, axis=-1), lag_m=np.mean(e_norm[:, n // 2:], axis=-1),
+                final_pos_err_m=e_norm[:, -1], final_yaw_err_rad=np.abs(e_psi[:, -1]))
+    out = [{**{k: float(v[j]) for k, v in cols.items()},
+            "u_peak": u_peak[j].tolist() if m else [None] * 4,
+            "u_jump_max": jumps[j].tolist()} for j in range(R)]
+    return out[0] if one else out
 
 
 def json_safe(v):

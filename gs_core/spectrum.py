@@ -73,9 +73,9 @@ class TiltSpectrum:
     ----------
     f : ndarray, shape (F,)
         Frequencies, Hz.
-    psd : ndarray, shape (F, 2)
+    psd : ndarray, shape (F, 2) (or (R, F, 2) for R runs)
         Mean PSD over the windows, (x, y) of :func:`world_tilt`, rad^2/Hz.
-    windows : ndarray, shape (F, 2, W)
+    windows : ndarray, shape (F, 2, W) (or (R, F, 2, W))
         PSD of each window, rad^2/Hz.
     window_s : float
         Window length, s.
@@ -92,33 +92,37 @@ def world_tilt(att) -> np.ndarray:
 
     Parameters
     ----------
-    att : array_like, shape (N, 3)
-        Model ZYX Euler angles (theta pitch, phi roll, psi yaw), rad (ENU/FLU, thesis §4.1).
+    att : array_like, shape (N, 3) or (R, N, 3)
+        Model ZYX Euler angles (theta pitch, phi roll, psi yaw), rad (ENU/FLU, thesis §4.1);
+        with a leading axis, R runs at once (the same values as one call per run, element
+        for element).
 
     Returns
     -------
-    ndarray, shape (N, 2)
+    ndarray, shape (N, 2) or (R, N, 2)
         (x, y), rad: the thrust axis b = Rz(psi) Ry(theta) Rx(phi) e_z as the flatness map
         writes a tilt (:func:`gs_core.flatness.full_reference`), in the world frame:
         x = atan2(b_x, b_z) (towards world +x), y = atan2(-b_y, hypot(b_x, b_z)) (towards
         world -y); at psi = 0 they are theta and phi.
     """
     a = np.asarray(att, dtype=float)
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise ValueError(f"att must have shape (N, 3) (theta, phi, psi in rad), got {a.shape}")
+    if a.ndim not in (2, 3) or a.shape[-1] != 3:
+        raise ValueError(f"att must have shape (N, 3) or (R, N, 3) (theta, phi, psi in rad), "
+                         f"got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError("att must be finite")
-    th, ph, ps = a[:, 0], a[:, 1], a[:, 2]
+    th, ph, ps = a[..., 0], a[..., 1], a[..., 2]
     bx, by, bz = np.sin(th) * np.cos(ph), -np.sin(ph), np.cos(th) * np.cos(ph)
     c, s = np.cos(ps), np.sin(ps)
     wx, wy = c * bx - s * by, s * bx + c * by
-    return np.column_stack([np.arctan2(wx, bz), np.arctan2(-wy, np.hypot(wx, bz))])
+    return np.stack([np.arctan2(wx, bz), np.arctan2(-wy, np.hypot(wx, bz))], axis=-1)
 
 
 def _tilt(name: str, a) -> np.ndarray:
     a = np.asarray(a, dtype=float)
-    if a.ndim != 2 or a.shape[1] != 2:
-        raise ValueError(f"{name} must have shape (N, 2) (x, y tilt of world_tilt, rad), got {a.shape}")
+    if a.ndim not in (2, 3) or a.shape[-1] != 2:
+        raise ValueError(f"{name} must have shape (N, 2) or (R, N, 2) (x, y tilt of world_tilt, rad), "
+                         f"got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite")
     return a
@@ -135,13 +139,26 @@ def _nperseg(dt: float, window_s: float) -> int:
     return n
 
 
+def _detrend_runs(d: np.ndarray) -> np.ndarray:
+    """Linear detrend of the segments ``d`` (R, 2, W, nperseg) of R runs, run by run: one
+    ``scipy.signal.detrend`` call per run, the call ``spectrogram(..., detrend="linear")`` makes
+    for one run (its least squares fit of all the segments together gives other bits for
+    another number of segments, so R runs are not fitted in one call)."""
+    from scipy.signal import detrend
+
+    return np.stack([detrend(d[r], type="linear", axis=-1) for r in range(d.shape[0])])
+
+
 def tilt_spectrum(tilt, dt: float, *, window_s: float = WINDOW_S) -> TiltSpectrum | None:
     """Welch spectrum of a tilt command (module docstring).
 
     Parameters
     ----------
-    tilt : array_like, shape (N, 2)
-        Commanded tilt (x, y) of :func:`world_tilt`, rad, sampled every ``dt``.
+    tilt : array_like, shape (N, 2) or (R, N, 2)
+        Commanded tilt (x, y) of :func:`world_tilt`, rad, sampled every ``dt``; with a leading
+        axis, R runs of the same length at once (each run's spectrum equal, bit for bit, to
+        its own call: the segments are detrended run by run, the windowed FFTs of all runs
+        taken in one call).
     dt : float
         Sample period, s.
     window_s : float
@@ -162,23 +179,31 @@ def tilt_spectrum(tilt, dt: float, *, window_s: float = WINDOW_S) -> TiltSpectru
 
     tilt = _tilt("tilt", tilt)
     n = _nperseg(float(dt), float(window_s))
-    if tilt.shape[0] < 2 * n - n // 2:  # two half-overlapping windows
+    if tilt.shape[-2] < 2 * n - n // 2:  # two half-overlapping windows
         return None
-    f, _, s = spectrogram(tilt, fs=1.0 / dt, window="hann", nperseg=n, noverlap=n // 2, nfft=4 * n,
-                          detrend="linear", scaling="density", mode="psd", axis=0)
-    # s: (F, 2, W) for input (N, 2) along axis 0
+    runs = tilt if tilt.ndim == 3 else tilt[None]
+    # (R, N, 2) -> (R, 2, N) along the last axis: per run the view spectrogram(axis=0) takes
+    f, _, s = spectrogram(np.moveaxis(runs, -1, -2), fs=1.0 / dt, window="hann", nperseg=n,
+                          noverlap=n // 2, nfft=4 * n, detrend=_detrend_runs,
+                          scaling="density", mode="psd", axis=-1)
+    s = np.moveaxis(s, -3, -2)  # (R, 2, F, W) -> (R, F, 2, W)
+    if tilt.ndim == 2:
+        s = s[0]
     return TiltSpectrum(f=f, psd=np.mean(s, axis=-1), windows=s, window_s=n * float(dt))
 
 
 def oscillation(tilt, dt: float, *, reference=None, window_s: float = WINDOW_S, f_lo: float = F_LO_HZ,
                 f_hi: float = F_HI_HZ, min_amp_deg: float = MIN_AMP_DEG,
-                min_peak_frac: float = MIN_PEAK_FRAC, min_held_frac: float = MIN_HELD_FRAC) -> dict:
+                min_peak_frac: float = MIN_PEAK_FRAC, min_held_frac: float = MIN_HELD_FRAC):
     """Is there a sustained oscillation in the tilt command? (the rule: module docstring)
 
     Parameters
     ----------
-    tilt : array_like, shape (N, 2)
-        Commanded tilt (x, y) of :func:`world_tilt`, rad, every ``dt`` over the mission leg.
+    tilt : array_like, shape (N, 2) or (R, N, 2)
+        Commanded tilt (x, y) of :func:`world_tilt`, rad, every ``dt`` over the mission leg;
+        with a leading axis, R runs of the same length against the same reference at once
+        (:func:`tilt_spectrum` of all of them in one call, the reference's once; the rule run
+        by run).
     dt : float
         Sample period, s.
     reference : array_like, shape (M, 2), optional
@@ -190,7 +215,7 @@ def oscillation(tilt, dt: float, *, reference=None, window_s: float = WINDOW_S, 
 
     Returns
     -------
-    dict
+    dict, or a list of R dicts for R runs (each equal to the run's own call)
         ``oscillation``: True (sustained oscillation on either axis), False, or None (leg
         shorter than two windows); ``reason`` (one line); and for the axis that oscillates (else
         the stronger peak of the two):
@@ -202,29 +227,42 @@ def oscillation(tilt, dt: float, *, reference=None, window_s: float = WINDOW_S, 
     """
     if not (0.0 <= f_lo < f_hi):
         raise ValueError(f"need 0 <= f_lo < f_hi, got {f_lo!r}, {f_hi!r}")
-    none = dict(oscillation=None, axis=None, freq_hz=None, amp_deg=None, peak_frac=None,
-                held_frac=None, windows=0, onset_s=None)
-    spec = tilt_spectrum(tilt, dt, window_s=window_s)
+    tilt = _tilt("tilt", tilt)
+    runs = tilt if tilt.ndim == 3 else tilt[None]
+    spec = tilt_spectrum(runs, dt, window_s=window_s)
     if spec is None:
-        return {**none, "reason": f"leg shorter than two {window_s:g} s windows"}
-    ref_psd = np.zeros_like(spec.psd)
+        out = [dict(oscillation=None, axis=None, freq_hz=None, amp_deg=None, peak_frac=None,
+                    held_frac=None, windows=0, onset_s=None,
+                    reason=f"leg shorter than two {window_s:g} s windows") for _ in runs]
+        return out if tilt.ndim == 3 else out[0]
+    ref_psd = np.zeros_like(spec.psd[0])
     if reference is not None:
+        if np.ndim(reference) != 2:
+            raise ValueError(f"reference must have shape (M, 2), got {np.shape(reference)}")
         rs = tilt_spectrum(reference, dt, window_s=window_s)
         if rs is None:
             raise ValueError(f"reference shorter than two {window_s:g} s windows")
         ref_psd = rs.psd
     f = spec.f
-    df = float(f[1] - f[0])
     search = (f >= f_lo) & (f <= min(f_hi, 0.5 / dt))
     if not np.any(search):
         raise ValueError(f"no frequency between f_lo {f_lo} Hz and f_hi {f_hi} Hz at dt {dt} s")
-    excess = np.maximum(spec.psd - ref_psd, 0.0)                      # (F, 2)
-    excess_w = np.maximum(spec.windows - ref_psd[:, :, None], 0.0)    # (F, 2, W)
-    n_win = spec.windows.shape[-1]
+    excess = np.maximum(spec.psd - ref_psd, 0.0)                      # (R, F, 2)
+    excess_w = np.maximum(spec.windows - ref_psd[:, :, None], 0.0)    # (R, F, 2, W)
+    out = [_verdict(f, search, excess[r], excess_w[r], spec.window_s, min_amp_deg,
+                    min_peak_frac, min_held_frac) for r in range(runs.shape[0])]
+    return out if tilt.ndim == 3 else out[0]
+
+
+def _verdict(f, search, excess, excess_w, window_s, min_amp_deg, min_peak_frac,
+             min_held_frac) -> dict:
+    """:func:`oscillation`'s rule on one run's excess PSD (F, 2) and per window (F, 2, W)."""
+    df = float(f[1] - f[0])
+    n_win = excess_w.shape[-1]
     best = None
     for i, axis in enumerate(AXES):
         k = int(np.flatnonzero(search)[np.argmax(excess[search, i])])
-        band = np.abs(f - f[k]) <= _LOBE / spec.window_s
+        band = np.abs(f - f[k]) <= _LOBE / window_s
         p_band = float(np.sum(excess[band, i]) * df)
         p_all = float(np.sum(excess[band | search, i]) * df)
         amp = math.degrees(math.sqrt(2.0 * p_band))
@@ -236,7 +274,7 @@ def oscillation(tilt, dt: float, *, reference=None, window_s: float = WINDOW_S, 
         cand = dict(axis=axis, freq_hz=float(f[k]), amp_deg=amp,
                     peak_frac=p_band / p_all if p_all > 0 else 0.0,
                     held_frac=held_frac, windows=int(n_win),
-                    onset_s=None if onset == n_win else onset * (spec.window_s / 2.0))
+                    onset_s=None if onset == n_win else onset * (window_s / 2.0))
         cand["yes"] = (amp >= min_amp_deg and cand["peak_frac"] >= min_peak_frac
                        and held_frac >= min_held_frac)
         # the axis that oscillates, else the stronger peak

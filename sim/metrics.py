@@ -45,7 +45,7 @@ from gs_core.metrics import json_safe, tracking_metrics
 from gs_core.model import IPHI, IPOS, IPSI, ITHETA, IX, IY, IZ
 from gs_core.spectrum import oscillation, world_tilt
 
-__all__ = ["metrics", "json_safe", "dumps", "observer_error_at", "tilt_command", "OBSERVER_T"]
+__all__ = ["metrics", "metrics_runs", "json_safe", "dumps", "observer_error_at", "tilt_command", "OBSERVER_T"]
 
 #: time at which the observer error is reported, s (the thesis' figures 5.15, 5.17 span 0..3 s)
 OBSERVER_T = 3.0
@@ -54,6 +54,11 @@ OBSERVER_T = 3.0
 def dumps(d: dict, **kw) -> str:
     """JSON text of a metrics dict; refuses NaN/inf (there are none after :func:`json_safe`)."""
     return json.dumps(json_safe(d), allow_nan=False, **kw)
+
+
+#: most runs whose metrics are computed in one stack (memory: the spectra of a 30 s run at
+#: 100 Hz take about 0.7 MB)
+STACK = 64
 
 
 def metrics(result, *, seed=None, scenario: str | None = None, reference_tilt=None, **extra) -> dict:
@@ -72,8 +77,87 @@ def metrics(result, *, seed=None, scenario: str | None = None, reference_tilt=No
     **extra
         Further JSON-able entries (e.g. scenario parameters), added as they are.
     """
-    res = result
-    n = res.n
+    return metrics_runs([result], seeds=[seed], scenario=scenario, reference_tilt=reference_tilt,
+                        extras=[extra])[0]
+
+
+def metrics_runs(results, *, seeds=None, scenario: str | None = None, reference_tilt=None,
+                 extras=None) -> list[dict]:
+    """:func:`metrics` of several runs, computed together: a list equal, dict for dict, to one
+    :func:`metrics` call per run (how a batched sweep computes its rows).
+
+    Runs of the same length and sample period (and record widths) are stacked, at most
+    :data:`STACK` at a time, and their tracking errors, input peaks, saturation, tilt and
+    tilt-command spectra computed in one call each (:func:`gs_core.metrics.tracking_metrics`,
+    :func:`gs_core.spectrum.oscillation` with a leading run axis; the reference's spectrum
+    once). The observer error at 3 s and the JSON conversion stay per run.
+
+    Parameters
+    ----------
+    results : list of SimResult
+    seeds : list, optional
+        Per run, as ``seed`` of :func:`metrics` (default: all None).
+    scenario, reference_tilt
+        As :func:`metrics`, shared by every run.
+    extras : list of dict, optional
+        Per run, as ``**extra`` of :func:`metrics`.
+    """
+    results = list(results)
+    nr = len(results)
+    seeds = [None] * nr if seeds is None else list(seeds)
+    extras = [{}] * nr if extras is None else list(extras)
+    if len(seeds) != nr or len(extras) != nr:
+        raise ValueError("metrics_runs: one seed and one extras dict per result")
+    groups: dict = {}
+    for i, res in enumerate(results):
+        key = (res.n, res.dt, bool(res.profile_model), res.x.shape, res.x_hat.shape, res.r.shape,
+               res.u.shape, res.saturated.shape)
+        groups.setdefault(key, []).append(i)
+    parts: list = [None] * nr
+    try:
+        for idx in groups.values():
+            for c in range(0, len(idx), STACK):
+                chunk = idx[c:c + STACK]
+                for i, g in zip(chunk, _stacked([results[i] for i in chunk], reference_tilt)):
+                    parts[i] = g
+    except ValueError:
+        if nr == 1:
+            raise
+        # the error of the first run that raises, as one call per run would give it
+        for res in results:
+            _stacked([res], reference_tilt)
+        raise
+    return [_assemble(res, parts[i], seeds[i], scenario, extras[i])
+            for i, res in enumerate(results)]
+
+
+def _stacked(runs, reference_tilt) -> list[tuple]:
+    """(tracking metrics, saturated/tilt dict, tilt_oscillation) of runs of one length."""
+    res0 = runs[0]
+    n = res0.n
+    X = np.stack([res.x for res in runs])
+    U = np.stack([res.u for res in runs])
+    track = tracking_metrics(X[..., IPOS], X[..., IPSI], np.stack([res.r for res in runs]), U)
+    if n == 0:
+        more = [dict(saturated_frac=[None] * 4, max_tilt_deg=None, observer_err_at_3s=None)
+                for _ in runs]
+    else:
+        sat = np.mean(np.stack([res.saturated for res in runs]), axis=1)
+        cos_tilt = np.clip(np.cos(X[..., ITHETA]) * np.cos(X[..., IPHI]), -1.0, 1.0)
+        lowest = np.min(cos_tilt, axis=-1)
+        more = [dict(saturated_frac=sat[j].tolist(),
+                     max_tilt_deg=float(np.degrees(np.arccos(lowest[j]))),
+                     observer_err_at_3s=observer_error_at(res, OBSERVER_T))
+                for j, res in enumerate(runs)]
+    XH = None if res0.profile_model else np.stack([res.x_hat for res in runs])
+    osc = oscillation(world_tilt(_command_attitude(U, XH, res0.profile_model)), res0.dt,
+                      reference=reference_tilt)
+    return list(zip(track, more, osc))
+
+
+def _assemble(res, part, seed, scenario, extra) -> dict:
+    """The metrics dict of one run from its stacked parts (the key order of :func:`metrics`)."""
+    track, more, osc = part
     d: dict = {
         "scenario": scenario if scenario is not None else res.scenario,
         "scheduler": res.scheduler,
@@ -88,23 +172,15 @@ def metrics(result, *, seed=None, scenario: str | None = None, reference_tilt=No
         "t_end_s": res.t_end,
         "dt_s": res.dt,
         "plant_rate_hz": res.plant_rate,
-        "steps": n,
+        "steps": res.n,
         "diverged": bool(res.diverged),
         "diverged_reason": res.reason or None,
         "schedule_warning": res.schedule_warning or None,
     }
     # the tracking errors and input peaks/jumps: one implementation with ``gsq fly``
-    d.update(tracking_metrics(res.x[:, IPOS], res.x[:, IPSI], res.r, res.u))
-    if n == 0:
-        d.update(saturated_frac=[None] * 4, max_tilt_deg=None, observer_err_at_3s=None)
-    else:
-        cos_tilt = np.clip(np.cos(res.x[:, ITHETA]) * np.cos(res.x[:, IPHI]), -1.0, 1.0)
-        d.update(
-            saturated_frac=np.mean(res.saturated, axis=0).tolist(),
-            max_tilt_deg=float(np.degrees(np.arccos(np.min(cos_tilt)))),
-            observer_err_at_3s=observer_error_at(res, OBSERVER_T),
-        )
-    d["tilt_oscillation"] = oscillation(tilt_command(res), res.dt, reference=reference_tilt)
+    d.update(track)
+    d.update(more)
+    d["tilt_oscillation"] = osc
     d.update(
         switches=int(res.switches),
         wall_s=float(res.wall_s),
@@ -125,8 +201,15 @@ def tilt_command(result) -> np.ndarray:
     x_hat(k + 1), which is what the bridge sends as the attitude setpoint
     (:func:`mavbridge.setpoint.attitude_setpoint`, before its tilt clip)."""
     res = result
-    att = res.u[:, 1:4] if res.profile_model else res.x_hat[1:][:, [ITHETA, IPHI, IPSI]]
-    return world_tilt(att)
+    return world_tilt(_command_attitude(res.u, res.x_hat, res.profile_model))
+
+
+def _command_attitude(u, x_hat, profile_model: bool) -> np.ndarray:
+    """The commanded attitude of :func:`tilt_command` (theta, phi, psi), from ``u`` (n, 4) and
+    ``x_hat`` (n, >= 6), or from stacks (R, n, ...) of runs: shape (n, 3) or (n - 1, 3)."""
+    if profile_model:
+        return u[..., 1:4]
+    return x_hat[..., 1:, :][..., [ITHETA, IPHI, IPSI]]
 
 
 def observer_error_at(result, t: float) -> float | None:

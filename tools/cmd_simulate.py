@@ -512,14 +512,38 @@ def _reference_tilt(trajectory, table, dt: float, duration: float):
 
 def case_metrics(args, case: dict, res) -> dict:
     """The metrics ``gsq simulate`` reports for the run ``res`` of a :func:`prepare_case`."""
-    from sim.metrics import metrics
+    return case_metrics_runs([(args, case, res)])[0]
 
-    trajectory, table = case["trajectory"], case["table"]
-    extra = {"model_error": case["model_error"]} if case["model_error"] else {}
-    return metrics(res, seed=args.seed, scenario=trajectory.name,
-                   scenario_params=trajectory.params_dict(), table_hash=table.content_hash,
-                   delta_crit=table.delta_crit[args.feedback],
-                   reference_tilt=_reference_tilt(trajectory, table, res.dt, res.duration), **extra)
+
+def case_metrics_runs(runs) -> list[dict]:
+    """:func:`case_metrics` of several runs ``[(args, case, res), ...]``, equal to one call per
+    run: the runs of one trajectory and table (the same objects, as the cases of one batch
+    family share them), feedback, sample period and duration get their metrics together
+    (:func:`sim.metrics.metrics_runs`; the reference tilt, the table's hash and the scenario's
+    parameters once)."""
+    from sim.metrics import metrics_runs
+
+    groups: dict = {}
+    for i, (args, case, res) in enumerate(runs):
+        key = (id(case["trajectory"]), id(case["table"]), args.feedback, res.dt, res.duration)
+        groups.setdefault(key, []).append(i)
+    out: list = [None] * len(runs)
+    for idx in groups.values():
+        args, case, res = runs[idx[0]]
+        trajectory, table = case["trajectory"], case["table"]
+        shared = dict(scenario_params=trajectory.params_dict(), table_hash=table.content_hash,
+                      delta_crit=table.delta_crit[args.feedback])
+        extras = []
+        for i in idx:
+            me = runs[i][1]["model_error"]
+            extras.append({**shared, **({"model_error": me} if me else {})})
+        ms = metrics_runs([runs[i][2] for i in idx], seeds=[runs[i][0].seed for i in idx],
+                          scenario=trajectory.name,
+                          reference_tilt=_reference_tilt(trajectory, table, res.dt, res.duration),
+                          extras=extras)
+        for i, m in zip(idx, ms):
+            out[i] = m
+    return out
 
 
 def simulate_case(args, design=None, *, progress: bool = True):

@@ -100,7 +100,7 @@ def _run_family(batch: list, rows: dict) -> None:
     """Step the runs ``[(key, argv, args, case), ...]`` of one family together into ``rows``."""
     from sim.batch import simulate_batch
 
-    from tools.cmd_simulate import case_metrics
+    from tools.cmd_simulate import case_metrics_runs
     from tools.sweep import row_of_metrics, run_case
 
     if batch:
@@ -111,9 +111,12 @@ def _run_family(batch: list, rows: dict) -> None:
                                  [c["plant"] for *_, c in batch], duration=kw["duration"],
                                  feedforward=kw["feedforward"], start=kw["start"],
                                  x_hat0_errors=None if errs[0] is None else errs, full=False)
+        done = []
         for (key, argv, args, case), res in zip(batch, results):
             if res.extra.get("redo"):
                 rows[key] = run_case(argv)
             else:
-                rows[key] = {"engine": "batch", "error": None,
-                             **row_of_metrics(case_metrics(args, case, res))}
+                done.append((key, (args, case, res)))
+        # the metrics of the batch's runs together (equal to one call per run)
+        for (key, _), m in zip(done, case_metrics_runs([run for _, run in done])):
+            rows[key] = {"engine": "batch", "error": None, **row_of_metrics(m)}

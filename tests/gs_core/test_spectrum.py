@@ -133,3 +133,41 @@ def test_bad_parameters_are_refused():
         oscillation(x, DT, reference=np.zeros((100, 2)))
     with pytest.raises(ValueError, match="att"):
         world_tilt(np.zeros((3, 2)))
+
+
+def _runs(n: int, length: int) -> np.ndarray:
+    """``n`` tilt commands of ``length`` samples: sinusoids (some held, some decaying) in noise."""
+    rng = np.random.default_rng(7)
+    t = np.arange(length) * DT
+    out = []
+    for i in range(n):
+        amp = math.radians(rng.uniform(0.5, 12.0)) * np.exp(-t * rng.choice([0.0, 0.3]))
+        x = rng.normal(0.0, math.radians(0.3), (length, 2))
+        x[:, i % 2] += amp * np.sin(2 * math.pi * rng.uniform(0.2, 2.0) * t + rng.uniform(0, 6))
+        out.append(x)
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("length", [2000, 1999, 1501, 900, 899])
+def test_runs_stacked_equal_one_call_per_run_bit_for_bit(length):
+    """A leading run axis gives each run's own result exactly (np.array_equal, ==): the
+    spectra (detrended run by run, FFTs together), the verdicts, the world tilt."""
+    runs = _runs(6, length)
+    ref = reference_tilt(make_scenario("lissajous"), Params(), DT, 12.0)
+    s = tilt_spectrum(runs, DT)
+    if length < 900:
+        assert s is None and all(tilt_spectrum(x, DT) is None for x in runs)
+    else:
+        for x, psd, win in zip(runs, s.psd, s.windows):
+            one = tilt_spectrum(x, DT)
+            assert np.array_equal(psd, one.psd) and np.array_equal(win, one.windows)
+            assert psd.shape == one.psd.shape and win.shape == one.windows.shape
+    for kw in ({}, {"reference": ref}):
+        stacked = oscillation(runs, DT, **kw)
+        assert stacked == [oscillation(x, DT, **kw) for x in runs]
+    if length >= 900:
+        assert {v["oscillation"] for v in oscillation(runs, DT)} == {True, False}
+    att = np.random.default_rng(3).uniform(-1.0, 1.0, (5, length, 3))
+    w = world_tilt(att)
+    assert w.shape == (5, length, 2)
+    assert all(np.array_equal(wi, world_tilt(a)) for wi, a in zip(w, att))
