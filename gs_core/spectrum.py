@@ -112,7 +112,8 @@ def world_tilt(att) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ValueError("att must be finite")
     th, ph, ps = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = np.sin(th) * np.cos(ph), -np.sin(ph), np.cos(th) * np.cos(ph)
+    cph = np.cos(ph)
+    bx, by, bz = np.sin(th) * cph, -np.sin(ph), np.cos(th) * cph
     c, s = np.cos(ps), np.sin(ps)
     wx, wy = c * bx - s * by, s * bx + c * by
     return np.stack([np.arctan2(wx, bz), np.arctan2(-wy, np.hypot(wx, bz))], axis=-1)
