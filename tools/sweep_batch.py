@@ -6,7 +6,8 @@ is given) share a task of up to :data:`BATCH_MAX` runs; cases that name a vehicl
 and every case with ``batch=False``, go in small tasks of one-at-a-time runs.
 
 :func:`run_items` runs one task. It builds every case exactly as ``gsq simulate`` does
-(:func:`tools.cmd_simulate.prepare_case`), steps the cases :func:`sim.batch.batchable`
+(:func:`tools.cmd_simulate.prepare_case`; the cases of one family share one trajectory, built
+once, as its key fixes everything the trajectory is built from), steps the cases :func:`sim.batch.batchable`
 accepts together with :func:`sim.batch.simulate_batch` (row ``engine = batch``) and runs the
 others, and any run the batch marks ``redo``, one at a time (``engine = single``). Both give
 the same metrics for the same case (tests/tools/test_sweep_batch.py).
@@ -72,17 +73,20 @@ def run_items(items, batch: bool = True) -> list:
 
     rows: dict = {}
     families: dict = {}
+    trajectories: dict = {}  # one per family (its key fixes everything the trajectory reads)
     for key, argv in items:
         if not batch:
             rows[key] = run_case(argv)
             continue
         try:
             args = parse_case(argv)
-            case = prepare_case(args, _design(args))
+            fam = _family(args)
+            case = prepare_case(args, _design(args), trajectories.get(fam))
         except (UserError, ValueError, FileNotFoundError):
             rows[key] = run_case(argv)  # the same error, as the one-at-a-time row
             continue
-        fam = _family(args)
+        if fam is not None:
+            trajectories.setdefault(fam, case["trajectory"])
         if fam is None or batchable(case["controller"], case["plant"]):
             rows[key] = run_case(argv)
         else:
@@ -96,7 +100,7 @@ def _run_family(batch: list, rows: dict) -> None:
     """Step the runs ``[(key, argv, args, case), ...]`` of one family together into ``rows``."""
     from sim.batch import simulate_batch
 
-    from tools.cmd_simulate import case_metrics
+    from tools.cmd_simulate import case_metrics_runs
     from tools.sweep import row_of_metrics, run_case
 
     if batch:
@@ -107,9 +111,12 @@ def _run_family(batch: list, rows: dict) -> None:
                                  [c["plant"] for *_, c in batch], duration=kw["duration"],
                                  feedforward=kw["feedforward"], start=kw["start"],
                                  x_hat0_errors=None if errs[0] is None else errs, full=False)
+        done = []
         for (key, argv, args, case), res in zip(batch, results):
             if res.extra.get("redo"):
                 rows[key] = run_case(argv)
             else:
-                rows[key] = {"engine": "batch", "error": None,
-                             **row_of_metrics(case_metrics(args, case, res))}
+                done.append((key, (args, case, res)))
+        # the metrics of the batch's runs together (equal to one call per run)
+        for (key, _), m in zip(done, case_metrics_runs([run for _, run in done])):
+            rows[key] = {"engine": "batch", "error": None, **row_of_metrics(m)}
