@@ -10,6 +10,34 @@ from gs_core.config import Config
 from gs_core.model import IPSI, IX, NX, T_yaw
 
 
+def _controller_follows_loop(table, A, U, init, psi: float, seed: int):
+    """Step the real Controller (output feedback) against the linear plant at yaw ``psi`` from
+    a small random error for 300 steps, checking its inputs and the plant against the loop
+    matrix ``A`` (inputs ``U``, initial map ``init``) at every step and its prediction at the
+    end; returns (controller, loop state, hover state, tolerance)."""
+    from gs_core.controller import Controller
+    from gs_core.design import discretise
+    from gs_core.model import linearise_hover
+
+    Ad, Bd = discretise(*linearise_hover(psi, table.params), table.dt)
+    d = 1e-4 * np.random.default_rng(seed).normal(size=NX)
+    tol = 1e-3 * np.max(np.abs(d))
+    c = Controller(table, feedback="output", scheduler="sector")
+    x_ss = np.zeros(NX)
+    x_ss[IPSI] = psi
+    ref = np.array([0.0, 0.0, 0.0, psi])
+    x, z = d.copy(), init @ d
+    for _ in range(300):
+        u = c.step((x_ss + x)[[0, 1, 2, IPSI]], ref)
+        # the inputs are ~1e-2 here, the nonlinear terms of the observer's model ~1e-8
+        assert np.allclose(u - np.array([9.8, 0, 0, 0]), U @ z, rtol=0, atol=1e-5)
+        x = Ad @ x + Bd @ (u - np.array([9.8, 0, 0, 0]))
+        z = A @ z
+        assert np.allclose(x, z[:NX], rtol=0, atol=tol)
+    assert np.allclose(c.x_hat - x_ss, z[NX:2 * NX], atol=tol)  # the prediction
+    return c, z, x_ss, tol
+
+
 def test_two_state_level_set_by_hand():
     # A = 0.5 I, Q = 0.75 I: A' P A - P = -Q has P = I
     P = roa.lyapunov_matrix(0.5 * np.eye(2), 0.75 * np.eye(2))
@@ -163,30 +191,12 @@ def test_the_output_loop_is_the_controllers_own_loop(table):
     and tilt-brake proxy) flying the linear discrete plant from a small initial error: the same
     inputs and plant states step for step (the observer's RK4 of the nonlinear model equals
     the linearisation's ZOH to far below the tolerance at this amplitude)."""
-    from gs_core.controller import Controller
-    from gs_core.design import discretise
-    from gs_core.model import linearise_hover
-
     k = 2
     psi = float(table.psi_star[k])
     A, U, init = roa.output_loop(table, k)
     assert A.shape == (32, 32) and U.shape == (4, 32) and init.shape == (32, 12)
-    Ad, Bd = discretise(*linearise_hover(psi, table.params), table.dt)
-    d = 1e-4 * np.random.default_rng(5).normal(size=NX)
-    c = Controller(table, feedback="output", scheduler="sector")
-    x_ss = np.zeros(NX)
-    x_ss[IPSI] = psi
-    ref = np.array([0.0, 0.0, 0.0, psi])
-    x, z = d.copy(), init @ d
-    for _ in range(300):
-        u = c.step((x_ss + x)[[0, 1, 2, IPSI]], ref)
-        # the inputs are ~1e-2 here, the nonlinear terms of the observer's model ~1e-8
-        assert np.allclose(u - np.array([9.8, 0, 0, 0]), U @ z, rtol=0, atol=1e-5)
-        x = Ad @ x + Bd @ (u - np.array([9.8, 0, 0, 0]))
-        z = A @ z
-        assert np.allclose(x, z[:NX], rtol=0, atol=1e-3 * np.max(np.abs(d)))
-    assert np.allclose(c.x_hat - x_ss, z[NX:2 * NX], atol=1e-3 * np.max(np.abs(d)))  # the prediction
-    assert np.allclose(c.sigma, z[24:28], atol=1e-3 * np.max(np.abs(d)))
+    c, z, x_ss, tol = _controller_follows_loop(table, A, U, init, psi, seed=5)
+    assert np.allclose(c.sigma, z[24:28], atol=tol)
     assert np.max(np.abs(np.linalg.eigvals(A))) < 1.0             # and the loop is stable
 
 
@@ -358,27 +368,11 @@ def test_the_output_loop_off_centre_is_the_controllers(table):
     """The switched family's loop at a yaw off the design point: the plant and the observer's
     model at psi (the observer predicts with the nonlinear model at its own estimate), K and L
     of the sector held: output_loop(table, 1, psi) against the Controller step for step."""
-    from gs_core.controller import Controller
-    from gs_core.design import discretise
-    from gs_core.model import linearise_hover
 
     psi = float(table.psi_star[0]) + 0.5 * table.sector_width + 0.02   # held: sector 2
     A, U, init = roa.output_loop(table, 1, psi)
-    Ad, Bd = discretise(*linearise_hover(psi, table.params), table.dt)
-    d = 1e-4 * np.random.default_rng(6).normal(size=NX)
-    c = Controller(table, feedback="output", scheduler="sector")
-    x_ss = np.zeros(NX)
-    x_ss[IPSI] = psi
-    ref = np.array([0.0, 0.0, 0.0, psi])
-    x, z = d.copy(), init @ d
-    for _ in range(300):
-        u = c.step((x_ss + x)[[0, 1, 2, IPSI]], ref)
-        assert np.allclose(u - np.array([9.8, 0, 0, 0]), U @ z, rtol=0, atol=1e-5)
-        x = Ad @ x + Bd @ (u - np.array([9.8, 0, 0, 0]))
-        z = A @ z
-        assert np.allclose(x, z[:NX], rtol=0, atol=1e-3 * np.max(np.abs(d)))
-    assert np.allclose(c.x_hat - x_ss, z[NX:2 * NX], atol=1e-3 * np.max(np.abs(d)))
-    assert np.allclose(c._att, z[28:], atol=1e-3 * np.max(np.abs(d)))
+    c, z, x_ss, tol = _controller_follows_loop(table, A, U, init, psi, seed=6)
+    assert np.allclose(c._att, z[28:], atol=tol)
     # the mixed loop of a switching step: L of the sector held before, K of the new one
     Am, Um, _ = roa.output_loop(table, 1, psi, l_sector=0)
     assert not np.allclose(Am, A) and np.allclose(Um[:, 24:], U[:, 24:])
