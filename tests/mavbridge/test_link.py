@@ -36,6 +36,18 @@ def _junk(rng: random.Random, vehicle_packet: bytes) -> bytes:
     return bytes(pkt[:rng.randrange(1, len(pkt))])
 
 
+def _lock(link: Link, veh_sock: socket.socket, veh, port: int) -> None:
+    """The vehicle's HEARTBEATs until the link locks onto it (bounded: 10 s)."""
+    hb = veh.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                              mavlink.MAV_STATE_STANDBY).pack(veh)
+    deadline = time.monotonic() + 10.0
+    while not link.locked and time.monotonic() < deadline:
+        veh_sock.sendto(hb, ("127.0.0.1", port))
+        link.wait_readable(0.05)
+        link.poll()
+    assert link.locked
+
+
 def test_junk_flood_leaves_every_sent_setpoint_readable_in_the_tlog(tmp_path):
     """Issue 13: about 10k junk datagrams/s made 94 of 1640 setpoints unreadable because junk
     bytes were written to the tlog before they were recognised as bad."""
@@ -50,14 +62,7 @@ def test_junk_flood_leaves_every_sent_setpoint_readable_in_the_tlog(tmp_path):
     n_setpoints, junk_per_setpoint = 400, 10
     sp = AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5, 0)  # level, 0.5 thrust
     try:
-        hb = veh.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
-                                  mavlink.MAV_STATE_STANDBY).pack(veh)
-        deadline = time.monotonic() + 10.0
-        while not link.locked and time.monotonic() < deadline:
-            veh_sock.sendto(hb, ("127.0.0.1", port))
-            link.wait_readable(0.05)
-            link.poll()
-        assert link.locked
+        _lock(link, veh_sock, veh, port)
         sent, got = 0, []
         deadline = time.monotonic() + 60.0
         for k in range(n_setpoints):
@@ -123,14 +128,7 @@ def test_a_poll_stops_at_its_time_budget_and_the_rest_waits_for_the_next():
     veh_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     veh = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     try:
-        hb = veh.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
-                                  mavlink.MAV_STATE_STANDBY).pack(veh)
-        deadline = time.monotonic() + 10.0
-        while not link.locked and time.monotonic() < deadline:
-            veh_sock.sendto(hb, ("127.0.0.1", port))
-            link.wait_readable(0.05)
-            link.poll()
-        assert link.locked
+        _lock(link, veh_sock, veh, port)
         for _ in range(20):  # drain the HEARTBEATs still queued (bounded)
             link.wait_readable(0.05)
             if not link.poll(budget=float("inf")):
