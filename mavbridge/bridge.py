@@ -393,7 +393,8 @@ class Bridge:
         try:
             self._ground_offset = self._take_off_ground(plan)
         except ValueError as e:
-            hs.disarm()
+            self._say(f"take-off refused: {e}; disarming on the ground")
+            self._touchdown(hs, done="disarmed on the ground")  # idle stream, disarm until it shows
             raise BridgeError(f"take-off refused: {e}") from None
         # start the estimate from the latest sample. Event timing: the first slot is one period
         # after the vehicle's time now, where the handshake's last setpoint takes a lockstep
@@ -525,7 +526,7 @@ class Bridge:
                 return why, "second-controller"
         return "", ""
 
-    def _touchdown(self, hs) -> None:
+    def _touchdown(self, hs, done: str = "landed; disarmed") -> None:
         """On the ground: idle setpoints and disarm until the HEARTBEAT shows it. An autopilot
         that refuses the disarm (ArduCopter under attitude setpoints with thrust: its land
         detector needs a descent demanded of its own position controller, so it never sees the
@@ -557,7 +558,7 @@ class Bridge:
                                                      mavlink.MAV_LANDED_STATE_UNDEFINED)
                          or now - disarmed_at > LAND_REPORT_WAIT_S)):
                 res.disarmed = True
-                self._say("landed; disarmed" + ("" if ground_land is None else " by its LAND mode"))
+                self._say(done + ("" if ground_land is None else " by its LAND mode"))
                 return
             refused = self.link.acks.get(arm_cmd) not in (None, mavlink.MAV_RESULT_ACCEPTED,
                                                            mavlink.MAV_RESULT_IN_PROGRESS)

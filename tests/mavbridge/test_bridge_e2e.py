@@ -173,6 +173,16 @@ def test_the_take_off_starts_from_the_height_estimate_at_the_first_step(tmp_path
     assert abs(float(first["plan_z"]) - z0) < 0.005, (first["plan_z"], z0)
 
 
+def test_a_ground_estimate_that_moved_too_far_refuses_the_take_off_and_disarms(tmp_path, vehicle):
+    """A height estimate wandering by metres within a second (--height-error 3,1) moves more
+    than 0.5 m between the plan's check and the first step: the take-off is refused on the
+    ground, the vehicle disarmed (the disarm retried until its HEARTBEAT shows it), exit 2."""
+    port = vehicle("--height-error", "3,1", "--seed", "1")
+    rc, m, out = fly(tmp_path, port, "--scenario", "hover", "--set", "duration=2", profile=None)
+    assert rc == 2 and "take-off refused: the height estimate moved" in out, out
+    assert "disarmed on the ground" in out and m["outcome"] == "aborted" and m["disarmed"], (out, m)
+
+
 def test_fixed_gain_does_worse_than_scheduled_on_the_tangent_circle(tmp_path, vehicle):
     port_a, port_b = vehicle(), vehicle()
     _, sched, out_s = fly(tmp_path, port_a, "--scenario", "circle-tangent", "--scheduler", "sector")
