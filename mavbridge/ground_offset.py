@@ -12,8 +12,8 @@ detector, having seen it in the air, disarms it two seconds later (``COM_DISARM_
 
 :class:`GroundOffset` moves the start of the plan to the estimate at the flight's first step:
 ``dz`` (the estimate then minus the plan's ground) is added to the reference's height through
-the spool leg and faded out over the take-off leg with a quintic (velocity and acceleration continuous), so the plan from the
-end of the take-off on is the one that was checked. Re-planning instead would re-run the plan's
+the spool leg and faded out over the take-off leg with a quintic (velocity and acceleration
+continuous), so the plan from the end of the take-off on is the one that was checked. Re-planning instead would re-run the plan's
 check (seconds for a long plan, during which nothing could be streamed and PX4's offboard
 failsafe trips). An offset larger than ``MAX_GROUND_OFFSET_M`` is refused: the checked plan
 would no longer describe the take-off.

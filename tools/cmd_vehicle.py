@@ -16,7 +16,8 @@ _EPILOG = """\
 configuration file (--config FILE, table [vehicle]; the flags below override it):
   connect, gcs, autopilot, sysid, gcs_sysids, lockstep, lockstep_period, plant_rate,
   hover_thrust, inner_loop, home, noise, height_error, horizontal_error, wind, latency, loss_in,
-  loss_out, seed, log, signing_key, duration, ready_file, stats_file, stats_interval           (same meaning as the flags)
+  loss_out, seed, log, signing_key, duration, ready_file, stats_file, stats_interval
+                                   (same meaning as the flags)
   att_wn = 25.0, att_zeta = 0.8    roll/pitch attitude loop natural frequency rad/s, damping
   yaw_wn = 12.0, yaw_zeta = 0.9    yaw loop
   motor_tau = 0.02                 motor time constant, s

@@ -92,8 +92,8 @@ from typing import Any
 from gs_core.config import Limits, build, check_table, from_table, load_toml
 from gs_core.params import Params
 
-__all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "PX4_HEIGHT_ERROR", "PX4_HORIZONTAL_ERROR", "STREAM_NAMES", "load_config",
-           "vehicle_limits"]
+__all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "PX4_HEIGHT_ERROR",
+           "PX4_HORIZONTAL_ERROR", "STREAM_NAMES", "load_config", "vehicle_limits"]
 
 PERSONALITIES = ("px4", "ardupilot")
 #: values of ``inner_loop`` (sim.vehicle.inner_loop.INNER_LOOPS plus "auto")
