@@ -167,6 +167,7 @@ class Bridge:
         self._stops = 0
         self.plan: FlightPlan | None = None
         self._ground_z = 0.0
+        self._start_xy = (0.0, 0.0)  # the plan's start, (x, y) m ENU, as reported at connect
         self._ground_offset: GroundOffset | None = None  # the take-off from the estimate at the start
         # (vehicle time s, vertical speed m/s up) of every position
         # sample from the take-off on: the touchdown is judged from it (_judge_touchdown)
@@ -304,6 +305,7 @@ class Bridge:
         """Build the plan from where the vehicle stands and refuse an unflyable one."""
         cfg = self.cfg
         self._ground_z = float(self.telem.pos[2])
+        self._start_xy = (float(self.telem.pos[0]), float(self.telem.pos[1]))
         plan = self.plan_factory(self.telem.pos.copy(), float(self.telem.euler[2]))
         lim = ReferenceLimits(min_height=cfg.min_height, max_speed=cfg.max_speed,
                               max_accel=cfg.max_accel, max_tilt=math.radians(cfg.max_tilt_deg))
@@ -374,7 +376,7 @@ class Bridge:
 
     # -- the flight ------------------------------------------------------------------
     def _take_off_ground(self, plan: FlightPlan) -> GroundOffset | None:
-        """The spool and take-off legs moved to the height estimate now, faded out over the
+        """The spool and take-off legs moved to the position estimate now, faded out over the
         take-off (mavbridge.ground_offset); None when the plan does not start with them.
         Raises ValueError when the estimate moved too far since the plan was checked."""
         names = [n for n, _ in plan.legs]
@@ -382,7 +384,9 @@ class Bridge:
             return None
         t_fade = plan.leg_start("takeoff")
         t_end = t_fade + plan.legs[names.index("takeoff")][1].duration
-        return GroundOffset(float(self.telem.pos[2]) - self._ground_z, t_fade, t_end)
+        pos = self.telem.pos
+        return GroundOffset(float(pos[2]) - self._ground_z, t_fade, t_end,
+                            dxy=(float(pos[0]) - self._start_xy[0], float(pos[1]) - self._start_xy[1]))
 
     def _fly(self, hs) -> None:
         cfg, loop, telem, res = self.cfg, self.loop, self.telem, self.result

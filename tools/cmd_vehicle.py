@@ -15,8 +15,9 @@ a PX4 (default) or ArduCopter multicopter; the bridge (gsq fly) flies it."""
 _EPILOG = """\
 configuration file (--config FILE, table [vehicle]; the flags below override it):
   connect, gcs, autopilot, sysid, gcs_sysids, lockstep, lockstep_period, plant_rate,
-  hover_thrust, inner_loop, home, noise, height_error, horizontal_error, wind, latency, loss_in,
-  loss_out, seed, log, signing_key, duration, ready_file, stats_file, stats_interval
+  hover_thrust, inner_loop, home, noise, height_error, horizontal_error, estimate_bands, wind,
+  latency, loss_in, loss_out, seed, log, signing_key, duration, ready_file, stats_file,
+  stats_interval
                                    (same meaning as the flags)
   att_wn = 25.0, att_zeta = 0.8    roll/pitch attitude loop natural frequency rad/s, damping
   yaw_wn = 12.0, yaw_zeta = 0.9    yaw loop
@@ -123,8 +124,12 @@ def register(subparsers) -> None:
                         "none; auto (default): the inner loop's (px4: PX4 SIH's EKF, 0.35,6; "
                         "ardupilot, ideal: none)")
     g.add_argument("--horizontal-error", metavar="STD,TAU",
-                   help="the same on the reported x and y; auto (default): px4: PX4 SIH's EKF, "
-                        "0.04,3; ardupilot, ideal: none")
+                   help="the same on the reported x and y; auto (default): px4: PX4 SIH's EKF "
+                        "in the air, 0.15,4.5; ardupilot, ideal: none")
+    g.add_argument("--estimate-bands", choices=("auto", "px4", "none"),
+                   help="the estimate errors' faster part (0.08-2.56 Hz, on x, y and z): px4: PX4 "
+                        "SIH's EKF in the air, in octave bands; auto (default): px4 with the px4 "
+                        "inner loop, else none")
     g.add_argument("--wind", metavar="WX,WY,WZ",
                    help="constant disturbance acceleration, world ENU, m/s^2")
     g.add_argument("--latency", type=float, metavar="S", help="added telemetry latency, s")
@@ -156,7 +161,7 @@ def config_from_args(args):
                       ("loss_in", "loss_in"), ("loss_out", "loss_out"), ("seed", "seed"),
                       ("log", "log"), ("ready_file", "ready_file"), ("stats_file", "stats_file"),
                       ("motor_input", "motor_input"), ("motor_timeout", "motor_timeout"),
-                      ("motor_f_max", "motor_f_max")):
+                      ("motor_f_max", "motor_f_max"), ("estimate_bands", "estimate_bands")):
         v = getattr(args, flag, None)
         if v is not None:
             ch[key] = v

@@ -42,8 +42,11 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
                                 # time s] (seeded), [0, 0] none; "auto": the inner loop's
                                 # (px4: PX4 SIH's EKF, [0.35, 6]; ardupilot, ideal: none;
                                 # docs/vehicle.md)
-    horizontal_error = "auto"   # the same on the reported x and y ("auto": px4: PX4 SIH's EKF,
-                                # [0.04, 3]; ardupilot, ideal: none)
+    horizontal_error = "auto"   # the same on the reported x and y ("auto": px4: PX4 SIH's EKF
+                                # in the air, [0.15, 4.5]; ardupilot, ideal: none)
+    estimate_bands = "auto"     # the estimate errors' faster part, 0.08-2.56 Hz: "px4" (PX4
+                                # SIH's EKF in the air, in octave bands), "none"; "auto": "px4"
+                                # with the px4 inner loop, else "none"
     wind = [0.0, 0.0, 0.0]      # constant disturbance acceleration, world ENU, m/s^2
     latency = 0.0               # added telemetry latency, s (outgoing packets, wall clock)
     loss_in = 0.0               # probability of dropping an incoming datagram
@@ -93,7 +96,8 @@ from gs_core.config import Limits, build, check_table, from_table, load_toml
 from gs_core.params import Params
 
 __all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "PX4_HEIGHT_ERROR",
-           "PX4_HORIZONTAL_ERROR", "STREAM_NAMES", "load_config", "vehicle_limits"]
+           "PX4_HORIZONTAL_ERROR", "PX4_ESTIMATE_BANDS", "ESTIMATE_BANDS_CHOICES", "STREAM_NAMES",
+           "load_config", "vehicle_limits"]
 
 PERSONALITIES = ("px4", "ardupilot")
 #: values of ``inner_loop`` (sim.vehicle.inner_loop.INNER_LOOPS plus "auto")
@@ -101,15 +105,27 @@ INNER_LOOP_CHOICES = ("ideal", "ardupilot", "px4", "auto")
 #: PX4 SIH's EKF height error, (std m, correlation time s): measured on three Lissajous flights
 #: of PX4 SIH (0.31-0.39 m, 5.6-6.9 s; docs/vehicle.md, "Height estimate error")
 PX4_HEIGHT_ERROR = (0.35, 6.0)
-#: PX4 SIH's EKF horizontal position error, (std m, correlation time s): measured on the ground,
-#: disarmed, over 120 s (x 0.044 m, 3.7 s; y 0.036 m, 1.9 s; docs/vehicle.md)
-PX4_HORIZONTAL_ERROR = (0.04, 3.0)
+#: PX4 SIH's EKF horizontal position error in the air, its slow part (std m, correlation time
+#: s): against SIH's truth (HIL_STATE_QUATERNION) on hover and circle flights (docs/vehicle.md,
+#: "Horizontal estimate error")
+PX4_HORIZONTAL_ERROR = (0.15, 4.5)
+#: PX4 SIH's EKF position error in the air above 0.08 Hz, octave bands (f_lo Hz, f_hi Hz, rms m)
+#: horizontal (x and y pooled) and vertical: against SIH's truth on the same flights
+#: (docs/vehicle.md, "The estimate error's faster part")
+PX4_ESTIMATE_BANDS = {
+    "horizontal": ((0.08, 0.16, 0.046), (0.16, 0.32, 0.026), (0.32, 0.64, 0.0115),
+                   (0.64, 1.28, 0.0048), (1.28, 2.56, 0.0022)),
+    "vertical": ((0.08, 0.16, 0.057), (0.16, 0.32, 0.026), (0.32, 0.64, 0.0147),
+                 (0.64, 1.28, 0.0071), (1.28, 2.56, 0.0023)),
+}
+#: values of ``estimate_bands``
+ESTIMATE_BANDS_CHOICES = ("auto", "px4", "none")
 #: PX4 SITL's default home (Zurich), harmless and familiar to every PX4 user
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 #: messages the vehicle can stream (names as in pymavlink)
 STREAM_NAMES = ("HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "HOME_POSITION",
-                "GLOBAL_POSITION_INT", "ATTITUDE_TARGET", "LOCAL_POSITION_NED", "ODOMETRY",
-                "ATTITUDE_QUATERNION", "ATTITUDE")
+                "GLOBAL_POSITION_INT", "ATTITUDE_TARGET", "HIL_STATE_QUATERNION",
+                "LOCAL_POSITION_NED", "ODOMETRY", "ATTITUDE_QUATERNION", "ATTITUDE")
 
 
 def vehicle_limits() -> Limits:
@@ -182,6 +198,7 @@ class VehicleConfig:
     noise: tuple[float, float] = (0.0, 0.0)
     height_error: tuple[float, float] | str = "auto"
     horizontal_error: tuple[float, float] | str = "auto"
+    estimate_bands: str = "auto"
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     latency: float = 0.0
     loss_in: float = 0.0
@@ -274,6 +291,9 @@ class VehicleConfig:
                     raise ValueError(f"vehicle.{k} must be \"auto\" or [std m, correlation time "
                                      f"s], both > 0 or both 0, got {he}")
                 set_(k, he)
+        if self.estimate_bands not in ESTIMATE_BANDS_CHOICES:
+            raise ValueError(f"vehicle.estimate_bands must be one of {list(ESTIMATE_BANDS_CHOICES)}, "
+                             f"got {self.estimate_bands!r}")
         set_("wind", _vec("wind", self.wind, 3))
         for k in ("loss_in", "loss_out"):
             set_(k, _num(k, getattr(self, k), lo=0.0, hi=1.0))
@@ -315,6 +335,16 @@ class VehicleConfig:
     def horizontal_error_in_force(self) -> tuple[float, float]:
         """The same for ``horizontal_error`` (px4: ``PX4_HORIZONTAL_ERROR``)."""
         return self._error_in_force(self.horizontal_error, PX4_HORIZONTAL_ERROR)
+
+    @property
+    def estimate_bands_in_force(self) -> dict | None:
+        """The estimate errors' faster part in force (``sim.vehicle.dynamics.BandError``'s
+        bands by axis group): ``estimate_bands`` with "auto" resolved by the inner loop in force
+        (px4: ``PX4_ESTIMATE_BANDS``, the others: None)."""
+        v = self.estimate_bands
+        if v == "auto":
+            v = "px4" if self.inner == "px4" else "none"
+        return PX4_ESTIMATE_BANDS if v == "px4" else None
 
     @property
     def hover(self) -> float:

@@ -59,6 +59,7 @@ class Vehicle:
                                  motor_tau=tun.motor_tau, loop=self._loop(),
                                  wind=cfg.wind, noise=cfg.noise, height_error=cfg.height_error_in_force,
                                  horizontal_error=cfg.horizontal_error_in_force,
+                                 estimate_bands=cfg.estimate_bands_in_force,
                                  seed=cfg.seed)
         #: HIL motor-command input (``cfg.motor_input``), else None
         self.motor: MotorInput | None = None

@@ -36,7 +36,7 @@ from sim.plant import Plant
 
 from .attitude import AttitudeCommand, AttitudeLoop
 
-__all__ = ["Airframe", "WanderingError"]
+__all__ = ["Airframe", "WanderingError", "BandError", "EstimateError", "SINES_PER_BAND"]
 
 
 #: frequencies x tau of an estimate error's six sines: log-spaced over a factor 4, scaled so
@@ -73,6 +73,66 @@ class WanderingError:
         return self.amp * sum(math.sin(w * t + p) for w, p in zip(self.w, self.phi))
 
 
+#: sines per frequency band of a :class:`BandError`
+SINES_PER_BAND = 4
+
+
+class BandError:
+    """The faster part of an estimator's error on one axis: for each band ``(f_lo, f_hi, rms)``
+    (Hz, Hz, m), ``SINES_PER_BAND`` = K sines, together of std ``rms``, one in each of the K
+    log-spaced slices of the band (at f_lo (f_hi / f_lo)^((j + u_j) / K), u_j uniform in [0, 1):
+    two axes share no frequency, so their errors are uncorrelated), the u_j and the phases drawn
+    from ``numpy.random.default_rng(stream)``. Its spectrum is the bands' as measured (octave bands of
+    PX4 SIH's EKF error in flight: ``sim.vehicle.config.PX4_ESTIMATE_BANDS``); ``()``: none.
+
+    Raises
+    ------
+    ValueError
+        A band that is not three finite numbers with 0 < f_lo < f_hi and rms >= 0.
+    """
+
+    def __init__(self, bands, stream, name: str = "estimate_bands") -> None:
+        rng = np.random.default_rng(stream)
+        freqs, amps = [], []
+        for band in bands:
+            try:
+                lo, hi, rms = (float(v) for v in band)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name}: a band must be (f_lo Hz, f_hi Hz, rms m), got {band!r}") from None
+            if not (all(map(math.isfinite, (lo, hi, rms))) and 0.0 < lo < hi and rms >= 0.0):
+                raise ValueError(f"{name}: a band needs 0 < f_lo < f_hi and rms >= 0, got {band!r}")
+            if rms == 0.0:
+                continue
+            k = SINES_PER_BAND
+            u = rng.random(k)
+            freqs += [lo * (hi / lo) ** ((j + float(u[j])) / k) for j in range(k)]
+            amps += [rms * math.sqrt(2.0 / k)] * k
+        self.w = [2.0 * math.pi * f for f in freqs]
+        self.amp = amps
+        self.phi = (2.0 * math.pi * rng.random(len(freqs))).tolist()
+
+    def __bool__(self) -> bool:
+        return bool(self.w)
+
+    def __call__(self, t: float) -> float:
+        """The error at simulated time t, m."""
+        return sum(a * math.sin(w * t + p) for a, w, p in zip(self.amp, self.w, self.phi))
+
+
+class EstimateError:
+    """One axis' estimator error: a :class:`WanderingError` plus a :class:`BandError`."""
+
+    def __init__(self, wander: WanderingError, fast: BandError) -> None:
+        self.parts = [e for e in (wander, fast) if e]
+
+    def __bool__(self) -> bool:
+        return bool(self.parts)
+
+    def __call__(self, t: float) -> float:
+        """The error at simulated time t, m."""
+        return sum(e(t) for e in self.parts) if self.parts else 0.0
+
+
 class Airframe:
     """Plant + attitude loop + motor limits + motor lag + ground (module docstring).
 
@@ -99,7 +159,10 @@ class Airframe:
         and about 0.011 m per 0.1 s in the air (docs/vehicle.md).
     horizontal_error : (sigma, tau)
         The same on the measured x and on y (each its own stream); (0, 0): none. PX4 SIH's EKF
-        on the ground: 0.044 / 0.036 m, 3.7 / 1.9 s (docs/vehicle.md).
+        in the air: 0.15 m, 4.5 s (docs/vehicle.md).
+    estimate_bands : dict or None
+        The errors' faster part (:class:`BandError`): ``{"horizontal": bands, "vertical":
+        bands}`` added to x and y, and to z (each axis its own stream); None: none.
     x0 : (12,), optional
         Initial state (default: at rest on the ground at the origin, yaw 0).
     """
@@ -107,8 +170,8 @@ class Airframe:
     def __init__(self, params: Params | None = None, *, rate: float = 1000.0,
                  limits: Limits | None = None, motor_tau: float = 0.02,
                  loop: AttitudeLoop | None = None, wind=None, noise=(0.0, 0.0),
-                 height_error=(0.0, 0.0), horizontal_error=(0.0, 0.0), seed: int | None = 0,
-                 x0=None) -> None:
+                 height_error=(0.0, 0.0), horizontal_error=(0.0, 0.0), estimate_bands=None,
+                 seed: int | None = 0, x0=None) -> None:
         self.params = Params() if params is None else params
         pos, yaw = (float(v) for v in noise)
         self.plant = Plant(self.params, rate=rate, wind=wind, output_noise=(pos, pos, pos, yaw),
@@ -126,10 +189,19 @@ class Airframe:
         self._wind = self.plant.wind  # validated (None when zero)
         self._wz = 0.0 if self._wind is None else float(self._wind[2])
         s0 = 0 if seed is None else int(seed)
-        # per axis x, y, z: streams [seed, 2], [seed, 3], [seed, 1] (z's as before x and y came)
-        self._est_err = [WanderingError(*horizontal_error, [s0, 2], "horizontal_error"),
-                         WanderingError(*horizontal_error, [s0, 3], "horizontal_error"),
-                         WanderingError(*height_error, [s0, 1], "height_error")]
+        # per axis x, y, z: streams [seed, 2], [seed, 3], [seed, 1] (z's as before x and y
+        # came), the faster parts' [seed, 4], [seed, 5], [seed, 6]
+        bands = estimate_bands or {}
+        unknown = set(bands) - {"horizontal", "vertical"}
+        if unknown:
+            raise ValueError(f"estimate_bands: unknown keys {sorted(unknown)}; known: horizontal, vertical")
+        hb, vb = bands.get("horizontal", ()), bands.get("vertical", ())
+        self._est_err = [EstimateError(WanderingError(*horizontal_error, [s0, 2], "horizontal_error"),
+                                       BandError(hb, [s0, 4], "estimate_bands.horizontal")),
+                         EstimateError(WanderingError(*horizontal_error, [s0, 3], "horizontal_error"),
+                                       BandError(hb, [s0, 5], "estimate_bands.horizontal")),
+                         EstimateError(WanderingError(*height_error, [s0, 1], "height_error"),
+                                       BandError(vb, [s0, 6], "estimate_bands.vertical"))]
         self._est_err_on = [(i, e) for i, e in enumerate(self._est_err) if e]
         self.reset(x0)
 
@@ -170,7 +242,7 @@ class Airframe:
 
     def measure(self) -> list[float]:
         """(x, y, z, psi) plus the seeded noise and the estimate errors (``horizontal_error`` on
-        x, y, ``height_error`` on z); psi wrapped to (-pi, pi]."""
+        x, y, ``height_error`` on z, each with its ``estimate_bands``); psi wrapped to (-pi, pi]."""
         self.plant.x = np.array(self._x)
         y = self.plant.measure_output().tolist()
         t = self.t
@@ -179,11 +251,13 @@ class Airframe:
         return y
 
     def height_error(self, t: float) -> float:
-        """The estimator's height error at simulated time t, m (``height_error``; 0 if none)."""
+        """The estimator's height error at simulated time t, m (``height_error`` and its
+        ``estimate_bands``; 0 if none)."""
         return self._est_err[2](t)
 
     def horizontal_error(self, t: float) -> tuple[float, float]:
-        """The estimator's (x, y) error at simulated time t, m (``horizontal_error``; 0 if none)."""
+        """The estimator's (x, y) error at simulated time t, m (``horizontal_error`` and its
+        ``estimate_bands``; 0 if none)."""
         return self._est_err[0](t), self._est_err[1](t)
 
     def _settle(self) -> None:

@@ -16,6 +16,11 @@ ODOMETRY
 GLOBAL_POSITION_INT
     home + local offset on a flat earth (R = 6 378 137 m); alt AMSL and relative, mm; NED
     velocity cm/s; hdg = yaw in cdeg 0..35999.
+HIL_STATE_QUATERNION
+    the truth, as PX4 SIH sends it on request (off by default, SET_MESSAGE_INTERVAL 115): the
+    true attitude quaternion and body rates, the true position as lat, lon (1e-7 deg) and alt
+    AMSL (mm) on the same flat earth, the true NED velocity (cm/s), time_usec; no estimate
+    error, no noise. ``python -m tools.estimate_error`` compares it with LOCAL_POSITION_NED.
 HOME_POSITION, EXTENDED_SYS_STATE (landed state), SYS_STATUS (errors_comm = rejected packets),
 ATTITUDE_TARGET (the attitude loop's current reference and normalised thrust),
 HEARTBEAT, AUTOPILOT_VERSION, STATUSTEXT.
@@ -160,6 +165,20 @@ class Telemetry:
             s.time_boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)),
             int(round((self.alt0 - d) * 1000)), int(round(-d * 1000)),
             _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), hdg)
+
+    def _hil_state_quaternion(self, s: Snapshot):
+        x = s.x
+        q = frames.quat_ned_frd_from_model(x[ITHETA], x[IPHI], x[IPSI]).tolist()
+        pr, qr, rr = (float(r) for r in frames.body_rates_frd_from_model_euler_rates(
+            x[ITHETA], x[IPHI], x[IPSI], x[ITHETAD], x[IPHID], x[IPSID]))
+        n, e, d = frames.enu_to_ned(x[:3]).tolist()
+        vn, ve, vd = s.vel_ned()
+        lat = self.lat0 + math.degrees(n / R_EARTH)
+        lon = self.lon0 + math.degrees(e / (R_EARTH * self._coslat))
+        return _ENC.hil_state_quaternion_encode(
+            s.time_usec, q, pr, qr, rr, int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round((self.alt0 - d) * 1000)), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
+            0, 0, 0, 0, 0)
 
     def _home_position(self, s: Snapshot):
         return _ENC.home_position_encode(int(round(self.lat0 * 1e7)), int(round(self.lon0 * 1e7)),

@@ -153,9 +153,9 @@ def test_a_wandering_height_estimate_like_px4_sihs_still_lands_gently(tmp_path, 
     assert abs(facts.final_height_m) > 0.03, facts.final_height_m
 
 
-def test_the_take_off_starts_from_the_height_estimate_at_the_first_step(tmp_path, vehicle):
-    """The default vehicle's height estimate wanders on the ground (PX4 SIH's EKF) while the
-    handshake runs: the plan checked at connect has a stale ground. The spool and take-off
+def test_the_take_off_starts_from_the_position_estimate_at_the_first_step(tmp_path, vehicle):
+    """The default vehicle's position estimate wanders on the ground (PX4 SIH's EKF) while the
+    handshake runs: the plan checked at connect has a stale ground and start. The spool and take-off
     start from the estimate at the flight's first step (mavbridge.ground_offset); held at the
     stale ground, the thesis design lifted the vehicle off for an instant and PX4's land
     detector disarmed it 2 s later ("the vehicle disarmed itself")."""
@@ -165,12 +165,13 @@ def test_the_take_off_starts_from_the_height_estimate_at_the_first_step(tmp_path
     port = vehicle()
     rc, m, out = fly(tmp_path, port, "--scenario", "hover", "--set", "duration=2", profile=None)
     assert rc == 0 and m["outcome"] == "landed", out
-    z_connect = float(re.search(r"position \(\S+, \S+, (\S+)\) m ENU", out).group(1))
+    at_connect = [float(v) for v in re.search(r"position \((\S+), (\S+), (\S+)\) m ENU", out).groups()]
     with open(tmp_path / f"flight-{port}.csv") as f:
         first = next(csv.DictReader(f))
-    z0 = float(first["meas_z"])
-    assert abs(z0 - z_connect) > 0.02, (z0, z_connect)       # the estimate did move
-    assert abs(float(first["plan_z"]) - z0) < 0.005, (first["plan_z"], z0)
+    for k, (c, tol) in enumerate(zip("xyz", (0.006, 0.006, 0.005))):  # x, y printed to 0.01 m
+        e0 = float(first[f"meas_{c}"])
+        assert abs(e0 - at_connect[k]) > 0.02, (c, e0, at_connect)       # the estimate did move
+        assert abs(float(first[f"plan_{c}"]) - e0) < tol, (c, first[f"plan_{c}"], e0)
 
 
 def test_a_ground_estimate_that_moved_too_far_refuses_the_take_off_and_disarms(tmp_path, vehicle):
@@ -228,8 +229,14 @@ def test_repeatable_in_lockstep(tmp_path, vehicle):
     assert abs(ma["max_pos_err_m"] - mb["max_pos_err_m"]) < 2e-2
     assert abs(a.shape[0] - b.shape[0]) <= 5, (a.shape, b.shape)
     # the last 0.3 s (at rest on the ground: the bridge disarms after 0.5 s standing still
-    # there): the same to float32-telemetry precision
-    assert np.max(np.abs(a[-30:, 1:4] - b[-30:, 1:4])) < 1e-3
+    # there): the same to float32-telemetry precision at the same vehicle times (the estimate
+    # error moves by about 1 cm per 0.1 s, so the rows of flights that end a step apart differ)
+    ta, tb = a[-30:, 5], b[-30:, 5]
+    common = np.intersect1d(ta, tb)
+    assert common.size >= 10, (ta, tb)
+    ia = [int(np.nonzero(ta == t)[0][0]) for t in common]
+    ib = [int(np.nonzero(tb == t)[0][0]) for t in common]
+    assert np.max(np.abs(a[-30:][ia, 1:4] - b[-30:][ib, 1:4])) < 1e-3
 
 
 def test_tilt_command_oscillation_verdict_on_a_clean_and_an_oscillating_flight(tmp_path, vehicle):

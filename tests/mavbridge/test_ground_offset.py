@@ -1,11 +1,11 @@
-"""mavbridge.ground_offset: the take-off from the height estimate at the flight's start."""
+"""mavbridge.ground_offset: the take-off from the position estimate at the flight's start."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from gs_core.flatness import FlatSample
-from mavbridge.ground_offset import MAX_GROUND_OFFSET_M, GroundOffset
+from mavbridge.ground_offset import MAX_GROUND_OFFSET_M, MAX_GROUND_SHIFT_M, GroundOffset
 
 
 def test_held_through_the_spool_gone_after_the_take_off():
@@ -53,3 +53,22 @@ def test_a_large_or_bad_offset_is_refused():
         GroundOffset(0.1, 3.0, 3.0)
     with pytest.raises(ValueError, match="t_fade < t_end"):
         GroundOffset(0.1, -1.0, 3.0)
+
+
+def test_the_horizontal_offset_fades_with_the_height_offset():
+    g = GroundOffset(0.1, 1.0, 3.0, dxy=(0.08, -0.05))
+    s = FlatSample(p=(1.0, 2.0, 0.5), v=(0.1, 0.2, 0.3), a=(0.0, 0.0, 0.1), psi=0.4, psi_dot=0.0,
+                   psi_ddot=0.0)
+    for t in (0.5, 1.7, 2.2, 2.9):
+        f, out = g.fade(t), g.apply(s, t)
+        assert out.p == pytest.approx((1.0 + 0.08 * f[0], 2.0 - 0.05 * f[0], 0.5 + 0.1 * f[0]), abs=1e-15)
+        assert out.v == pytest.approx((0.1 + 0.08 * f[1], 0.2 - 0.05 * f[1], 0.3 + 0.1 * f[1]), abs=1e-15)
+        assert out.snap == pytest.approx((0.08 * f[4], -0.05 * f[4], 0.1 * f[4]), abs=1e-12)
+    assert g.apply(s, 0.0).p == pytest.approx((1.08, 1.95, 0.6))       # held through the spool
+    assert g.apply(s, 3.0) is s
+    with pytest.raises(ValueError, match=r"moved \(\+0\.80, \+0\.80\) m .*\(at most 1 m\)"):
+        GroundOffset(0.0, 1.0, 3.0, dxy=(0.8, 0.8))
+    assert MAX_GROUND_SHIFT_M == 1.0
+    for bad in ((float("inf"), 0.0), (0.1,), "ab"):
+        with pytest.raises(ValueError, match="dxy|moved"):
+            GroundOffset(0.0, 1.0, 3.0, dxy=bad)

@@ -32,7 +32,7 @@ def test_the_height_error_is_the_inner_loops_by_default(tmp_path):
     from sim.vehicle.config import PX4_HEIGHT_ERROR, PX4_HORIZONTAL_ERROR, load_config
 
     assert config_from_args(parse()).height_error_in_force == PX4_HEIGHT_ERROR == (0.35, 6.0)
-    assert config_from_args(parse()).horizontal_error_in_force == PX4_HORIZONTAL_ERROR == (0.04, 3.0)
+    assert config_from_args(parse()).horizontal_error_in_force == PX4_HORIZONTAL_ERROR == (0.15, 4.5)
     assert config_from_args(parse("--autopilot", "ardupilot")).horizontal_error_in_force == (0.0, 0.0)
     assert config_from_args(parse("--horizontal-error", "0.1,2")).horizontal_error_in_force == (0.1, 2.0)
     assert config_from_args(parse("--autopilot", "ardupilot")).height_error_in_force == (0.0, 0.0)
@@ -46,6 +46,23 @@ def test_the_height_error_is_the_inner_loops_by_default(tmp_path):
     assert load_config(p).height_error_in_force == (0.1, 2.0)
     p.write_text('[vehicle]\nheight_error = "big"\n')
     with pytest.raises(ValueError, match=r'height_error must be "auto" or \[std m'):
+        load_config(p)
+
+
+def test_the_estimate_bands_are_px4_sihs_with_the_px4_inner_loop_by_default(tmp_path):
+    from sim.vehicle.config import PX4_ESTIMATE_BANDS, load_config
+
+    assert config_from_args(parse()).estimate_bands_in_force is PX4_ESTIMATE_BANDS
+    assert config_from_args(parse("--autopilot", "ardupilot")).estimate_bands_in_force is None
+    assert config_from_args(parse("--inner-loop", "ideal")).estimate_bands_in_force is None
+    assert config_from_args(parse("--estimate-bands", "none")).estimate_bands_in_force is None
+    assert config_from_args(parse("--autopilot", "ardupilot", "--estimate-bands", "px4")
+                            ).estimate_bands_in_force is PX4_ESTIMATE_BANDS
+    p = tmp_path / "v.toml"
+    p.write_text('[vehicle]\nestimate_bands = "none"\n')
+    assert load_config(p).estimate_bands_in_force is None
+    p.write_text('[vehicle]\nestimate_bands = "sih"\n')
+    with pytest.raises(ValueError, match=r"estimate_bands must be one of \['auto', 'px4', 'none'\]"):
         load_config(p)
 
 

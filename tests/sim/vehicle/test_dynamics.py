@@ -211,3 +211,36 @@ def test_horizontal_error_on_x_and_y_each_its_own():
     assert both.height_error(7.5) == alone.height_error(7.5)
     with pytest.raises(ValueError, match="horizontal_error"):
         Airframe(horizontal_error=(0.04, 0.0))
+
+
+def test_estimate_bands_put_each_bands_rms_into_its_band():
+    """estimate_bands: the faster part of the estimate error, each octave band (f_lo, f_hi, rms)
+    with its rms in that band and nothing outside it, on x, y (horizontal) and z (vertical), each
+    axis its own seeded stream, added to the slow wander without changing it."""
+    from scipy.signal import welch
+
+    bands = {"horizontal": ((0.16, 0.32, 0.02), (0.64, 1.28, 0.005)), "vertical": ((0.08, 0.16, 0.03),)}
+    af = Airframe(rate=1000.0, height_error=(0.35, 6.0), horizontal_error=(0.15, 4.5),
+                  estimate_bands=bands, seed=2)
+    slow = Airframe(rate=1000.0, height_error=(0.35, 6.0), horizontal_error=(0.15, 4.5), seed=2)
+    fast = Airframe(rate=1000.0, estimate_bands=bands, seed=2)
+    t = np.arange(0.0, 4096.0, 0.05)
+    assert af.height_error(7.5) == pytest.approx(slow.height_error(7.5) + fast.height_error(7.5), abs=1e-15)
+    e = np.array([(*fast.horizontal_error(s), fast.height_error(s)) for s in t])
+    f, P = welch(e, fs=20.0, nperseg=8192, axis=0)
+    df = f[1] - f[0]
+    rms = lambda k, lo, hi: float(np.sqrt(P[(f >= lo) & (f < hi), k].sum() * df))  # noqa: E731
+    for k in (0, 1):
+        assert rms(k, 0.16, 0.32) == pytest.approx(0.02, rel=0.1)
+        assert rms(k, 0.64, 1.28) == pytest.approx(0.005, rel=0.1)
+        assert rms(k, 0.32, 0.64) < 0.002 and rms(k, 0.0, 0.16) < 0.002
+    assert rms(2, 0.08, 0.16) == pytest.approx(0.03, rel=0.1) and rms(2, 0.16, 5.0) < 0.003
+    assert abs(np.corrcoef(e[:, 0], e[:, 1])[0, 1]) < 0.2
+    af.step(None)
+    y = af.measure()
+    assert (y[0], y[1]) == af.horizontal_error(af.t) and y[2] == af.height_error(af.t)
+    for bad, match in (({"horizontal": ((0.3, 0.1, 0.01),)}, "0 < f_lo < f_hi"),
+                       ({"horizontal": ((0.1, 0.2),)}, "a band must be"),
+                       ({"up": ()}, "unknown keys")):
+        with pytest.raises(ValueError, match=match):
+            Airframe(estimate_bands=bad)

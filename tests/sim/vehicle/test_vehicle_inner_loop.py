@@ -111,7 +111,7 @@ def test_ardupilot_inner_loop_over_udp(vehicle, quat):
 
 def test_px4_inner_loop_over_udp(vehicle, quat):
     # the true height (no estimator error): the lift-off is timed from the reported z
-    v = vehicle("--inner-loop", "px4", "--lockstep", "--height-error", "0,0")
+    v = vehicle("--inner-loop", "px4", "--lockstep", "--height-error", "0,0", "--estimate-bands", "none")
     c = v.client()
     c.tick(0.5)
     assert c.arm().result == M.MAV_RESULT_ACCEPTED
