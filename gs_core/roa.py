@@ -66,8 +66,8 @@ from .model import IPHI, IPHID, IPSI, ITHETA, ITHETAD, NU, NX, NY
 __all__ = [
     "lyapunov_matrix", "level_in_halfspaces", "axis_bounds", "along_direction",
     "input_halfspaces", "brake_box", "SectorROA", "frozen_roa", "switched_roa", "table_roa",
-    "output_loop", "output_roa", "lyapunov_decrease",
-    "STATE_NAMES",
+    "output_loop", "output_roa", "lyapunov_decrease", "unstable_loop",
+    "STATE_NAMES", "SDP_TIME_LIMIT",
 ]
 
 #: names of the 12 states of (4.4), in order
@@ -588,9 +588,16 @@ _SWITCHED = {"state": ("S", 1e-4, ("CLARABEL",)),
              "output": ("P", 1e-3, ("CLARABEL", "SCS"))}
 
 
+#: the bound of one solver call of the switched SDP, s of solver time (Clarabel's
+#: ``time_limit``, SCS's ``time_limit_secs``): a solve stopped there is reported as
+#: ``user_limit`` and the next solver is tried (docs/roa.md)
+SDP_TIME_LIMIT = 300.0
+
 #: options per cvxpy solver for the switched SDP (SCS: bounded; with its default of 10^5
 #: iterations it ran more than 13 min on the 32-state problem without an answer)
-_SOLVER_OPTIONS = {"SCS": {"max_iters": 5000, "eps_abs": 1e-7, "eps_rel": 1e-7}}
+_SOLVER_OPTIONS = {"CLARABEL": {"time_limit": SDP_TIME_LIMIT},
+                   "SCS": {"max_iters": 5000, "eps_abs": 1e-7, "eps_rel": 1e-7,
+                           "time_limit_secs": SDP_TIME_LIMIT}}
 
 
 def _switched_loops(table, k: int, h: float, n_grid: int, feedback: str):
@@ -645,6 +652,31 @@ def _yaw_rows(table, n: int, feedback: str, l_sectors) -> np.ndarray:
             r[NX + IPSI] += 1.0
             rows.append(r)
     return np.array(rows)
+
+
+def unstable_loop(loops) -> tuple | None:
+    """The least stable loop of a switched family when one is not Schur stable.
+
+    A common Lyapunov function (P > 0, A' P A - P < 0 for every loop) needs every loop to be
+    Schur stable: one loop with spectral radius >= 1 refuses the family before any SDP.
+
+    Parameters
+    ----------
+    loops : iterable of (psi, i_K, i_L, A, U)
+        As :func:`_switched_loops` returns them (psi in rad, A of shape (n, n)).
+
+    Returns
+    -------
+    (psi, i_K, i_L, rho) or None
+        The loop of the largest spectral radius rho when rho >= 1; None when every loop is
+        Schur stable.
+    """
+    worst = None
+    for psi, i_k, i_l, A, _ in loops:
+        rho = float(np.max(np.abs(np.linalg.eigvals(_square("A", A)))))
+        if worst is None or rho > worst[3]:
+            worst = (float(psi), int(i_k), int(i_l), rho)
+    return worst if worst is not None and worst[3] >= 1.0 else None
 
 
 def lyapunov_decrease(P: np.ndarray, loops) -> float:
@@ -760,8 +792,10 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
     [sigma], brake proxy; 32 states for PI), the plant and the observer's model at psi (the
     observer predicts with the nonlinear model at its own estimate), K and L those of the
     sectors held (every ordered pair at a yaw two sectors share: a switching step corrects
-    with the old L). Found by an SDP (:func:`_common_lyapunov`; cvxpy) in coordinates scaled
-    by the frozen estimate (:func:`frozen_roa` or :func:`output_roa`), **verified
+    with the old L). A family with a loop that is not Schur stable (:func:`unstable_loop`,
+    on the verification grid; e.g. a band beyond delta_crit) has none and is refused before
+    any SDP. Otherwise found by an SDP (:func:`_common_lyapunov`; cvxpy; each solver call
+    bounded by :data:`SDP_TIME_LIMIT` s) in coordinates scaled by the frozen estimate (:func:`frozen_roa` or :func:`output_roa`), **verified
     independently** by :func:`lyapunov_decrease` on 3 n_grid - 2 yaw samples, c from the
     verified P (:func:`_constrained_level`: the inputs of every loop, the brake box (on the
     proxy p with output feedback) and the yaw rows of :func:`_yaw_rows` within the band).
@@ -780,8 +814,8 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
         1e-3 for output feedback: at 1e-4 the 32-state P is refused by the verification).
     feedback : {"state", "output"}
     solvers : tuple of str, optional
-        cvxpy solvers in order: the next one is tried when a solver fails (an error, or no
-        solution without a certificate of infeasibility); default ("CLARABEL",) for state,
+        cvxpy solvers in order: the next one is tried when a solver fails (an error, its
+        time limit, or no solution without a certificate of infeasibility); default ("CLARABEL",) for state,
         ("CLARABEL", "SCS") for output feedback.
     retry : bool
         When no solver's P is verified, solve once more on the verification grid.
@@ -832,6 +866,13 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
     rows += [(y, band) for y in yaw]
     S0 = np.linalg.inv(fro.P) * fro.c
     ver, _ = _switched_loops(table, k, h, 3 * n_grid - 2, feedback)
+    bad = unstable_loop(ver)
+    if bad is not None:
+        psi, i_k, i_l, rho = bad
+        return refused(fro.P, "no common Lyapunov function can exist: the loop at psi = "
+                              f"{psi:.4f} rad ({psi - fro.psi_star:+.4f} from psi*) with K of "
+                              f"sector {i_k + 1}" + (f", L of sector {i_l + 1}" if out else "")
+                       + f" is unstable (spectral radius {rho:.6f} >= 1; band +- {band:.3f} rad)")
     tried, best_tau = [], 0.0
     for solver in solvers:
         try:

@@ -376,3 +376,30 @@ def test_the_output_loop_off_centre_is_the_controllers(table):
     # the mixed loop of a switching step: L of the sector held before, K of the new one
     Am, Um, _ = roa.output_loop(table, 1, psi, l_sector=0)
     assert not np.allclose(Am, A) and np.allclose(Um[:, 24:], U[:, 24:])
+
+
+def test_a_band_beyond_delta_crit_is_refused_before_the_sdp(table):
+    """At psi_tol = pi/2 the keep band (+- 0.815 rad) reaches beyond delta_crit (0.640 rad):
+    a loop of the family is unstable, so no common Lyapunov function exists and both switched
+    certificates say so, naming that loop; at pi/4 every loop is stable."""
+    from gs_core.design import build_table
+
+    wide, _ = build_table(Config(), math.pi / 2)
+    band = wide.sector_width / 2 + 0.03
+    assert band > wide.delta_crit["output"]
+    for fb in ("state", "output"):
+        s = roa.switched_roa(wide, 0, feedback=fb)
+        assert s.c == 0.0 and s.bounds()["x"]["along"] == 0.0
+        assert "no common Lyapunov function can exist" in s.note and "unstable" in s.note
+    # the loop named is unstable when built here
+    loops = _band_loops(wide, [float(wide.psi_star[0]) + band])
+    assert max(np.max(np.abs(np.linalg.eigvals(A))) for A in loops) >= 1.0
+    psi, i_k, i_l, rho = roa.unstable_loop(
+        [(psi, 0, 0, roa.output_loop(wide, 0, psi)[0], None)
+         for psi in (float(wide.psi_star[0]), float(wide.psi_star[0]) + band)])
+    assert psi == pytest.approx(float(wide.psi_star[0]) + band) and rho >= 1.0
+    assert rho == pytest.approx(np.max(np.abs(np.linalg.eigvals(roa.output_loop(wide, 0, psi)[0]))))
+    c0 = float(table.psi_star[0])
+    b4 = table.sector_width / 2 + 0.03
+    assert roa.unstable_loop([(p, 0, 0, roa.output_loop(table, 0, p)[0], None)
+                              for p in (c0 - b4, c0, c0 + b4)]) is None
