@@ -69,8 +69,9 @@ def register(sub) -> None:
                         "that the certified set lies inside it")
     g.add_argument("--roa-json", metavar="FILE", help="with --roa: the full report as JSON")
     g.add_argument("--roa-plot", metavar="FILE",
-                   help="with --roa: plot the certified ellipses (and, with --roa-sample, the "
-                        "sampled boundary) in 2-D slices")
+                   help="with --roa: plot the certified ellipses (state and output feedback, "
+                        "frozen and switched) and, with --roa-sample, the sampled boundary in "
+                        "2-D slices")
     g.add_argument("--roa-workers", type=int, default=1, metavar="N",
                    help="processes for --roa-sample (default 1)")
     g.add_argument("--roa-at", choices=("centre", "edge"), default="centre",

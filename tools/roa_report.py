@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 
-__all__ = ["build_report", "format_report", "plot_report", "SLICES"]
+__all__ = ["build_report", "format_report", "plot_report", "certified_curves", "slice_ellipse",
+           "SLICES", "CERTIFIED"]
 
 #: the 2-D slices of the plot (others zero, sigma = 0)
 SLICES = (("x", "vx"), ("theta", "thetad"), ("x", "psi"))
@@ -18,10 +19,13 @@ _SHOWN = ("x", "z", "theta", "psi", "vx", "vz", "thetad", "psid")
 
 
 def build_report(table, *, sample: bool = False, workers: int = 1, table_path=None,
-                 duration: float = 20.0, plot_rays: int = 0, at: str = "centre") -> dict:
+                 duration: float = 20.0, plot_rays: int = 0, at: str = "centre",
+                 n_grid_output: int = 7) -> dict:
     """The report as a JSON-able dict; ``sample`` adds the sampled estimates (state feedback,
     and output feedback with the observer) and the containment checks; ``plot_rays`` > 0 also
     bisects that many rays per plot slice (:data:`SLICES`, state feedback).
+    ``n_grid_output``: yaw samples of the switched output-feedback SDP (``switched_roa``'s
+    ``n_grid``; verified on 3 n_grid_output - 2).
 
     The certified output-feedback estimates of sector 1 are always in the report: frozen
     (:func:`gs_core.roa.output_roa`, ``"output"``) and switched
@@ -63,7 +67,7 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
 
     sw = [at_edge(s) for s in sw]
     out = roa.output_roa(table, 0, psi_ref if at == "edge" else None)
-    out_sw = at_edge(roa.switched_roa(table, 0, feedback="output"))
+    out_sw = at_edge(roa.switched_roa(table, 0, n_grid=n_grid_output, feedback="output"))
     rep = {
         "feedback": "state", "control": table.control, "sector_width": table.sector_width,
         "n_sectors": table.n_sectors, "hysteresis": h,
@@ -74,7 +78,10 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
         "at": at, "psi_ref": psi_ref, "output": out.to_dict(),
         "output_switched": out_sw.to_dict(),
     }
-    rep["_P"] = {"frozen": fro[0].P, "switched": sw[0].P}  # for the plot, not in the JSON
+    # for the plot, not in the JSON: V of the plant's initial error d as d' X d (sigma = 0;
+    # output feedback: the estimate from the first measurement), per certified set
+    rep["_P"] = {"frozen": fro[0].x_block, "switched": sw[0].x_block,
+                 "output": out.x_block, "output_switched": out_sw.x_block}
     if not sample:
         return rep
     kw = dict(psi_ref=psi_ref, duration=duration)
@@ -196,9 +203,95 @@ def json_ready(rep: dict) -> dict:
     return {k: v for k, v in rep.items() if not k.startswith("_")}
 
 
-def plot_report(rep: dict, path: str) -> None:
-    """Certified ellipses (frozen, switched) against the sampled boundary in :data:`SLICES`:
-    top row at the sampled scale, bottom row zoomed to the certified sets."""
+#: the certified sets of the plot: report key, legend label, matplotlib style
+CERTIFIED = (("frozen", "certified, state feedback, frozen", "C0-"),
+             ("switched", "certified, state feedback, switched", "C2--"),
+             ("output", "certified, output feedback, frozen", "C1-."),
+             ("output_switched", "certified, output feedback, switched", "C4:"))
+
+
+def _entry(rep: dict, key: str) -> dict | None:
+    """The report's sector-1 entry of a certified set (``None`` when absent)."""
+    e = rep.get(key)
+    return e[0] if isinstance(e, list) else e
+
+
+def slice_ellipse(X: np.ndarray, c: float, ia: int, ib: int, n: int = 361) -> np.ndarray:
+    """The boundary of {d : d' X d <= c} in the slice of the plant states ``ia``, ``ib``
+    (every other component of d zero).
+
+    Parameters
+    ----------
+    X : ndarray, shape (12, 12)
+        V of the plant's initial error (``SectorROA.x_block``), symmetric positive definite.
+    c : float
+        The level, > 0.
+    ia, ib : int
+        Distinct state indices (:data:`gs_core.roa.STATE_NAMES`).
+    n : int
+        Points on the closed curve (>= 3).
+
+    Returns
+    -------
+    ndarray, shape (2, n)
+        The curve in the units of the two states (m, rad, m/s, rad/s).
+    """
+    X = np.asarray(X, dtype=float)
+    if X.shape != (12, 12) or not np.all(np.isfinite(X)):
+        raise ValueError(f"X must be a finite (12, 12) matrix, got shape {X.shape}")
+    if not (math.isfinite(c) and c > 0.0):
+        raise ValueError(f"c must be finite and > 0, got {c!r}")
+    if not (0 <= ia < 12 and 0 <= ib < 12 and ia != ib):
+        raise ValueError(f"ia, ib must be distinct state indices in [0, 12), got {ia}, {ib}")
+    if n < 3:
+        raise ValueError(f"n must be >= 3, got {n}")
+    S = X[np.ix_([ia, ib], [ia, ib])]
+    try:
+        L = np.linalg.cholesky(np.linalg.inv(0.5 * (S + S.T)))
+    except np.linalg.LinAlgError:
+        raise ValueError("X's slice must be positive definite") from None
+    ang = np.linspace(0.0, 2.0 * math.pi, n)
+    return L @ np.vstack([np.cos(ang), np.sin(ang)]) * math.sqrt(c)
+
+
+def certified_curves(rep: dict) -> dict:
+    """The certified ellipses the plot draws, per slice of :data:`SLICES`.
+
+    Returns
+    -------
+    dict
+        ``{"a/b": [(key, label, style, pts (2, n)), ...]}``: one entry per set of
+        :data:`CERTIFIED` that the report has with c > 0 (state and output feedback, frozen
+        and switched; sector 1, hover as the report's ``at``).
+    """
+    from gs_core.roa import STATE_NAMES
+
+    idx = {n: i for i, n in enumerate(STATE_NAMES)}
+    mats = rep.get("_P", {})
+    out = {}
+    for a, b in SLICES:
+        curves = []
+        for key, label, style in CERTIFIED:
+            e = _entry(rep, key)
+            if e is None or e["c"] <= 0 or key not in mats:
+                continue
+            curves.append((key, label, style,
+                           slice_ellipse(mats[key], float(e["c"]), idx[a], idx[b])))
+        out[f"{a}/{b}"] = curves
+    return out
+
+
+def plot_report(rep: dict, path: str) -> dict:
+    """Certified ellipses (state and output feedback, frozen and switched: :data:`CERTIFIED`)
+    against the sampled boundary (state feedback) in :data:`SLICES`: top row at the sampled
+    scale, bottom row zoomed to the certified sets.
+
+    Returns
+    -------
+    dict
+        What was drawn: ``{"a/b": {label: pts (2, n)}}`` per slice (the certified curves and,
+        with rays in the report, ``"sampled boundary"``), the legend labels of either row.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -209,28 +302,25 @@ def plot_report(rep: dict, path: str) -> None:
     idx = {n: i for i, n in enumerate(STATE_NAMES)}
     fig, axes = plt.subplots(2, len(SLICES), figsize=(4.6 * len(SLICES), 8.4))
     smp = rep.get("sampled") or {}
-    ang = np.linspace(0.0, 2.0 * math.pi, 361)
+    curves = certified_curves(rep)
+    drawn = {}
     for j, (a, b) in enumerate(SLICES):
         ia, ib = idx[a], idx[b]
+        here = curves[f"{a}/{b}"]
+        drawn[f"{a}/{b}"] = {label: pts for _, label, _, pts in here}
         for row in (0, 1):
             ax = axes[row, j]
-            for kind, style in (("frozen", "C0-"), ("switched", "C2--")):
-                c = rep[kind][0]["c"]
-                if c <= 0:
-                    continue
-                P = rep["_P"][kind][:12, :12]
-                S = P[np.ix_([ia, ib], [ia, ib])]  # the slice: others zero
-                L = np.linalg.cholesky(np.linalg.inv(S))
-                pts = L @ np.vstack([np.cos(ang), np.sin(ang)]) * math.sqrt(c)
-                ax.plot(pts[0], pts[1], style, label=f"certified {kind}")
+            for _, label, style, pts in here:
+                ax.plot(pts[0], pts[1], style, label=label)
             rays = smp.get("rays", {}).get(f"{a}/{b}")
             if rays:
                 pts = np.array([[r["s"] * r["d"][ia], r["s"] * r["d"][ib]] for r in rays])
                 pts = np.vstack([pts, pts[:1]])
                 ax.plot(pts[:, 0], pts[:, 1], "C3o-", ms=3, label="sampled boundary")
+                drawn[f"{a}/{b}"]["sampled boundary"] = pts.T
             if row == 1:
-                ext = max((rep[k][0]["bounds"][n]["extent"] for k in ("frozen", "switched")
-                           for n in (a, b) if rep[k][0]["c"] > 0), default=1.0)
+                ext = max((_entry(rep, k)["bounds"][n]["extent"] for k, _, _, _ in here
+                           for n in (a, b)), default=1.0)
                 ax.set_xlim(-1.5 * ext, 1.5 * ext)
                 ax.set_ylim(-1.5 * ext, 1.5 * ext)
                 ax.set_title(f"zoom: certified sets ({a}, {b})", fontsize=9)
@@ -241,7 +331,9 @@ def plot_report(rep: dict, path: str) -> None:
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(f"region of attraction, sector width {rep['sector_width']:.4f} rad, "
-                 f"{rep['control'].upper()}, state feedback", fontsize=10)
+                 f"{rep['control'].upper()}; certified: state and output feedback (the "
+                 f"estimate from the first measurement); sampled: state feedback", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return drawn
