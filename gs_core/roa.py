@@ -589,8 +589,9 @@ _SWITCHED = {"state": ("S", 1e-4, ("CLARABEL",)),
 
 
 #: the bound of one solver call of the switched SDP, s of solver time (Clarabel's
-#: ``time_limit``, SCS's ``time_limit_secs``): a solve stopped there is reported as
-#: ``user_limit`` and the next solver is tried (docs/roa.md)
+#: ``time_limit``: stopped there it reports ``user_limit`` and the next solver is tried;
+#: SCS's ``time_limit_secs``: its iterate goes to the verification). cvxpy's compilation
+#: and the solver's setup are not included (docs/roa.md)
 SDP_TIME_LIMIT = 300.0
 
 #: options per cvxpy solver for the switched SDP (SCS: bounded; with its default of 10^5
