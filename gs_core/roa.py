@@ -796,10 +796,11 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
     with the old L). A family with a loop that is not Schur stable (:func:`unstable_loop`,
     on the verification grid; e.g. a band beyond delta_crit) has none and is refused before
     any SDP. Otherwise found by an SDP (:func:`_common_lyapunov`; cvxpy; each solver call
-    bounded by :data:`SDP_TIME_LIMIT` s) in coordinates scaled by the frozen estimate (:func:`frozen_roa` or :func:`output_roa`), **verified
-    independently** by :func:`lyapunov_decrease` on 3 n_grid - 2 yaw samples, c from the
-    verified P (:func:`_constrained_level`: the inputs of every loop, the brake box (on the
-    proxy p with output feedback) and the yaw rows of :func:`_yaw_rows` within the band).
+    bounded by :data:`SDP_TIME_LIMIT` s of solver time) in coordinates scaled by the frozen
+    estimate (:func:`frozen_roa` or :func:`output_roa`), **verified independently** by
+    :func:`lyapunov_decrease` on 3 n_grid - 2 yaw samples, c from the verified P
+    (:func:`_constrained_level`: the inputs of every loop, the brake box (on the proxy p with
+    output feedback) and the yaw rows of :func:`_yaw_rows` within the band).
 
     Parameters
     ----------
@@ -816,8 +817,8 @@ def switched_roa(table, k: int, hysteresis: float | None = None, n_grid: int = 7
     feedback : {"state", "output"}
     solvers : tuple of str, optional
         cvxpy solvers in order: the next one is tried when a solver fails (an error, its
-        time limit, or no solution without a certificate of infeasibility); default ("CLARABEL",) for state,
-        ("CLARABEL", "SCS") for output feedback.
+        time limit, or no solution without a certificate of infeasibility); default
+        ("CLARABEL",) for state, ("CLARABEL", "SCS") for output feedback.
     retry : bool
         When no solver's P is verified, solve once more on the verification grid.
 

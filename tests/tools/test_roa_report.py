@@ -72,7 +72,8 @@ def test_plot_draws_the_output_feedback_certificates(table, report, tmp_path):
         got = drawn[f"{a}/{b}"]
         assert list(got) == labels  # no sampled boundary without --roa-sample
         ia, ib = idx[a], idx[b]
-        o, s = got["certified, output feedback, frozen"], got["certified, output feedback, switched"]
+        o = got["certified, output feedback, frozen"]
+        s = got["certified, output feedback, switched"]
         assert np.allclose(_on_boundary(o, out.x_block, out.c, ia, ib), 1.0)
         assert np.allclose(_on_boundary(got["certified, state feedback, frozen"], fro.x_block,
                                         fro.c, ia, ib), 1.0)
