@@ -5,7 +5,7 @@ into one table with heat maps and the worst cases (docs/sweep.md).
 Writes into ``--out`` (default ``out/sweep``): ``runs.jsonl`` (the finished cases, appended as
 they finish: run the same command again to resume), ``sweep.csv`` (the table),
 ``worst.md`` (the worst cases with their commands), and with ``[plot] x, y`` in the spec
-``success_rate.png`` and ``rmse.png``.
+``success_rate.png``, ``rmse.png`` and ``oscillation.png``.
 
 Exit codes: 0 every case ran (diverged runs are results, not errors), 1 some cases could not
 run (their ``error`` column says why), 2 a bad spec or option.

@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 
 __all__ = ["run_case", "run_task", "Store", "execute", "row_of_metrics", "TASK_CASES",
-           "TaskFailed"]
+           "TaskFailed", "FLAT_DICTS"]
 
 #: one-at-a-time cases per Dask task (small: a finished task is what a resume keeps)
 TASK_CASES = 2
@@ -36,6 +36,12 @@ _WALL = ("wall_s", "realtime_factor")
 #: metrics that repeat the case's parameters or are not scalars: not in the table
 _SKIP = ("scenario_params", "x_hat0_error", "wind", "output_noise", "state_noise",
          "model_error")
+
+#: dict metrics flattened into columns: name -> (its verdict, the column ``name``; its numeric
+#: fields, the columns ``name_<field>``; None where the run has no verdict). The others (the
+#: axis, the reason) are text the table leaves out.
+FLAT_DICTS = {"tilt_oscillation": ("oscillation", ("freq_hz", "amp_deg", "peak_frac",
+                                                   "held_frac", "windows", "onset_s"))}
 
 _DESIGNS: dict = {}
 
@@ -86,7 +92,10 @@ def _design(args):
 
 
 def row_of_metrics(m: dict) -> dict:
-    """The table columns of a ``gsq simulate`` metrics dict (module docstring)."""
+    """The table columns of a ``gsq simulate`` metrics dict (module docstring): scalars as
+    they are, vectors as ``k_0`` .. ``k_3``, the dicts of :data:`FLAT_DICTS` as their verdict
+    and numeric fields; the wall-clock time and the metrics that repeat the case's
+    parameters left out."""
     row = {}
     for k, v in m.items():
         if k in _WALL or k in _SKIP:
@@ -95,7 +104,11 @@ def row_of_metrics(m: dict) -> dict:
             for i, x in enumerate(v):
                 row[f"{k}_{i}"] = x
         elif isinstance(v, dict):
-            continue
+            if k in FLAT_DICTS:
+                verdict, fields = FLAT_DICTS[k]
+                row[k] = v.get(verdict)
+                for f in fields:
+                    row[f"{k}_{f}"] = v.get(f)
         else:
             row[k] = v
     return row

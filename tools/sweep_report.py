@@ -5,7 +5,8 @@ reproduces each.
 Columns of the table, in this order: ``case`` (index in the spec's order), ``key`` (the case
 hash), the swept parameters (spec order, then ``seed`` when the sweep draws it), ``engine``,
 ``error``, ``success`` (no error, not diverged, every ``[success]`` bound met), the metrics of
-``gsq simulate`` (:func:`tools.sweep.row_of_metrics`; one that repeats a swept parameter,
+``gsq simulate`` (:func:`tools.sweep.row_of_metrics`, ``tilt_oscillation`` flattened into its
+verdict and ``tilt_oscillation_<field>`` columns; one that repeats a swept parameter,
 e.g. ``scheduler``, is that parameter's column) and ``command``. Floats are written with
 ``repr`` (they read back bit for bit); ``None`` is an empty field.
 """
@@ -113,8 +114,10 @@ def _axis(values: list, bins: int):
 
 
 def heatmaps(recs: list[dict], x: str, y: str, bins: int, out_dir: str | Path) -> list[Path]:
-    """``success_rate.png`` (fraction of successful runs per cell) and ``rmse.png`` (median
-    position RMSE of the runs that did not diverge) over parameters ``x`` and ``y``."""
+    """``success_rate.png`` (fraction of successful runs per cell), ``rmse.png`` (median
+    position RMSE of the runs that did not diverge) and ``oscillation.png`` (fraction of the
+    runs with a ``tilt_oscillation`` verdict whose tilt command oscillates) over parameters
+    ``x`` and ``y``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -124,6 +127,7 @@ def heatmaps(recs: list[dict], x: str, y: str, bins: int, out_dir: str | Path) -
     yl, yi = _axis([r.get(y) for r in recs], bins)
     succ = np.full((len(yl), len(xl)), np.nan)
     rmse = np.full((len(yl), len(xl)), np.nan)
+    osc = np.full((len(yl), len(xl)), np.nan)
     count = np.zeros((len(yl), len(xl)), dtype=int)
     cells: dict = {}
     for r, i, j in zip(recs, xi, yi):
@@ -134,13 +138,18 @@ def heatmaps(recs: list[dict], x: str, y: str, bins: int, out_dir: str | Path) -
         ok = [r["rmse_pos_m"] for r in rs if not r.get("diverged") and r.get("rmse_pos_m") is not None]
         if ok:
             rmse[j, i] = float(np.median(ok))
+        verdicts = [r["tilt_oscillation"] for r in rs if r.get("tilt_oscillation") is not None]
+        if verdicts:
+            osc[j, i] = float(np.mean(verdicts))
     out = []
     for name, data, title, cmap in (
             ("success_rate.png", succ, "success rate", "RdYlGn"),
-            ("rmse.png", rmse, "median position RMSE, m (runs that did not diverge)", "viridis")):
+            ("rmse.png", rmse, "median position RMSE, m (runs that did not diverge)", "viridis"),
+            ("oscillation.png", osc, "share of runs with a sustained tilt oscillation "
+             "(runs with a verdict)", "RdYlGn_r")):
         fig, ax = plt.subplots(figsize=(max(5.0, 1.6 + 0.9 * len(xl)), max(3.0, 1.2 + 0.6 * len(yl))),
                                constrained_layout=True)
-        kw = {"vmin": 0.0, "vmax": 1.0} if name == "success_rate.png" else {}
+        kw = {} if name == "rmse.png" else {"vmin": 0.0, "vmax": 1.0}
         im = ax.imshow(data, origin="lower", cmap=cmap, aspect="auto", **kw)
         for (j, i), n in np.ndenumerate(count):
             if n:

@@ -248,10 +248,13 @@ def parse_spec(d: dict, where: str = "spec") -> Spec:
     return spec
 
 
-#: metrics a [success] bound may name (scalars of gsq simulate's metrics)
+#: metrics a [success] bound may name (scalars of gsq simulate's metrics; ``tilt_oscillation``
+#: is the verdict, true counting as 1: a bound of 0 asks for no sustained oscillation of the
+#: tilt command, and a run without a verdict, shorter than two windows, fails it)
 SUCCESS_METRICS = ("rmse_pos_m", "rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_yaw_rad",
                    "max_pos_err_m", "lag_m", "final_pos_err_m", "final_yaw_err_rad",
-                   "max_tilt_deg", "switches", "observer_err_at_3s")
+                   "max_tilt_deg", "switches", "observer_err_at_3s", "tilt_oscillation",
+                   "tilt_oscillation_amp_deg")
 
 
 def _plot(d: dict, names: list, where: str) -> dict:

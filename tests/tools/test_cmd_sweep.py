@@ -56,7 +56,7 @@ def test_same_spec_and_seed_give_the_same_table_and_commands_reproduce(tmp_path,
     assert {r["scheduler"] for r in rows} == {"sector", "interp"}
     assert len({r["wind_x"] for r in rows}) == 4  # drawn per case
     assert len({r["seed"] for r in rows}) == 4    # each case its own noise seed
-    for name in ("success_rate.png", "rmse.png", "worst.md"):
+    for name in ("success_rate.png", "rmse.png", "oscillation.png", "worst.md"):
         assert (tmp_path / "a" / name).stat().st_size > 0
     assert rows[0]["command"] in (tmp_path / "a" / "worst.md").read_text() or \
         any(r["command"] in (tmp_path / "a" / "worst.md").read_text() for r in rows)

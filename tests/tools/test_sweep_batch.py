@@ -64,3 +64,53 @@ def test_a_vehicle_profile_runs_one_at_a_time_and_the_table_says_so(tmp_path):
     rows = _rows(out / "sweep.csv")
     assert [r["engine"] for r in rows] == ["single", "single"]
     assert all(r["error"] == "" for r in rows)
+
+
+TILT_SPEC = """
+[sweep]
+seed = 5
+repeat = 2
+[fixed]
+scenario = "lissajous"
+duration = 12.5
+[random]
+wind_x = { dist = "uniform", low = -1.0, high = 1.0 }
+[success]
+tilt_oscillation = 0
+tilt_oscillation_amp_deg = 1000.0
+[plot]
+x = "wind_x"
+y = "duration"
+"""
+
+
+def test_the_tilt_verdict_is_in_the_table_as_simulate_gives_it(tmp_path):
+    """``tilt_oscillation`` flattened into columns (long enough runs for a verdict: two 6 s
+    windows), the same batched and one at a time, equal to ``gsq simulate``'s metrics, and
+    usable as a [success] bound and in the heat maps."""
+    import json
+    import shlex
+
+    from tools.sweep import FLAT_DICTS
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(TILT_SPEC)
+    for d, extra in (("b", []), ("s", ["--no-batch"])):
+        assert main(["sweep", str(spec), "--out", str(tmp_path / d), "--scheduler", "inline",
+                     "--quiet", *extra]) == 0
+    b, s = _rows(tmp_path / "b" / "sweep.csv"), _rows(tmp_path / "s" / "sweep.csv")
+    assert [r["engine"] for r in b] == ["batch", "batch"]
+    assert (tmp_path / "b" / "oscillation.png").stat().st_size > 0
+    verdict, fields = FLAT_DICTS["tilt_oscillation"]
+    cols = ["tilt_oscillation", *(f"tilt_oscillation_{f}" for f in fields)]
+    for rb, rs in zip(b, s):
+        assert {c: rb[c] for c in cols} == {c: rs[c] for c in cols}
+        out = tmp_path / f"{rb['case']}.json"
+        assert main(shlex.split(rb["command"])[1:] + ["--json", str(out), "--quiet"]) == 0
+        osc = json.loads(out.read_text())["tilt_oscillation"]
+        assert osc[verdict] in (True, False)  # a verdict: the run spans two windows
+        assert rb["tilt_oscillation"] == str(osc[verdict])
+        for f in fields:
+            assert rb[f"tilt_oscillation_{f}"] == ("" if osc[f] is None else repr(osc[f]))
+        assert rb["success"] == str(not osc[verdict])
+    assert "axis" not in b[0] and "tilt_oscillation_reason" not in b[0]
