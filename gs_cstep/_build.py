@@ -50,6 +50,9 @@ void gs_rk4_steps(double g, const double drag[6], double x[12], const double u[4
                   const double *w, double h, long n);
 void gs_rk4_steps_batch(long n_runs, const double *g, const double *drag, double *x,
                         const double *u, const double *w, double h, long n);
+void gs_step_batch(long n_runs, gs_ctl_t *c, const unsigned char *active, const double *y,
+                   int y_len, const double *r, int r_len, double *u_out, int *rc, int *sector,
+                   double *psi_star, unsigned char *saturated, double *x_hat);
 """
 
 #: the sources compiled in (their hash is compiled in too: gs_cstep.available() refuses a module

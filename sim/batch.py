@@ -255,6 +255,195 @@ class _Schedule:
         self.L = np.where(ok[:, None, None], L, self.L)
 
 
+class _NumpyCore:
+    """The numpy core's ``Controller.step`` over runs (:class:`gs_core.controller.Controller`,
+    operation for operation: module docstring): the estimates, integrators, commanded
+    attitudes and schedules of all runs as arrays.
+
+    :meth:`step` computes a step for every run, :meth:`commit` keeps it for the runs still
+    alive (the scalar path commits only a step that succeeds); after it :attr:`sector`,
+    :attr:`psi_star` (N,) and :attr:`x_hat` (12, N) are the committed ones."""
+
+    def __init__(self, controller, n: int, x_hat0, rk4) -> None:
+        self.output_fb = controller.feedback == "output"
+        self.table = controller.table
+        self.pi = controller.pi
+        self.nk = NX + NY if self.pi else NX
+        limits = controller.limits
+        self.lo, self.hi = list(limits.lower), list(limits.upper)
+        self.tilt = float(limits.max_tilt)
+        self.brake = [0.5 * a for a in limits.u_ang_max[:2]]
+        self.params = controller.params
+        self.g = controller.params.g
+        self.d_nom = np.array(controller.params.drag)[:, None]
+        self.dt = float(controller.dt)
+        self.k_att = self.dt / _ATT_TAU
+        self.rk4 = rk4
+        self.iy = 3 if self.output_fb else IPSI
+        given = x_hat0 is not None
+        self.x_hat = x_hat0.T.copy() if given else np.zeros((NX, n))  # x_hat for the next step
+        self.initialised = given
+        self.sigma = np.zeros((NY, n))
+        self.att = self.x_hat[[ITHETA, ITHETAD, IPHI, IPHID]].copy() if given else None
+        self.sched = _Schedule(controller.scheduler, n)
+
+    sector = property(lambda self: self.sched.sector)
+    psi_star = property(lambda self: self.sched.psi_star)
+
+    def switches(self) -> np.ndarray:
+        return self.sched.switches
+
+    def step(self, y, r, alive, reason, redo):
+        """One step of every run: y (ny, N) measured, r (4,) or (16,) the shared reference;
+        returns (u (4, N), saturated (4, N), refused (N,) bool), the refusals' reasons written
+        into ``reason``; a run whose yaw estimate is not finite is marked in ``redo`` and
+        taken out of ``alive`` (the scalar scheduler raises there)."""
+        N = y.shape[1]
+        output_fb, xh, sched, dt = self.output_fb, self.x_hat, self.sched, self.dt
+        g, d_nom, k_att, iy = self.g, self.d_nom, self.k_att, self.iy
+        rl = r
+        # 1. the measurement: unwrap yaw; initialise, replace or correct
+        yl = y.copy()
+        if self.initialised:
+            psi_prev = xh[IPSI]
+            yl[iy] = psi_prev + _wrap(yl[iy] - psi_prev)
+        if not output_fb:
+            x_hat = yl.copy()
+        elif not self.initialised:
+            x_hat = np.zeros((NX, N))
+            x_hat[[IX, IY, IZ, IPSI]] = yl
+        else:
+            innov = np.empty((N, NY))
+            innov[:, 0] = yl[0] - xh[0]
+            innov[:, 1] = yl[1] - xh[1]
+            innov[:, 2] = yl[2] - xh[2]
+            innov[:, 3] = yl[3] - xh[IPSI]
+            x_hat = xh + np.matmul(sched.L, innov[:, :, None])[:, :, 0].T
+        y_out = (yl[0], yl[1], yl[2], yl[iy])
+        att = self.att
+        if att is None or not output_fb:
+            att_k = x_hat[[ITHETA, ITHETAD, IPHI, IPHID]].copy()
+        else:
+            att_k = att
+        # 2. schedule
+        psi = x_hat[IPSI].copy()
+        bad_psi = ~np.isfinite(psi) & alive
+        if bad_psi.any():  # the scalar scheduler raises here: rerun those one at a time
+            redo |= bad_psi
+            alive &= ~bad_psi
+            for rr in np.flatnonzero(bad_psi):
+                reason[rr] = "batch: non-finite yaw estimate (rerun one at a time)"
+            psi = np.where(np.isfinite(psi), psi, 0.0)
+        new = sched.update(psi)
+        K = new[3]
+        # 4. control law
+        xi = np.empty((N, self.nk))
+        if rl.shape[0] == NY:
+            u_ref = (g, 0.0, 0.0, 0.0)
+            xi[:, :NX] = x_hat.T
+            xi[:, 0] -= rl[0]
+            xi[:, 1] -= rl[1]
+            xi[:, 2] -= rl[2]
+            xi[:, IPSI] = _wrap(x_hat[IPSI] - rl[3])
+        else:
+            x_ref = rl[:NX]
+            u_ref = tuple(rl[NX:].tolist())
+            xi[:, :NX] = (x_hat - x_ref[:, None]).T
+            xi[:, IPSI] = _wrap(x_hat[IPSI] - x_ref[IPSI])
+        if self.pi:
+            xi[:, NX:] = self.sigma.T
+            Kxi = np.matmul(K, xi[:, :, None])[:, :, 0].T
+        else:
+            Kxi = np.matmul(K, xi[:, :NX, None])[:, :, 0].T
+        u_raw = np.array([u_ref[i] - Kxi[i] for i in range(NU)])
+        u = _saturate(u_raw, att_k, self.lo, self.hi, self.tilt, self.brake, dt)
+        bad_u = ~np.all(np.isfinite(u), axis=0)
+        saturated = u != u_raw
+        # 5. integrator with anti-windup
+        sigma = self.sigma
+        if self.pi:
+            d_sigma = np.array([dt * (y_out[0] - rl[0]), dt * (y_out[1] - rl[1]),
+                                dt * (y_out[2] - rl[2]),
+                                dt * _wrap(y_out[3] - rl[IPSI if rl.shape[0] != NY else 3])])
+            du = -np.matmul(K[:, :, NX:], d_sigma.T[:, :, None])[:, :, 0].T
+            push = saturated & ((u_raw - u) * du > 0.0)
+            integrate = ~np.any(push, axis=0)
+            sigma_new = np.where(integrate, sigma + d_sigma, sigma)
+        else:
+            sigma_new = sigma
+        # 6. the observer's prediction and the commanded attitude
+        x_next = self.rk4(x_hat, u, dt, 1, d_nom, g, None)
+        a_th = u[1] - d_nom[3] * att_k[1]
+        a_ph = u[2] - d_nom[4] * att_k[3]
+        att_n = np.array([att_k[0] + dt * (att_k[1] + 0.5 * dt * a_th), att_k[1] + dt * a_th,
+                          att_k[2] + dt * (att_k[3] + 0.5 * dt * a_ph), att_k[3] + dt * a_ph])
+        att_n[0] += k_att * (x_next[ITHETA] - att_n[0])
+        att_n[1] += k_att * (x_next[ITHETAD] - att_n[1])
+        att_n[2] += k_att * (x_next[IPHI] - att_n[2])
+        att_n[3] += k_att * (x_next[IPHID] - att_n[3])
+        bad_x = ~np.all(np.isfinite(x_next), axis=0)
+        ref = alive & (bad_u | bad_x)
+        for rr in np.flatnonzero(ref):
+            why = ("controller produced a non-finite input (diverged estimate?); state "
+                   "unchanged") if bad_u[rr] else \
+                "observer prediction is non-finite (diverged); state unchanged"
+            reason[rr] = f"controller refused the step: {why}"
+        self._new = (new, x_next, sigma_new, att_n, att_k)
+        return u, saturated, ref
+
+    def commit(self, alive, every: bool) -> None:
+        """Keep the last step for the runs ``alive`` (``every``: all runs are)."""
+        new, x_next, sigma_new, att_n, att_k = self._new
+        self.sched.commit(alive, new, every)
+        if every:
+            self.x_hat, self.sigma, self.att = x_next, sigma_new, att_n
+        else:
+            self.x_hat = np.where(alive, x_next, self.x_hat)
+            self.sigma = np.where(alive, sigma_new, self.sigma)
+            self.att = np.where(alive, att_n, att_k if self.att is None else self.att)
+        self.initialised = True
+
+
+class _CCore:
+    """The C step backend's ``CController.step`` over runs: one ``gs_ctl_t`` per run, stepped
+    by one call of gs_cstep's ``gs_step_batch`` (``gs_step`` run by run,
+    :class:`gs_cstep.batch.StepBatch`), so every run gets the bits ``gsq simulate
+    --step-backend c`` gives it. The interface of :class:`_NumpyCore`; ``gs_step`` commits a
+    step that succeeds and leaves a refused one's state as it was, so :meth:`commit` has
+    nothing to do."""
+
+    def __init__(self, controller, n: int, x_hat0) -> None:
+        from gs_cstep.batch import StepBatch
+
+        self.b = StepBatch(controller, n, x_hat0)
+
+    sector = property(lambda self: self.b.sector)
+    psi_star = property(lambda self: self.b.psi_star)
+    x_hat = property(lambda self: self.b.x_hat.T)
+
+    def switches(self) -> np.ndarray:
+        return self.b.switches()
+
+    def step(self, y, r, alive, reason, redo):
+        """As :meth:`_NumpyCore.step` (``redo`` stays untouched: the C step schedules any yaw
+        as ``gsq simulate --step-backend c`` does)."""
+        u, rc = self.b.step(y.T, r, alive)
+        ref = rc != 0
+        for rr in np.flatnonzero(ref):
+            reason[rr] = ("controller refused the step: "
+                          f"{self.b.message(rc[rr], y[:, rr].copy(), r)}")
+        return u.T, self.b.saturated.T, ref
+
+    def commit(self, alive, every: bool) -> None:
+        pass
+
+
+def core_of(controller) -> str:
+    """Which core a batch of ``controller`` steps: ``"c"`` for the C step backend
+    (:class:`gs_cstep.CController`, ``backend == "c"``), else ``"numpy"``."""
+    return "c" if getattr(controller, "backend", "numpy") == "c" else "numpy"
+
+
 def simulate_batch(controller, trajectory, plants, *, duration: float | None = None,
                    feedforward: bool = False, start: str = "auto", x_hat0_errors=None,
                    full: bool = True) -> list[SimResult]:
@@ -262,8 +451,11 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
 
     Parameters
     ----------
-    controller : gs_core.Controller
+    controller : gs_core.Controller or gs_cstep.CController
         The family's controller (its table, scheduler, feedback, limits); not stepped here.
+        Its backend decides the controller's step over the runs (:func:`core_of`): the numpy
+        core's operations vectorised (``Controller``), or the C step run by run
+        (``CController``, ``gsq simulate --step-backend c``).
     trajectory, duration, feedforward, start
         As :func:`sim.closed_loop.simulate` (shared by every run).
     plants : list of Plant
@@ -277,9 +469,10 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     Returns
     -------
     list of SimResult
-        One per plant, equal array for array to :func:`simulate`'s (``wall_s`` is the batch's
-        wall time over its runs). ``extra["redo"]`` is True for a run that must be rerun
-        one at a time (module docstring).
+        One per plant, equal array for array to :func:`simulate`'s with the same controller
+        backend (``wall_s`` is the batch's wall time over its runs). ``extra["redo"]`` is True
+        for a run that must be rerun one at a time (module docstring); ``extra["core"]`` is
+        :func:`core_of`.
 
     Raises
     ------
@@ -319,16 +512,11 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     output_fb = feedback == "output"
     ny = NY if output_fb else NX
     table = controller.table
-    pi = controller.pi
-    nk = NX + NY if pi else NX
-    limits = controller.limits
-    lo, hi = list(limits.lower), list(limits.upper)
-    tilt = float(limits.max_tilt)
-    brake = [0.5 * a for a in limits.u_ang_max[:2]]
-    g = params.g
-    d_nom = np.array(params.drag)[:, None]
-    k_att = dt / _ATT_TAU
     rk4 = integrator()  # the plant's and the observer's RK4: C where built, else numpy
+    x_hat0 = x0[None, :] + np.array(errs) if given else None   # (N, 12)
+    which = core_of(controller)
+    core = _CCore(controller, N, x_hat0) if which == "c" else \
+        _NumpyCore(controller, N, x_hat0, rk4)
 
     # per run plant data
     for pl in plants:
@@ -348,14 +536,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     Z = np.zeros((_NOISE_BLOCK, ny, N))
 
     X = np.tile(x0[:, None], (1, N))                 # true state (12, N)
-    xh = np.zeros((NX, N))                            # controller x_hat
-    if given:
-        xh = (x0[None, :] + np.array(errs)).T.copy()
-    initialised = given
-    sigma = np.zeros((NY, N))
-    att = xh[[ITHETA, ITHETAD, IPHI, IPHID]].copy() if given else None
-    sched = _Schedule(controller.scheduler, N)
-    x_prior = xh.copy() if given else None
+    x_prior = x_hat0.T.copy() if given else None
     iy = 3 if output_fb else IPSI
 
     ncol = NX if full else 6
@@ -418,95 +599,13 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
                 y += std * Z[b]
             y[iy] = np.where(np.isfinite(y[iy]), _wrap(y[iy]), y[iy])
             r = np.asarray(fullref(t, params), dtype=float) if fullref is not None else r4
-            rl = r
-            # 1. the measurement: unwrap yaw; initialise, replace or correct
-            yl = y.copy()
-            if initialised:
-                psi_prev = xh[IPSI]
-                yl[iy] = psi_prev + _wrap(yl[iy] - psi_prev)
-            if not output_fb:
-                x_hat = yl.copy()
-            elif not initialised:
-                x_hat = np.zeros((NX, N))
-                x_hat[[IX, IY, IZ, IPSI]] = yl
-            else:
-                innov = np.empty((N, NY))
-                innov[:, 0] = yl[0] - xh[0]
-                innov[:, 1] = yl[1] - xh[1]
-                innov[:, 2] = yl[2] - xh[2]
-                innov[:, 3] = yl[3] - xh[IPSI]
-                x_hat = xh + np.matmul(sched.L, innov[:, :, None])[:, :, 0].T
-            y_out = (yl[0], yl[1], yl[2], yl[iy])
-            if att is None or not output_fb:
-                att_k = x_hat[[ITHETA, ITHETAD, IPHI, IPHID]].copy()
-            else:
-                att_k = att
-            # 2. schedule
-            psi = x_hat[IPSI].copy()
-            bad_psi = ~np.isfinite(psi) & alive
-            if bad_psi.any():  # the scalar scheduler raises here: rerun those one at a time
-                redo |= bad_psi
-                alive &= ~bad_psi
-                for rr in np.flatnonzero(bad_psi):
-                    reason[rr] = "batch: non-finite yaw estimate (rerun one at a time)"
-                psi = np.where(np.isfinite(psi), psi, 0.0)
-            new = sched.update(psi)
-            K = new[3]
-            # 4. control law
-            xi = np.empty((N, nk))
-            if rl.shape[0] == NY:
-                u_ref = (g, 0.0, 0.0, 0.0)
-                xi[:, :NX] = x_hat.T
-                xi[:, 0] -= rl[0]
-                xi[:, 1] -= rl[1]
-                xi[:, 2] -= rl[2]
-                xi[:, IPSI] = _wrap(x_hat[IPSI] - rl[3])
-            else:
-                x_ref = rl[:NX]
-                u_ref = tuple(rl[NX:].tolist())
-                xi[:, :NX] = (x_hat - x_ref[:, None]).T
-                xi[:, IPSI] = _wrap(x_hat[IPSI] - x_ref[IPSI])
-            if pi:
-                xi[:, NX:] = sigma.T
-                Kxi = np.matmul(K, xi[:, :, None])[:, :, 0].T
-            else:
-                Kxi = np.matmul(K, xi[:, :NX, None])[:, :, 0].T
-            u_raw = np.array([u_ref[i] - Kxi[i] for i in range(NU)])
-            u = _saturate(u_raw, att_k, lo, hi, tilt, brake, dt)
-            bad_u = ~np.all(np.isfinite(u), axis=0)
-            saturated = u != u_raw
-            # 5. integrator with anti-windup
-            if pi:
-                d_sigma = np.array([dt * (y_out[0] - rl[0]), dt * (y_out[1] - rl[1]),
-                                    dt * (y_out[2] - rl[2]), dt * _wrap(y_out[3] - rl[IPSI if rl.shape[0] != NY else 3])])
-                du = -np.matmul(K[:, :, NX:], d_sigma.T[:, :, None])[:, :, 0].T
-                push = saturated & ((u_raw - u) * du > 0.0)
-                integrate = ~np.any(push, axis=0)
-                sigma_new = np.where(integrate, sigma + d_sigma, sigma)
-            else:
-                sigma_new = sigma
-            # 6. the observer's prediction and the commanded attitude
-            x_next = rk4(x_hat, u, dt, 1, d_nom, g, None)
-            a_th = u[1] - d_nom[3] * att_k[1]
-            a_ph = u[2] - d_nom[4] * att_k[3]
-            att_n = np.array([att_k[0] + dt * (att_k[1] + 0.5 * dt * a_th), att_k[1] + dt * a_th,
-                              att_k[2] + dt * (att_k[3] + 0.5 * dt * a_ph), att_k[3] + dt * a_ph])
-            att_n[0] += k_att * (x_next[ITHETA] - att_n[0])
-            att_n[1] += k_att * (x_next[ITHETAD] - att_n[1])
-            att_n[2] += k_att * (x_next[IPHI] - att_n[2])
-            att_n[3] += k_att * (x_next[IPHID] - att_n[3])
-            bad_x = ~np.all(np.isfinite(x_next), axis=0)
-            ref = alive & (bad_u | bad_x)
-            for rr in np.flatnonzero(ref):
-                why = ("controller produced a non-finite input (diverged estimate?); state "
-                       "unchanged") if bad_u[rr] else \
-                    "observer prediction is non-finite (diverged); state unchanged"
-                reason[rr] = f"controller refused the step: {why}"
+            # the controller's step (the core's: numpy vectorised or C run by run)
+            u, saturated, ref = core.step(y, r, alive, reason, redo)
             refused |= ref
             alive &= ~ref
             # commit (the scalar path commits only a step that succeeds)
             every = bool(alive.all())  # the common case: plain assignments
-            sched.commit(alive, new, every)
+            core.commit(alive, every)
             if x_prior is None:
                 x_prior = x_hat0_from(y, output_fb)
             # record
@@ -517,27 +616,20 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
                 REC_X[k] = X[:ncol].T
                 REC_XH[k] = xh_rec[:ncol].T
                 REC_U[k] = u.T
-                REC_SEC[k] = sched.sector
-                REC_PSI[k] = sched.psi_star
+                REC_SEC[k] = core.sector
+                REC_PSI[k] = core.psi_star
                 REC_SAT[k] = saturated.T
                 nrec[:] = k + 1
-                xh = x_next
-                sigma = sigma_new
-                att = att_n
             else:
                 idx = np.flatnonzero(alive)
                 REC_X[k, idx] = X[:ncol, idx].T
                 REC_XH[k, idx] = xh_rec[:ncol, idx].T
                 REC_U[k, idx] = u[:, idx].T
-                REC_SEC[k, idx] = sched.sector[idx]
-                REC_PSI[k, idx] = sched.psi_star[idx]
+                REC_SEC[k, idx] = core.sector[idx]
+                REC_PSI[k, idx] = core.psi_star[idx]
                 REC_SAT[k, idx] = saturated[:, idx].T
                 nrec[idx] = k + 1
-                xh = np.where(alive, x_next, xh)
-                sigma = np.where(alive, sigma_new, sigma)
-                att = np.where(alive, att_n, att_k if att is None else att)
-            x_prior = xh.copy()
-            initialised = True
+            x_prior = core.x_hat.copy()
             # plant: Plant.advance (input gain after the limits), RK4 at its rate
             ua = u * gain if gain is not None else u
             fin = np.all(np.isfinite(X), axis=0)
@@ -554,13 +646,14 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
 
     scheduler_name = controller.scheduler.name
     tol = _scheduler_tol(controller)
+    switches_all = core.switches()
     results = []
     for r, pl in enumerate(plants):
         n = int(nrec[r])
         psi_star = REC_PSI[:n, r].copy()
         psi_star[~np.isfinite(psi_star)] = 0.0
         # ControlLoop resets the controller after a refusal: its switches are then 0
-        switches = 0 if refused[r] else int(sched.switches[r])
+        switches = 0 if refused[r] else int(switches_all[r])
         res = SimResult(
             t=T[:n].copy(), x=REC_X[:n, r].copy(), x_hat=REC_XH[:n, r].copy(), r=R[:n].copy(),
             u=REC_U[:n, r].copy(), sector=REC_SEC[:n, r].copy(), psi_star=psi_star,
@@ -573,7 +666,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
             x_hat0_error=errs[r] if given else None,
             wind=None if pl.wind is None else pl.wind.copy(),
             output_noise=pl.output_noise.copy(), state_noise=pl.state_noise.copy(),
-            extra={"redo": bool(redo[r]), "engine": "batch"})
+            extra={"redo": bool(redo[r]), "engine": "batch", "core": which})
         results.append(res)
     return results
 

@@ -1,14 +1,20 @@
 """Sweep throughput (``gsq bench --only sweep``): runs per second of the 30 s Lissajous (PI,
 output feedback, sector scheduler, plant 1 kHz, core 100 Hz; per run its own wind, model error,
-noise and seed), one at a time vs batched (:mod:`sim.batch`), on 1 core (this process), on
-every core (a local Dask cluster) and on a two-worker Dask cluster on loopback (real
-``dask scheduler`` / ``dask worker`` processes), side by side in one run.
+noise and seed), one at a time vs batched (:mod:`sim.batch`), for each step backend (the
+cases' ``step_backend``: ``numpy``, the numpy core, and ``c``, the C step, where the C module
+is available), on 1 core (this process), on every core (a local Dask cluster) and on a
+two-worker Dask cluster on loopback (real ``dask scheduler`` / ``dask worker`` processes),
+side by side in one run.
 
 Every number is measured through the sweep's own task body (:func:`tools.sweep.run_task`:
 case set-up, the run, the metrics). The batched rows run all ``--quick``-dependent N cases
 (1,000 by default); the one-at-a-time rows run a sample (4 per worker; each run takes about as
 long as any other, so the rate of a sample is the rate of the sweep). Designing the table is
 left out (each worker designs it once before the clock starts).
+
+Ratios: batched over one at a time with the same backend in the same place (the fair one),
+and batched over one at a time on 1 core with the same backend and with the numpy core;
+"per core" divides a rate by the number of workers.
 """
 from __future__ import annotations
 
@@ -26,10 +32,17 @@ SPEC = {
 }
 
 
-def _items(n: int) -> list:
+#: the step backends compared (the C step where its module is available)
+BACKENDS = ("numpy", "c")
+
+
+def _items(n: int, backend: str = "numpy") -> list:
+    """The bench's ``n`` cases with ``step_backend = backend`` (the same draws for each
+    backend)."""
     from tools.sweep_spec import parse_spec
 
-    spec = dict(SPEC, sweep={"seed": 1, "repeat": n})
+    spec = dict(SPEC, sweep={"seed": 1, "repeat": n},
+                fixed={**SPEC["fixed"], "step_backend": backend})
     return [(c.key, c.argv) for c in parse_spec(spec, where="bench").cases()]
 
 
@@ -73,42 +86,58 @@ def _pair(run, items, workers: int, n_single: int):
     return run(singles), run(plan(items, batch=True, workers=workers))
 
 
+def _place(rows, where: str, workers: int, run, items_of, n_single: int) -> None:
+    """Append one row per backend of ``items_of`` measured with ``run(tasks)``."""
+    for backend, items in items_of.items():
+        single, batch = _pair(run, items, workers, n_single)
+        rows.append({"where": where, "workers": workers, "backend": backend,
+                     "single_runs_s": single, "batch_runs_s": batch})
+
+
 def run(args) -> list[dict]:
     from distributed import Client, LocalCluster
+
+    import gs_cstep
 
     from tools.dask_loopback import loopback_cluster
 
     quick = getattr(args, "quick", False)
     n = 64 if quick else 1000
     n_single = 1 if quick else 4
-    items = _items(n)
+    why = gs_cstep.available()
+    backends = [b for b in BACKENDS if b == "numpy" or not why]
+    items_of = {b: _items(n, b) for b in backends}
+    first = items_of["numpy"][0][1]
     cores = os.cpu_count() or 1
-    _warm(items[0][1])
-    rows = []
-    s, b = _pair(_rate_inline, items, 1, n_single)
-    rows.append({"where": "1 core (in process)", "workers": 1, "single_runs_s": s,
-                 "batch_runs_s": b})
+    _warm(first)
+    rows: list[dict] = []
+    _place(rows, "1 core (in process)", 1, _rate_inline, items_of, n_single)
     with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None) as cluster, Client(cluster) as client:
-        client.run(_warm, items[0][1])
-        s, b = _pair(lambda t: _rate_client(client, t), items, cores, n_single)
-    rows.append({"where": f"all cores (local cluster, {cores} workers)", "workers": cores,
-                 "single_runs_s": s, "batch_runs_s": b})
+        client.run(_warm, first)
+        _place(rows, f"all cores (local cluster, {cores} workers)", cores,
+               lambda t: _rate_client(client, t), items_of, n_single)
     with tempfile.TemporaryDirectory() as tmp, loopback_cluster(2, tmp) as address, \
             Client(address) as client:
-        client.run(_warm, items[0][1])
-        s, b = _pair(lambda t: _rate_client(client, t), items, 2, n_single)
-    rows.append({"where": "Dask, 2 workers on loopback", "workers": 2, "single_runs_s": s,
-                 "batch_runs_s": b})
-    base = rows[0]["single_runs_s"]
+        client.run(_warm, first)
+        _place(rows, "Dask, 2 workers on loopback", 2, lambda t: _rate_client(client, t),
+               items_of, n_single)
+    base = {r["backend"]: r["single_runs_s"] for r in rows if r["workers"] == 1 and
+            r["where"].startswith("1 core")}
     print(f"sweep of {n} runs of the 30 s Lissajous (PI, output feedback, sector; per run wind, "
-          f"model error, noise); one at a time: a sample of {n_single} per worker")
-    print("| where | one at a time, runs/s | batched, runs/s | batched / one at a time | "
-          "batched / (1 core, one at a time) |")
-    print("|---|---:|---:|---:|---:|")
+          f"model error, noise); one at a time: a sample of {n_single} per worker; step "
+          f"backends: {', '.join(backends)}" + (f" (C step: {why})" if why else ""))
+    print("| where | backend | one at a time, runs/s | batched, runs/s | batched per core, "
+          "runs/s | batched / one at a time | batched / (1 core, one at a time, same backend) "
+          "| batched / (1 core, one at a time, numpy) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for r in rows:
+        r["batch_per_core_runs_s"] = r["batch_runs_s"] / r["workers"]
         r["batch_over_single"] = r["batch_runs_s"] / r["single_runs_s"]
-        r["batch_over_1core_single"] = r["batch_runs_s"] / base
-        print(f"| {r['where']} | {r['single_runs_s']:.2f} | {r['batch_runs_s']:.1f} | "
-              f"{r['batch_over_single']:.1f}x | {r['batch_over_1core_single']:.1f}x |")
+        r["batch_over_1core_single"] = r["batch_runs_s"] / base[r["backend"]]
+        r["batch_over_1core_single_numpy"] = r["batch_runs_s"] / base["numpy"]
+        print(f"| {r['where']} | {r['backend']} | {r['single_runs_s']:.2f} | "
+              f"{r['batch_runs_s']:.1f} | {r['batch_per_core_runs_s']:.1f} | "
+              f"{r['batch_over_single']:.1f}x | {r['batch_over_1core_single']:.1f}x | "
+              f"{r['batch_over_1core_single_numpy']:.1f}x |")
     return rows

@@ -442,7 +442,7 @@ def _summary(m: dict, res) -> list[str]:
     return lines
 
 
-def prepare_case(args, design=None, trajectory=None) -> dict:
+def prepare_case(args, design=None, trajectory=None, *, note: bool = True) -> dict:
     """Everything ``gsq simulate`` builds from ``args`` before it flies: ``trajectory``,
     ``table``, ``controller``, ``plant`` and the keyword arguments ``sim_kw`` of
     :func:`sim.closed_loop.simulate` (duration, feedforward, start, x_hat0_error).
@@ -451,6 +451,8 @@ def prepare_case(args, design=None, trajectory=None) -> dict:
     these ``args`` (``gsq sweep`` designs each table once); default: designed here.
     ``trajectory``: the trajectory of these ``args`` when already built (``gsq sweep`` builds
     one per batch family: the same scenario, parameters and files); default: built here.
+    ``note``: print the step backend's note on stderr for a backend other than numpy (``gsq
+    sweep`` does not, once per case).
     """
     from tools.cli import UserError
     from tools.step_backend import make_controller
@@ -474,9 +476,9 @@ def prepare_case(args, design=None, trajectory=None) -> dict:
     if model_error and profile is not None:
         raise UserError("--model-error applies to the thesis plant (4.4); with a vehicle "
                         "profile the inner loop's own response is the model (drop one)")
-    try:  # a sweep's cases have no step_backend: the numpy core
+    try:  # the numpy core unless --step-backend (a sweep parameter too) says otherwise
         controller = make_controller(args, table, "gsq simulate", default="numpy", say_numpy=False,
-                                     feedback=args.feedback, scheduler=scheduler,
+                                     say=note, feedback=args.feedback, scheduler=scheduler,
                                      psi_tol=switch_tol, force=force)
     except UserError as e:
         hint = " (--force runs it anyway)" if "delta_crit" in str(e) else ""
@@ -546,7 +548,7 @@ def case_metrics_runs(runs) -> list[dict]:
     return out
 
 
-def simulate_case(args, design=None, *, progress: bool = True):
+def simulate_case(args, design=None, *, progress: bool = True, note: bool = True):
     """Run the closed loop that ``gsq simulate`` with ``args`` runs, without printing or writing.
 
     Parameters
@@ -557,6 +559,8 @@ def simulate_case(args, design=None, *, progress: bool = True):
         As :func:`prepare_case`.
     progress : bool
         A progress bar on long runs in a terminal.
+    note : bool
+        As :func:`prepare_case`.
 
     Returns
     -------
@@ -564,7 +568,7 @@ def simulate_case(args, design=None, *, progress: bool = True):
     """
     from sim.closed_loop import simulate
 
-    case = prepare_case(args, design)
+    case = prepare_case(args, design, note=note)
     n_steps = int(math.floor(case["sim_kw"]["duration"] / case["controller"].dt + 1e-9))
     res = simulate(case["controller"], case["trajectory"], plant=case["plant"],
                    progress=_progress(n_steps) if progress else None, **case["sim_kw"])

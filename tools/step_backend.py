@@ -21,10 +21,12 @@ def add_step_backend_option(p: argparse.ArgumentParser, default: str = "auto") -
                         f"(C where available and supported, else numpy; default {default})")
 
 
-def make_controller(args, table, prog: str, *, default: str = "auto", say_numpy: bool = True, **kw):
+def make_controller(args, table, prog: str, *, default: str = "auto", say_numpy: bool = True,
+                    say: bool = True, **kw):
     """The controller of ``args.step_backend`` (``default`` when ``args`` has none; keyword
     arguments: Controller's); prints the backend note on stderr (not for the numpy core when
-    ``say_numpy`` is false: the offline commands' default needs no word). A ``ValueError``
+    ``say_numpy`` is false: the offline commands' default needs no word; never when ``say``
+    is false: ``gsq sweep``'s cases). A ``ValueError``
     (``c`` unavailable or unsupported, a bad configuration) becomes a
     :class:`tools.cli.UserError`."""
     from gs_cstep import make_controller as make
@@ -36,6 +38,6 @@ def make_controller(args, table, prog: str, *, default: str = "auto", say_numpy:
         ctl, note = make(table, backend=backend, **kw)
     except ValueError as e:
         raise UserError(str(e)) from None
-    if say_numpy or backend != "numpy":
+    if say and (say_numpy or backend != "numpy"):
         print(f"{prog}: {note}", file=sys.stderr, flush=True)
     return ctl

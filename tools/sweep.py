@@ -121,7 +121,7 @@ def run_case(argv) -> dict:
 
     try:
         args = parse_case(argv)
-        _, _, _, m = simulate_case(args, _design(args), progress=False)
+        _, _, _, m = simulate_case(args, _design(args), progress=False, note=False)
     except (UserError, ValueError, FileNotFoundError) as e:
         return {"engine": "single", "error": str(e) or type(e).__name__}
     return {"engine": "single", "error": None, **row_of_metrics(m)}

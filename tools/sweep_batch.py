@@ -1,16 +1,18 @@
 """Which cases of a sweep run together: the task plan of ``gsq sweep`` and the task body.
 
 :func:`plan` splits the cases into tasks: cases of one family (the same design, scenario and
-its parameters, duration, start, feedforward, plant rate, and whether an initial estimate error
-is given) share a task of up to :data:`BATCH_MAX` runs; cases that name a vehicle profile,
+its parameters, duration, start, feedforward, plant rate, whether an initial estimate error
+is given, and the step backend) share a task of up to :data:`BATCH_MAX` runs; cases that name a vehicle profile,
 and every case with ``batch=False``, go in small tasks of one-at-a-time runs.
 
 :func:`run_items` runs one task. It builds every case exactly as ``gsq simulate`` does
 (:func:`tools.cmd_simulate.prepare_case`; the cases of one family share one trajectory, built
 once, as its key fixes everything the trajectory is built from), steps the cases :func:`sim.batch.batchable`
-accepts together with :func:`sim.batch.simulate_batch` (row ``engine = batch``) and runs the
-others, and any run the batch marks ``redo``, one at a time (``engine = single``). Both give
-the same metrics for the same case (tests/tools/test_sweep_batch.py).
+accepts together with :func:`sim.batch.simulate_batch` (row ``engine = batch``; a family of
+``step_backend = "c"`` steps the C step run by run, one of ``numpy`` the numpy core
+vectorised: :func:`sim.batch.core_of`) and runs the others, and any run the batch marks
+``redo``, one at a time (``engine = single``). Both give the same metrics for the same case
+(tests/tools/test_sweep_batch.py).
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ def _family(args) -> tuple | None:
         return None
     return (_design_key(args), args.scenario, tuple(args.overrides), args.scenario_file,
             args.reference, args.duration, args.start, args.feedforward, args.plant_rate,
-            args.feedback == "output" and args.x_hat_error is not None)
+            args.feedback == "output" and args.x_hat_error is not None, args.step_backend)
 
 
 def plan(items, *, batch: bool = True, workers: int = 1) -> list:
@@ -81,7 +83,7 @@ def run_items(items, batch: bool = True) -> list:
         try:
             args = parse_case(argv)
             fam = _family(args)
-            case = prepare_case(args, _design(args), trajectories.get(fam))
+            case = prepare_case(args, _design(args), trajectories.get(fam), note=False)
         except (UserError, ValueError, FileNotFoundError):
             rows[key] = run_case(argv)  # the same error, as the one-at-a-time row
             continue

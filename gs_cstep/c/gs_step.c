@@ -707,3 +707,21 @@ int gs_step(gs_ctl_t *c, const double *y, const double *r, int r_len, double u_o
         c->measurements += 1;
     return GS_OK;
 }
+
+void gs_step_batch(long n_runs, gs_ctl_t *c, const unsigned char *active, const double *y,
+                   int y_len, const double *r, int r_len, double *u_out, int *rc, int *sector,
+                   double *psi_star, unsigned char *saturated, double *x_hat)
+{
+    long k;
+    int i;
+    for (k = 0; k < n_runs; k++) {
+        gs_ctl_t *ck = c + k;
+        rc[k] = active[k] ? gs_step(ck, y + (long)y_len * k, r, r_len, u_out + GS_NU * k) : GS_OK;
+        sector[k] = ck->sector;
+        psi_star[k] = ck->psi_star;
+        for (i = 0; i < GS_NU; i++)
+            saturated[GS_NU * k + i] = (unsigned char)(ck->saturated[i] != 0);
+        for (i = 0; i < GS_NX; i++)
+            x_hat[GS_NX * k + i] = ck->x_hat[i];
+    }
+}

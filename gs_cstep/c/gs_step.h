@@ -165,6 +165,17 @@ void gs_rk4_steps(double g, const double drag[6], double x[GS_NX], const double 
 void gs_rk4_steps_batch(long n_runs, const double *g, const double *drag, double *x,
                         const double *u, const double *w, double h, long n);
 
+/* gs_step for each of n_runs controllers c[k] (the batched sweep with the C step backend,
+ * sim/batch.py), all on the same kind of table: run k, if active[k], steps c[k] with the
+ * measurement y + y_len k (y: n_runs x y_len, y_len = the table's ny) and the shared
+ * reference r (r_len 4 or 16) into u_out + 4 k, and rc[k] is gs_step's return code (GS_OK for
+ * an inactive run, which is left untouched). For every run it then writes what the offline
+ * loop records after a step: sector[k], psi_star[k], saturated[4 k ..] (0/1) and the estimate
+ * for the next step x_hat[12 k ..]. Each run gets exactly the bits gs_step gives it alone. */
+void gs_step_batch(long n_runs, gs_ctl_t *c, const unsigned char *active, const double *y,
+                   int y_len, const double *r, int r_len, double *u_out, int *rc, int *sector,
+                   double *psi_star, unsigned char *saturated, double *x_hat);
+
 #ifdef __cplusplus
 }
 #endif

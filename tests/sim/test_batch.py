@@ -1,7 +1,8 @@
 """sim.batch: every batched run equals sim.closed_loop.simulate with the same inputs, array for
 array (np.array_equal), over the scheduler, control, feedback and reference variants, noise,
 wind, model error, an initial estimate error and divergence; each test twice, with the C RK4
-(gs_cstep) and with numpy's (GSQ_CSTEP_DISABLE=1), for the batch and the scalar path alike."""
+(gs_cstep) and with numpy's (GSQ_CSTEP_DISABLE=1), for the batch and the scalar path alike.
+The same for a batch of the C step backend (gs_cstep.CController) against simulate with it."""
 from __future__ import annotations
 
 import math
@@ -66,17 +67,28 @@ RUNS = [(None, {}, None, 0), ([0.8, -0.5, 0.2], {}, 0.02, 1),
         (None, {"mass": 0.2, "drag": -0.5}, 0.03, 2), ([0.0, 0.4, 0.0], {"inertia": -0.3}, None, 3)]
 
 
+def _c_controller(*a, **kw):
+    """A gs_cstep.CController (the test is skipped where the C module is not built)."""
+    why = gs_cstep._module_problem()
+    if why:
+        pytest.skip(f"C step: {why}")
+    return gs_cstep.CController(*a, **kw)
+
+
 def _same(table, sched, feedback, trajectory, duration, runs, *, feedforward=False,
-          errors=None, force=False):
-    ctl = Controller(table, feedback=feedback, scheduler=sched, force=force)
+          errors=None, force=False, make=Controller):
+    """The batch of ``make``'s controller (Controller: the numpy core; _c_controller: the C
+    step) equals simulate with ``make``'s controller, run by run."""
+    ctl = make(table, feedback=feedback, scheduler=sched, force=force)
     makers = _plants(table, runs)
     batch = simulate_batch(ctl, trajectory, [m() for m in makers], duration=duration,
                            feedforward=feedforward, x_hat0_errors=errors)
     for i, m in enumerate(makers):
-        one = simulate(Controller(table, feedback=feedback, scheduler=sched, force=force),
+        one = simulate(make(table, feedback=feedback, scheduler=sched, force=force),
                        trajectory, duration=duration, plant=m(), feedforward=feedforward,
                        x_hat0_error=None if errors is None else errors[i])
         b = batch[i]
+        assert b.extra["core"] == ("c" if make is _c_controller else "numpy")
         for f in ARRAYS:
             assert np.array_equal(getattr(one, f), getattr(b, f)), (i, f)
         for f in SCALARS:
@@ -109,6 +121,32 @@ def test_batch_equals_simulate_when_runs_diverge_at_different_times(tables):
     assert [r.diverged for r in b] == [False, True, True, True]
     assert len({r.n for r in b}) == 4
     assert "tilt" in b[1].reason and "position error" in b[2].reason
+
+
+@pytest.mark.parametrize("control, sched, feedback, ff", [
+    ("pi", "sector", "output", False), ("pi", "sector", "state", True),
+    ("p", "fixed", "output", True), ("p", "sector", "state", False),
+])
+def test_the_c_step_batch_equals_simulate_with_the_c_step_per_run(tables, control, sched,
+                                                                   feedback, ff):
+    """A batch of a CController: every run bit for bit the one ``gsq simulate --step-backend c``
+    flies (the same gs_step per run)."""
+    _same(tables[control], sched, feedback, make_scenario("lissajous"), 0.8, RUNS,
+          feedforward=ff, make=_c_controller)
+
+
+def test_the_c_step_batch_with_an_initial_estimate_error_and_diverging_runs(tables):
+    errs = [np.array([0.5, 0.5, 0.5, 0, 0, 0.2] + [0.0] * 6) * (i + 1) for i in range(4)]
+    b = _same(tables["fine"], "sector", "output", make_scenario("circle-tangent"), 2.0, RUNS,
+              errors=errs, make=_c_controller)
+    assert max(r.switches for r in b) > 0
+    runs = [(None, {}, 0.02, 0), ([30.0, 0.0, 0.0], {}, None, 1),
+            ([0.0, 8.0, -20.0], {"inertia": 3.0}, None, 2),
+            (None, {"inertia": -0.9, "drag": 5.0}, None, 3)]
+    b = _same(tables["pi"], "sector", "output", make_scenario("lissajous"), 5.0, runs,
+              make=_c_controller)
+    assert [r.diverged for r in b] == [False, True, True, True]
+    assert len({r.n for r in b}) == 4
 
 
 def test_compact_records_keep_what_the_metrics_read(tables):
