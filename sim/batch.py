@@ -145,19 +145,22 @@ def _rk4_steps_numpy(x, u, h, n, d, g, w):
 def _rk4_steps_c(c_batch):
     """:func:`_rk4_steps_numpy`'s signature over gs_cstep's ``rk4_steps_batch`` (run-major
     arrays: x and u are transposed at every call, copies of 16 N numbers, small beside the
-    RK4; d, g and w, which a batch passes the same arrays of at every step, once)."""
-    held = {}  # id -> (the array, its run-major copy); the array is kept, so its id stays
+    RK4; d, g and w, which a batch passes the same objects of at every step, once, broadcast
+    to one row per run: the same values)."""
+    held = {}  # id -> (the object, its run-major copy); the object is kept, so its id stays
 
-    def run_major(a):
-        if a is None or np.ndim(a) == 0:
-            return a
+    def run_major(a, n: int):
+        if a is None:
+            return None
         hit = held.get(id(a))
-        if hit is None or hit[0] is not a:
-            hit = held[id(a)] = (a, np.ascontiguousarray(np.asarray(a).T, dtype=np.float64))
+        if hit is None or hit[0] is not a or hit[1].shape[0] != n:
+            t = np.asarray(a, dtype=np.float64).T
+            hit = held[id(a)] = (a, np.ascontiguousarray(np.broadcast_to(t, (n,) + t.shape[1:])))
         return hit[1]
 
     def steps(x, u, h, n, d, g, w):
-        return c_batch(x.T, u.T, run_major(g), run_major(d), h, n, run_major(w)).T
+        m = x.shape[1]
+        return c_batch(x.T, u.T, run_major(g, m), run_major(d, m), h, n, run_major(w, m)).T
     return steps
 
 
