@@ -6,7 +6,15 @@ the duration, the plant rate, the start and whether an initial estimate is given
 its own :class:`sim.plant.Plant` (parameters, so model error; input gain; wind; noise and its
 seed) and initial estimate error.
 
-How it stays bit-identical (docs/sweep.md): every quantity is computed with the same IEEE
+One closed loop (the divergence checks, the measurement and its noise, the records, the plant)
+with two controller cores, chosen by the family's controller (:func:`core_of`):
+:class:`_NumpyCore`, the numpy core's step vectorised over the runs (below), for a
+:class:`gs_core.controller.Controller`; :class:`_CCore`, the C step run by run
+(:class:`gs_cstep.batch.StepBatch`, one ``gs_step`` per run and step), for a
+:class:`gs_cstep.CController`: each run then equals ``simulate`` with a CController
+(``gsq simulate --step-backend c``), as it calls the same C function with the same inputs.
+
+How the numpy core stays bit-identical (docs/sweep.md): every quantity is computed with the same IEEE
 operations in the same order as the scalar path, elementwise over the runs:
 
 - the dynamics (4.4) and RK4 of :func:`gs_core.model.rk4_lists` / ``_f`` term by term
