@@ -42,6 +42,26 @@ def shared_logs() -> Path:
 
 
 @pytest.fixture(scope="session")
+def table_pi4():
+    """The default design at psi_tol = pi/4 (the region-of-attraction tests' table)."""
+    import math
+
+    from gs_core.config import Config
+    from gs_core.design import build_table
+
+    return build_table(Config(), math.pi / 4)[0]
+
+
+@pytest.fixture(scope="session")
+def switched_output_pi4(table_pi4):
+    """The switched output-feedback certificate of ``table_pi4``'s sector 1 on 3 yaw samples
+    (verified on 7): one SDP of tens of seconds, shared by the tests that need it."""
+    from gs_core import roa
+
+    return roa.switched_roa(table_pi4, 0, n_grid=3, feedback="output")
+
+
+@pytest.fixture(scope="session")
 def table_pi():
     from gs_core.config import Config
     from gs_core.design import build_table

@@ -2,8 +2,10 @@
 
 An autopilot reports its estimator's position (LOCAL_POSITION_NED), not the true one. PX4 SIH
 sends the simulated truth on request as HIL_STATE_QUATERNION (message 115; lat, lon, alt of the
-true position), and so does the built-in vehicle (``gsq vehicle``). This records both from a
-link (``--record``: requests them at 50 Hz and writes a ``.tlog``) and reports, for each axis
+true position), and so does the built-in vehicle (``gsq vehicle``); ArduPilot's SITL sends it
+as SIM_STATE (message 108; lat_int, lon_int, alt). This records them from a link
+(``--record``: requests LOCAL_POSITION_NED and both truth messages at 50 Hz and writes a
+``.tlog``) and reports, for each axis
 (ENU x east, y north, z up), the error estimate - truth over the samples at least
 ``min_height`` above the take-off ground (truth): its std, the 1/e time of its autocorrelation,
 its change per 0.1 s and its rms in octave bands from 0.01 to 2.56 Hz (Welch, on a uniform
@@ -58,18 +60,25 @@ def _read(path: str | Path):
     est, truth = [], []
     try:
         while True:
-            m = conn.recv_match(type=["LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"])
+            m = conn.recv_match(type=["LOCAL_POSITION_NED", "HIL_STATE_QUATERNION", "SIM_STATE"])
             if m is None:
                 break
-            if m.get_type() == "LOCAL_POSITION_NED":
+            kind = m.get_type()
+            if kind == "LOCAL_POSITION_NED":
                 v = (m._timestamp, m.time_boot_ms * 1e-3, m.y, m.x, -m.z)  # ENU
                 if all(map(math.isfinite, v)):
                     est.append(v)
-            else:
+            elif kind == "HIL_STATE_QUATERNION":
                 truth.append((m._timestamp, m.time_usec * 1e-6, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3))
+            else:  # SIM_STATE: no time stamp; lat_int/lon_int (1e-7 deg) where sent, else the floats
+                lat = m.lat_int * 1e-7 if getattr(m, "lat_int", 0) else m.lat
+                lon = m.lon_int * 1e-7 if getattr(m, "lon_int", 0) else m.lon
+                v = (m._timestamp, 0.0, lat, lon, m.alt)
+                if all(map(math.isfinite, v)):
+                    truth.append(v)
     finally:
         conn.close()
-    for name, rows in (("LOCAL_POSITION_NED", est), ("HIL_STATE_QUATERNION", truth)):
+    for name, rows in (("LOCAL_POSITION_NED", est), ("HIL_STATE_QUATERNION or SIM_STATE", truth)):
         if len(rows) < 50:
             raise ValueError(f"{path}: {len(rows)} samples of {name}; at least 50 needed")
     return np.array(est), np.array(truth)
@@ -110,7 +119,7 @@ def estimate_error(path: str | Path, *, min_height: float = 0.5) -> dict:
     Parameters
     ----------
     path : str or Path
-        A ``.tlog`` with LOCAL_POSITION_NED and HIL_STATE_QUATERNION of one vehicle.
+        A ``.tlog`` with LOCAL_POSITION_NED and HIL_STATE_QUATERNION or SIM_STATE of one vehicle.
     min_height : float
         Only samples whose true height is at least this above the take-off ground, m.
 
@@ -153,7 +162,7 @@ def estimate_error(path: str | Path, *, min_height: float = 0.5) -> dict:
 
 def record(connect: str, out: str | Path, duration: float, *, rate_hz: float = 50.0,
            wait: float = 60.0) -> int:
-    """Request LOCAL_POSITION_NED and HIL_STATE_QUATERNION at ``rate_hz`` on ``connect`` and
+    """Request LOCAL_POSITION_NED, HIL_STATE_QUATERNION and SIM_STATE at ``rate_hz`` on ``connect`` and
     write every message received for ``duration`` s to ``out`` (tlog); returns the count.
 
     Raises
@@ -175,7 +184,8 @@ def record(connect: str, out: str | Path, duration: float, *, rate_hz: float = 5
             m.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
         sysid, compid = hb.get_srcSystem(), hb.get_srcComponent()
-        for mid in (M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+        for mid in (M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, M.MAVLINK_MSG_ID_SIM_STATE,
+                    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
             m.mav.command_long_send(sysid, compid, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid,
                                     1e6 / rate_hz, 0, 0, 0, 0, 0)
         with Path(out).open("wb") as fh:

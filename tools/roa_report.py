@@ -20,12 +20,14 @@ _SHOWN = ("x", "z", "theta", "psi", "vx", "vz", "thetad", "psid")
 
 def build_report(table, *, sample: bool = False, workers: int = 1, table_path=None,
                  duration: float = 20.0, plot_rays: int = 0, at: str = "centre",
-                 n_grid_output: int = 7) -> dict:
+                 n_grid_output: int = 7, switched_output=None) -> dict:
     """The report as a JSON-able dict; ``sample`` adds the sampled estimates (state feedback,
     and output feedback with the observer) and the containment checks; ``plot_rays`` > 0 also
     bisects that many rays per plot slice (:data:`SLICES`, state feedback).
     ``n_grid_output``: yaw samples of the switched output-feedback SDP (``switched_roa``'s
-    ``n_grid``; verified on 3 n_grid_output - 2).
+    ``n_grid``; verified on 3 n_grid_output - 2). ``switched_output``: that SDP's result
+    (``switched_roa(table, 0, n_grid=n_grid_output, feedback="output")``) when the caller has
+    it already (it takes tens of seconds); None: solved here.
 
     The certified output-feedback estimates of sector 1 are always in the report: frozen
     (:func:`gs_core.roa.output_roa`, ``"output"``) and switched
@@ -67,7 +69,9 @@ def build_report(table, *, sample: bool = False, workers: int = 1, table_path=No
 
     sw = [at_edge(s) for s in sw]
     out = roa.output_roa(table, 0, psi_ref if at == "edge" else None)
-    out_sw = at_edge(roa.switched_roa(table, 0, n_grid=n_grid_output, feedback="output"))
+    if switched_output is None:
+        switched_output = roa.switched_roa(table, 0, n_grid=n_grid_output, feedback="output")
+    out_sw = at_edge(switched_output)
     rep = {
         "feedback": "state", "control": table.control, "sector_width": table.sector_width,
         "n_sectors": table.n_sectors, "hysteresis": h,
@@ -161,7 +165,7 @@ def format_report(rep: dict) -> list[str]:
     o = rep.get("output")
     if o:
         lines.append(
-            f"  output feedback (observer, estimate from the first measurement; frozen, sector 1): "
+            "  output feedback (observer, estimate from the first measurement; frozen, sector 1): "
             + (f"c = {o['c']:.4g} (binding {o['binding']}); {_fmt_bounds(o['bounds'])}" if o["c"] > 0
                else f"none: {o['note']}"))
     o = rep.get("output_switched")

@@ -7,7 +7,7 @@ import pytest
 
 from gs_core import roa
 from gs_core.config import Config
-from gs_core.model import IPSI, IX, NX, T_yaw
+from gs_core.model import IPSI, NX, T_yaw
 
 
 def _controller_follows_loop(table, A, U, init, psi: float, seed: int):
@@ -82,11 +82,8 @@ def test_shapes_and_errors():
 
 
 @pytest.fixture(scope="module")
-def table():
-    from gs_core.design import build_table
-
-    t, _ = build_table(Config(), math.pi / 4)
-    return t
+def table(table_pi4):
+    return table_pi4
 
 
 def test_frozen_P_is_the_lqr_cost_to_go_and_c_touches_a_limit(table):
@@ -240,9 +237,9 @@ def test_points_of_the_output_feedback_set_stay_unsaturated_in_the_controller(ta
 
 
 @pytest.fixture(scope="module")
-def switched_output(table):
+def switched_output(switched_output_pi4):
     # 3 yaw samples for the SDP (edges and centre), verified on 7; the report uses 7 / 19
-    return roa.switched_roa(table, 0, n_grid=3, feedback="output")
+    return switched_output_pi4
 
 
 def _band_loops(table, psis):

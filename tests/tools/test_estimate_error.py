@@ -16,10 +16,11 @@ LAT0, LON0, ALT0 = 47.397742, 8.545594, 488.0
 R = 6378137.0
 
 
-def _write(path, *, error, duration=120.0, rate=50.0, ground=5.0, truth=True):
+def _write(path, *, error, duration=120.0, rate=50.0, ground=5.0, truth="hil"):
     """A vehicle that climbs to 5 m at ``ground`` s and holds (0, 0, 5) m ENU, whose estimate
-    (LOCAL_POSITION_NED) is the truth + error(t) (ENU, m); the truth (HIL_STATE_QUATERNION) with
-    time_usec 0, as PX4 SIH sends it; tlog stamps = t."""
+    (LOCAL_POSITION_NED) is the truth + error(t) (ENU, m); the truth as HIL_STATE_QUATERNION
+    with time_usec 0, as PX4 SIH sends it ("hil"), as SIM_STATE as ArduPilot's SITL sends it
+    ("sim"), or none (None); tlog stamps = t."""
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     out = bytearray()
     for k in range(int(duration * rate)):
@@ -27,7 +28,11 @@ def _write(path, *, error, duration=120.0, rate=50.0, ground=5.0, truth=True):
         h = 5.0 if t >= ground else 0.0
         ex, ey, ez = error(t)
         msgs = [mavlink.MAVLink_local_position_ned_message(int(round(t * 1000)), ey, ex, -(h + ez), 0, 0, 0)]
-        if truth:
+        if truth == "sim":
+            msgs.append(mavlink.MAVLink_sim_state_message(
+                1, 0, 0, 0, 0, 0, 0, 0, 0, -9.8, 0, 0, 0, LAT0, LON0, ALT0 + h, 0, 0, 0, 0, 0,
+                int(round(LAT0 * 1e7)), int(round(LON0 * 1e7))))
+        elif truth == "hil":
             msgs.append(mavlink.MAVLink_hil_state_quaternion_message(
                 0, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, int(round(LAT0 * 1e7)), int(round(LON0 * 1e7)),
                 int(round((ALT0 + h) * 1000)), 0, 0, 0, 0, 0, 0, 0, 0))
@@ -43,8 +48,9 @@ def _sines(t):
             0.05 * math.sin(2 * math.pi * 0.11 * t + 2.0))    # band 0.08-0.16 Hz
 
 
-def test_each_axis_error_lands_in_its_band_with_its_rms(tmp_path):
-    r = estimate_error(_write(tmp_path / "f.tlog", error=_sines))
+@pytest.mark.parametrize("truth", ["hil", "sim"])
+def test_each_axis_error_lands_in_its_band_with_its_rms(tmp_path, truth):
+    r = estimate_error(_write(tmp_path / "f.tlog", error=_sines, truth=truth))
     assert r["seconds"] == pytest.approx(115.0, abs=0.5)
     band = {a: {lo: rms for lo, _, rms in r["axes"][a]["bands"]} for a in "xyz"}
     for axis, lo, amp in (("x", 0.16, 0.03), ("y", 0.64, 0.02), ("z", 0.08, 0.05)):
@@ -60,8 +66,8 @@ def test_each_axis_error_lands_in_its_band_with_its_rms(tmp_path):
 
 
 def test_a_log_without_the_truth_or_airborne_time_is_a_clear_error(tmp_path, capsys):
-    bad = _write(tmp_path / "no-truth.tlog", error=_sines, duration=20.0, truth=False)
-    with pytest.raises(ValueError, match="0 samples of HIL_STATE_QUATERNION"):
+    bad = _write(tmp_path / "no-truth.tlog", error=_sines, duration=20.0, truth=None)
+    with pytest.raises(ValueError, match="0 samples of HIL_STATE_QUATERNION or SIM_STATE"):
         estimate_error(bad)
     low = _write(tmp_path / "low.tlog", error=_sines, duration=12.0, ground=6.0)
     with pytest.raises(ValueError, match=r"at least 0.5 m up; at least 10 s needed"):

@@ -7,16 +7,12 @@ import numpy as np
 import pytest
 
 from gs_core import roa
-from gs_core.config import Config
 from tools import roa_sample
 
 
 @pytest.fixture(scope="module")
-def table():
-    from gs_core.design import build_table
-
-    t, _ = build_table(Config(), math.pi / 4)
-    return t
+def table(table_pi4):
+    return table_pi4
 
 
 def test_converged_definition(table):
@@ -70,7 +66,7 @@ def test_certified_lies_inside_sampled(table):
             assert roa_sample.run_from(table, x, psi_ref=psi, duration=8.0), (s.kind, x)
 
 
-def test_certified_output_feedback_lies_inside_sampled_output_feedback(table):
+def test_certified_output_feedback_lies_inside_sampled_output_feedback(table, switched_output_pi4):
     """The output-feedback certificates (gs_core.roa.output_roa, frozen, and switched_roa
     with feedback="output", here on 3 yaw samples verified on 7) against the nonlinear
     closed loop with the observer (run_from(feedback="output"): the estimate starts from the
@@ -78,7 +74,7 @@ def test_certified_output_feedback_lies_inside_sampled_output_feedback(table):
     a direction converges, and so do points drawn inside each certified set."""
     psi = float(table.psi_star[0])
     out = roa.output_roa(table, 0)
-    sw = roa.switched_roa(table, 0, n_grid=3, feedback="output")
+    sw = switched_output_pi4
     assert out.c > 0 and sw.c > 0, sw.note
     for name in ("x", "vz", "theta", "psi", "x+vx"):
         d = roa_sample.DIRECTIONS[name]

@@ -1,27 +1,21 @@
 """The report of ``gsq design --roa`` (tools/roa_report.py): the plot draws every certified
 set it has, state and output feedback, frozen and switched."""
-import math
-
 import numpy as np
 import pytest
 
 from gs_core import roa
-from gs_core.config import Config
 from tools import roa_report
 
 
 @pytest.fixture(scope="module")
-def table():
-    from gs_core.design import build_table
-
-    t, _ = build_table(Config(), math.pi / 4)
-    return t
+def table(table_pi4):
+    return table_pi4
 
 
 @pytest.fixture(scope="module")
-def report(table):
+def report(table, switched_output_pi4):
     # 3 yaw samples for the switched output-feedback SDP (verified on 7); the CLI uses 7
-    return roa_report.build_report(table, n_grid_output=3)
+    return roa_report.build_report(table, n_grid_output=3, switched_output=switched_output_pi4)
 
 
 def _on_boundary(pts, X, c, ia, ib):
