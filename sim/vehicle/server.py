@@ -226,9 +226,17 @@ class VehicleServer:
         if c.changed:
             c.changed = False
             hb = self.telemetry.heartbeat()
+            # the landed state goes with it: a lockstep flight that ends at the disarm would
+            # otherwise leave the last EXTENDED_SYS_STATE (a 1 Hz stream) from before the landing
+            ess = None
             for l in self.links:
-                if self.sched[id(l)].enabled("HEARTBEAT"):
+                sched = self.sched[id(l)]
+                if sched.enabled("HEARTBEAT"):
                     l.send(hb, now)
+                if sched.enabled("EXTENDED_SYS_STATE"):
+                    if ess is None:
+                        ess = self.telemetry.build("EXTENDED_SYS_STATE", self.vehicle.snapshot())
+                    l.send(ess, now)
         for sev, text in c.pop_events():
             self._send_all(self.telemetry.statustext(sev, text), now)
 

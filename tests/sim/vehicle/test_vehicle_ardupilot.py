@@ -92,3 +92,41 @@ def test_ardupilot_setpoints_outside_guided_are_ignored(vehicle):
     assert c.recv("HEARTBEAT", 2.0, cond=lambda m: m.custom_mode == 4) is not None
     v.stop()
     assert "setpoint_not_guided" in v.stdout
+
+
+def test_the_landed_state_follows_the_disarm_in_lockstep(vehicle):
+    """Lockstep: time stands still once the client stops ticking, so a 1 Hz EXTENDED_SYS_STATE
+    stream left the last landed state from before the landing (gsq autopilot check then said
+    "landed_state 2"). It now goes out with the HEARTBEAT of every arming or mode change: after
+    LAND disarms on the ground, ON_GROUND arrives without another tick."""
+    v = vehicle("--autopilot", "ardupilot", "--guid-options", "8", "--lockstep",
+                "--inner-loop", "ardupilot")
+    c = v.client(sysid=255, compid=190)
+    for mid in (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                M.MAVLINK_MSG_ID_ATTITUDE):
+        assert c.set_interval(mid, 1e6 if mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE else 20000
+                              ).result == M.MAV_RESULT_ACCEPTED
+    c.tick(0.0)
+    assert c.command(176, 1.0, GUIDED_NOGPS).result == M.MAV_RESULT_ACCEPTED
+    assert c.arm().result == M.MAV_RESULT_ACCEPTED
+    for _ in range(150):                               # up about a metre, then back down
+        c.tick(0.7)
+    for _ in range(1500):
+        msgs = c.tick(0.2)
+        if any(m.get_type() == "LOCAL_POSITION_NED" and m.z > -0.001 for m in msgs):
+            break
+    assert c.arm(False).result == M.MAV_RESULT_FAILED  # ArduCopter: blind in GUIDED_NOGPS
+    assert c.command(176, 1.0, 9.0).result == M.MAV_RESULT_ACCEPTED    # LAND
+    disarmed = None
+    for _ in range(300):
+        msgs = c.tick(0.0)
+        for k, m in enumerate(msgs):
+            if m.get_type() == "HEARTBEAT" and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED:
+                disarmed = msgs[k:]
+                break
+        if disarmed is not None:
+            break
+    assert disarmed is not None, "LAND did not disarm"
+    after = disarmed + c.collect(0.5)                  # no tick: simulated time stands still
+    ess = [m.landed_state for m in after if m.get_type() == "EXTENDED_SYS_STATE"]
+    assert ess and ess[-1] == M.MAV_LANDED_STATE_ON_GROUND, ess
