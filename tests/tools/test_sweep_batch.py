@@ -33,6 +33,16 @@ def _rows(path):
         return list(csv.DictReader(fh))
 
 
+def _both_engines(tmp_path, spec_text):
+    """The sweep of ``spec_text`` batched (out dir b) and one at a time (s): their rows."""
+    spec = tmp_path / "spec.toml"
+    spec.write_text(spec_text)
+    for d, extra in (("b", []), ("s", ["--no-batch"])):
+        assert main(["sweep", str(spec), "--out", str(tmp_path / d), "--scheduler", "inline",
+                     "--quiet", *extra]) == 0
+    return _rows(tmp_path / "b" / "sweep.csv"), _rows(tmp_path / "s" / "sweep.csv")
+
+
 @pytest.mark.parametrize("rk4", ["c", "numpy"])
 def test_batched_sweep_equals_one_at_a_time(tmp_path, monkeypatch, rk4):
     """With the C RK4 (batch and plant) and with numpy's (GSQ_CSTEP_DISABLE=1)."""
@@ -42,12 +52,7 @@ def test_batched_sweep_equals_one_at_a_time(tmp_path, monkeypatch, rk4):
         monkeypatch.delenv(gs_cstep.DISABLE_ENV, raising=False)
         if gs_cstep.available():
             pytest.skip(f"C step: {gs_cstep.available()}")
-    spec = tmp_path / "spec.toml"
-    spec.write_text(SPEC)
-    for d, extra in (("b", []), ("s", ["--no-batch"])):
-        assert main(["sweep", str(spec), "--out", str(tmp_path / d), "--scheduler", "inline",
-                     "--quiet", *extra]) == 0
-    b, s = _rows(tmp_path / "b" / "sweep.csv"), _rows(tmp_path / "s" / "sweep.csv")
+    b, s = _both_engines(tmp_path, SPEC)
     assert len(b) == 12
     assert {r["engine"] for r in b} == {"batch"} and {r["engine"] for r in s} == {"single"}
     for rb, rs in zip(b, s):
@@ -93,12 +98,7 @@ def test_the_tilt_verdict_is_in_the_table_as_simulate_gives_it(tmp_path):
 
     from tools.sweep import FLAT_DICTS
 
-    spec = tmp_path / "spec.toml"
-    spec.write_text(TILT_SPEC)
-    for d, extra in (("b", []), ("s", ["--no-batch"])):
-        assert main(["sweep", str(spec), "--out", str(tmp_path / d), "--scheduler", "inline",
-                     "--quiet", *extra]) == 0
-    b, s = _rows(tmp_path / "b" / "sweep.csv"), _rows(tmp_path / "s" / "sweep.csv")
+    b, s = _both_engines(tmp_path, TILT_SPEC)
     assert [r["engine"] for r in b] == ["batch", "batch"]
     assert (tmp_path / "b" / "oscillation.png").stat().st_size > 0
     verdict, fields = FLAT_DICTS["tilt_oscillation"]
@@ -145,12 +145,7 @@ def test_a_c_step_sweep_batched_equals_one_at_a_time_and_gsq_simulate(tmp_path, 
     monkeypatch.delenv(gs_cstep.DISABLE_ENV, raising=False)
     if gs_cstep.available():
         pytest.skip(f"C step: {gs_cstep.available()}")
-    spec = tmp_path / "spec.toml"
-    spec.write_text(C_SPEC)
-    for d, extra in (("b", []), ("s", ["--no-batch"])):
-        assert main(["sweep", str(spec), "--out", str(tmp_path / d), "--scheduler", "inline",
-                     "--quiet", *extra]) == 0
-    b, s = _rows(tmp_path / "b" / "sweep.csv"), _rows(tmp_path / "s" / "sweep.csv")
+    b, s = _both_engines(tmp_path, C_SPEC)
     assert len(b) == 8 and {r["engine"] for r in b} == {"batch"}
     for rb, rs in zip(b, s):
         assert rb.pop("engine") == "batch" and rs.pop("engine") == "single"
@@ -178,11 +173,7 @@ def test_without_the_c_module_a_c_step_sweep_says_why_and_auto_runs_numpy(tmp_pa
     rows = _rows(tmp_path / "c" / "sweep.csv")
     assert all("--step-backend c" in r["error"] and "GSQ_CSTEP_DISABLE" in r["error"]
                for r in rows)
-    spec.write_text(C_SPEC.replace('step_backend = "c"', 'step_backend = "auto"'))
-    for d, extra in (("b", []), ("s", ["--no-batch"])):
-        assert main(["sweep", str(spec), "--out", str(tmp_path / d), "--scheduler", "inline",
-                     "--quiet", *extra]) == 0
-    b, s = _rows(tmp_path / "b" / "sweep.csv"), _rows(tmp_path / "s" / "sweep.csv")
+    b, s = _both_engines(tmp_path, C_SPEC.replace('step_backend = "c"', 'step_backend = "auto"'))
     assert {r["engine"] for r in b} == {"batch"}
     for rb, rs in zip(b, s):
         rb.pop("engine"), rs.pop("engine")
