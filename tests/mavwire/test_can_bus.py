@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -279,7 +280,12 @@ def test_two_processes_over_loopback_multicast():
         n = 300
         for k in range(n - 1):
             s.send([0.5, k / n, 0.25, 0.75])
-            echo.poll(timeout=0.002)
+            # read its echo before the next send (at most 50 ms): our socket also gets our own
+            # frames back (multicast loop), and a test process starved by a loaded machine let
+            # 600 frames overflow its receive buffer (6 of the child's echoes lost, twice)
+            t_end = time.monotonic() + 0.05
+            while echo.counters["ok"] < k + 1 and time.monotonic() < t_end:
+                echo.poll(timeout=0.005)
         s.send([1.0, 1.0, 1.0, 1.0])
         child.wait(timeout=20)
         out, err = out_lines.text(timeout=10), child.stderr.read()
