@@ -16,17 +16,19 @@ if os.environ.get("CI"):
 
 #: test modules that run alone (marked ``serial``; ``make test`` runs them first, one at a time,
 #: then the rest on two workers): the real autopilots and what measures latency. The fault
-#: probes, HIL, CAN and lockstep tests run in parallel: they judge outcomes on the vehicle's
-#: clock or with bounds measured under a loaded machine
+#: probes, CAN and lockstep tests run in parallel: they judge outcomes on the vehicle's clock
+#: or with bounds measured under a loaded machine. So did HIL, until its two real-time helix
+#: flights (a 100 Hz loop flying the motors over CAN) diverged in 2 of 3 clean-clone CI runs
+#: beside the other worker's tests while passing alone (December 2026): those run alone too
 SERIAL = ("tests/autopilots/", "tests/tools/test_identify_real_stacks.py", "tests/tools/test_bench_latency.py",
-          "tests/sim/vehicle/test_wire_latency.py")
+          "tests/sim/vehicle/test_wire_latency.py", "tests/tools/test_hil.py::test_helix_")
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
         rel = Path(str(item.path)).resolve().relative_to(ROOT).as_posix()
-        if rel.startswith(SERIAL):
+        if (rel + "::" + item.name).startswith(SERIAL):
             item.add_marker(pytest.mark.serial)
 
 
