@@ -44,12 +44,11 @@ _GRID_HZ = 50.0
 
 def tau_1e(x: np.ndarray, period: float) -> float | None:
     """The lag (s) at which the autocorrelation of ``x`` (uniform samples ``period`` s apart)
-    first falls below 1/e; None when it never does."""
+    first falls below 1/e; None when it never does, 0 for a constant ``x``."""
     x = np.asarray(x, dtype=float) - np.mean(x)
     ac = np.correlate(x, x, "full")[len(x) - 1:]
-    if ac[0] <= 0:
-        return None
-    below = np.nonzero(ac / ac[0] < math.exp(-1))[0]
+    ac = ac / ac[0] if ac[0] > 0 else ac
+    below = np.nonzero(ac < math.exp(-1))[0]
     return float(below[0] * period) if below.size else None
 
 
@@ -149,11 +148,11 @@ def estimate_error(path: str | Path, *, min_height: float = 0.5) -> dict:
     f, P = welch(e - e.mean(axis=0), fs=_GRID_HZ, nperseg=min(n, 4096), axis=0)
     df = f[1] - f[0]
     span = n / _GRID_HZ
+    step = int(round(0.1 * _GRID_HZ))  # samples per 0.1 s
     axes = {}
     for k, name in enumerate("xyz"):
         bands = [(lo, hi, float(np.sqrt(P[(f >= lo) & (f < hi), k].sum() * df)))
                  for lo, hi in zip(BAND_EDGES_HZ[:-1], BAND_EDGES_HZ[1:]) if 1.0 / lo <= span / 3.0]
-        step = int(round(0.1 * _GRID_HZ))
         axes[name] = {"mean_m": float(e[:, k].mean()), "std_m": float(e[:, k].std()),
                       "tau_s": tau_1e(e[:, k], 1.0 / _GRID_HZ),
                       "step_std_m": float(np.diff(e[::step, k]).std()), "bands": bands}

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tools.estimate_error import tau_1e
+
 __all__ = ["height_error", "main"]
 
 
@@ -83,14 +85,9 @@ def height_error(path: str | Path, *, min_height: float = 0.3) -> dict:
                          f"at least 20 needed")
     t, e = t[keep], e[keep]
     period = float(np.median(np.diff(t)))
-    x = e - e.mean()
-    ac = np.correlate(x, x, "full")[len(x) - 1:]
-    ac = ac / ac[0] if ac[0] > 0 else ac
-    below = np.nonzero(ac < math.exp(-1))[0]
     near = np.diff(t) <= 1.5 * period
     return {"samples": int(len(e)), "mean_m": float(e.mean()), "std_m": float(e.std()),
-            "min_m": float(e.min()), "max_m": float(e.max()),
-            "tau_s": float(below[0] * period) if below.size else None,
+            "min_m": float(e.min()), "max_m": float(e.max()), "tau_s": tau_1e(e, period),
             "step_std_m": float(np.diff(e)[near].std()) if near.any() else None,
             "period_s": period}
 

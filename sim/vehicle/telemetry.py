@@ -157,8 +157,7 @@ class Telemetry:
     def _global_position_int(self, s: Snapshot):
         n, e, d = s.pos_ned()
         vn, ve, vd = s.vel_ned()
-        lat = self.lat0 + math.degrees(n / R_EARTH)
-        lon = self.lon0 + math.degrees(e / (R_EARTH * self._coslat))
+        lat, lon = self._lat_lon(n, e)
         yaw = s.euler()[2]
         hdg = int(round(math.degrees(yaw))) % 360 * 100
         return _ENC.global_position_int_encode(
@@ -167,18 +166,21 @@ class Telemetry:
             _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), hdg)
 
     def _hil_state_quaternion(self, s: Snapshot):
-        x = s.x
+        x = s.x  # the true state (the body rates are the truth's already)
         q = frames.quat_ned_frd_from_model(x[ITHETA], x[IPHI], x[IPSI]).tolist()
-        pr, qr, rr = (float(r) for r in frames.body_rates_frd_from_model_euler_rates(
-            x[ITHETA], x[IPHI], x[IPSI], x[ITHETAD], x[IPHID], x[IPSID]))
+        pr, qr, rr = s.rates()
         n, e, d = frames.enu_to_ned(x[:3]).tolist()
         vn, ve, vd = s.vel_ned()
-        lat = self.lat0 + math.degrees(n / R_EARTH)
-        lon = self.lon0 + math.degrees(e / (R_EARTH * self._coslat))
+        lat, lon = self._lat_lon(n, e)
         return _ENC.hil_state_quaternion_encode(
             s.time_usec, q, pr, qr, rr, int(round(lat * 1e7)), int(round(lon * 1e7)),
             int(round((self.alt0 - d) * 1000)), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
             0, 0, 0, 0, 0)
+
+    def _lat_lon(self, n: float, e: float) -> tuple[float, float]:
+        """Home plus a local NED offset (m) on the flat earth, degrees."""
+        return (self.lat0 + math.degrees(n / R_EARTH),
+                self.lon0 + math.degrees(e / (R_EARTH * self._coslat)))
 
     def _home_position(self, s: Snapshot):
         return _ENC.home_position_encode(int(round(self.lat0 * 1e7)), int(round(self.lon0 * 1e7)),
