@@ -32,8 +32,9 @@ def _vec3(v, name: str) -> np.ndarray:
     a = np.array(v, dtype=float)  # a copy, made read-only below
     if a.shape != (3,):
         raise ValueError(f"FlatSample.{name} must have shape (3,), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"FlatSample.{name} holds non-finite values: {a.tolist()}")
+    x, y, z = a.tolist()  # math on three floats: 1 us against numpy's 5-8 us (three per step)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"FlatSample.{name} holds non-finite values: {[x, y, z]}")
     a.setflags(write=False)
     return a
 

@@ -476,9 +476,29 @@ def model_euler_from_quat_ned_frd(q):
         Model pitch in [-pi/2, pi/2], roll and yaw in (-pi, pi] (rad), from
         ``Gamma = P @ R_ned_frd @ D``.
     """
+    if type(q) in (list, tuple) and len(q) == 4 and _plain(q):
+        return _model_euler_from_plain_quat(*q)
     G = P_ENU_NED @ R_ned_frd_from_quat(q) @ D_FLU_FRD
     psi, theta, phi = _zyx_from_R(G)
     return _scalar(theta), wrap_pi(phi), wrap_pi(psi)
+
+
+def _model_euler_from_plain_quat(w: float, x: float, y: float, z: float):
+    """The scalar path of :func:`model_euler_from_quat_ned_frd` for four plain floats (a
+    pymavlink message's ``q``): the same formulas with ``math`` (the vehicle decodes one per
+    setpoint; numpy took about 0.3 ms). Gamma = P R D only permutes and negates R's entries:
+    G00 = R10, G10 = R00, G20 = -R20, G21 = R21, G22 = R22."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if abs(n - 1.0) > UNIT_TOL:
+        raise ValueError(f"q must be a unit quaternion within {UNIT_TOL}, got norm [{n}]")
+    w, x, y, z = w / n, x / n, y / n, z / n
+    r00 = 1 - 2 * (y * y + z * z)
+    r10 = 2 * (x * y + w * z)
+    r20 = 2 * (x * z - w * y)
+    r21 = 2 * (y * z + w * x)
+    r22 = 1 - 2 * (x * x + y * y)
+    theta = math.atan2(r20, math.hypot(r10, r00))
+    return theta, wrap_pi(math.atan2(r21, r22)), wrap_pi(math.atan2(r00, r10))
 
 
 # --------------------------------------------------------------------------- rates

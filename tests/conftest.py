@@ -24,6 +24,10 @@ SERIAL = ("tests/autopilots/", "tests/tools/test_identify_real_stacks.py", "test
           "tests/sim/vehicle/test_wire_latency.py", "tests/tools/test_hil.py::test_helix_")
 ROOT = Path(__file__).resolve().parents[1]
 
+# the commands the tests start share one design cache (tools.design_cache), never the user's:
+# each distinct design is made once per checkout (about 4 s of every gsq fly's start otherwise)
+os.environ.setdefault("GSQ_CACHE_DIR", str(ROOT / ".pytest_cache" / "gsq-tables"))
+
 
 def pytest_collection_modifyitems(config, items):
     for item in items:

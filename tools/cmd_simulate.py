@@ -91,6 +91,9 @@ def add_controller_options(p: argparse.ArgumentParser, *, feedback: bool = True)
                    help="give the controller the flatness feedforward (x_ref, u_ref)")
     g.add_argument("--force", action="store_true",
                    help="run a schedule whose worst yaw deviation exceeds delta_crit")
+    g.add_argument("--no-design-cache", action="store_true",
+                   help="design the table even where the design cache holds it "
+                        "(tools.design_cache; GSQ_CACHE_DIR= switches the cache off)")
 
 
 def add_profile_options(p: argparse.ArgumentParser) -> None:
@@ -369,7 +372,7 @@ def _table_and_config(args, *, profile_ok: bool = False):
             raise UserError("--design-model thesis conflicts with a profile table (--table)")
         return table, scheduler, switch_tol, force
 
-    from gs_core.design import build_table
+    from tools.design_cache import cached_table
 
     width = table_sector_width(cfg)
     if scheduler == "switch" and not force:
@@ -386,7 +389,8 @@ def _table_and_config(args, *, profile_ok: bool = False):
                             "the frozen closed loop is unstable there; choose a smaller psi_tol "
                             "(--force runs it anyway)")
     try:
-        table, _ = build_table(cfg, sector_width=width, profile=design_profile)
+        table, _ = cached_table(cfg, width, design_profile,
+                                use_cache=not getattr(args, "no_design_cache", False))
     except ValueError as e:
         if design_profile is None:
             raise

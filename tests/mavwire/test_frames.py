@@ -264,6 +264,26 @@ def test_quaternion_to_model_euler_uses_half_open_range(q, expected):
     np.testing.assert_allclose(out, expected, atol=1e-12)
 
 @given(unit_quat)
+def test_plain_float_quaternion_takes_the_scalar_path_with_the_same_angles(q):
+    """A pymavlink ``q`` (four plain floats) is converted with math; an ndarray with numpy:
+    the same angles."""
+    fast = fr.model_euler_from_quat_ned_frd([float(v) for v in q])
+    assert all(type(a) is float for a in fast)
+    slow = [float(a) for a in fr.model_euler_from_quat_ned_frd(np.asarray(q))]
+    for a, b in zip(fast, slow):
+        d = abs(a - b)
+        assert min(d, 2 * PI - d) < 1e-12, (fast, slow)     # +-pi may land on either side
+
+
+@pytest.mark.parametrize("q", [[1.01, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0],
+                               [1.0, 0.0, float("nan"), 0.0], (0.5, 0.5, 0.5, float("inf"))])
+def test_plain_float_quaternion_is_checked_like_an_array(q):
+    for form in (q, np.asarray(q)):
+        with pytest.raises(ValueError):
+            fr.model_euler_from_quat_ned_frd(form)
+
+
+@given(unit_quat)
 def test_quaternion_round_trip_quat_model_quat(q):
     theta, phi, psi = fr.model_euler_from_quat_ned_frd(q)
     assume(abs(float(theta)) < math.radians(85))
