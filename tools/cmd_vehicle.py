@@ -15,7 +15,8 @@ a PX4 (default) or ArduCopter multicopter; the bridge (gsq fly) flies it."""
 _EPILOG = """\
 configuration file (--config FILE, table [vehicle]; the flags below override it):
   connect, gcs, autopilot, sysid, gcs_sysids, lockstep, lockstep_period, plant_rate,
-  hover_thrust, inner_loop, home, noise, height_error, horizontal_error, estimate_bands, wind,
+  hover_thrust, inner_loop, home, noise, height_error, horizontal_error, estimate_bands,
+  airframe_drag, wind,
   latency, loss_in, loss_out, seed, log, signing_key, duration, ready_file, stats_file,
   stats_interval
                                    (same meaning as the flags)
@@ -130,6 +131,10 @@ def register(subparsers) -> None:
                    help="the estimate errors' faster part (0.08-2.56 Hz, on x, y and z): px4: PX4 "
                         "SIH's EKF in the air, in octave bands; auto (default): px4 with the px4 "
                         "inner loop, else none")
+    g.add_argument("--airframe-drag", choices=("auto", "ardupilot-sitl", "none"),
+                   help="drag beyond the params' linear one: ardupilot-sitl: ArduPilot SITL's "
+                        "frame drag (rotor momentum drag + quadratic body drag, in body axes); "
+                        "auto (default): ardupilot-sitl with the ardupilot inner loop, else none")
     g.add_argument("--wind", metavar="WX,WY,WZ",
                    help="constant disturbance acceleration, world ENU, m/s^2")
     g.add_argument("--latency", type=float, metavar="S", help="added telemetry latency, s")
@@ -161,7 +166,8 @@ def config_from_args(args):
                       ("loss_in", "loss_in"), ("loss_out", "loss_out"), ("seed", "seed"),
                       ("log", "log"), ("ready_file", "ready_file"), ("stats_file", "stats_file"),
                       ("motor_input", "motor_input"), ("motor_timeout", "motor_timeout"),
-                      ("motor_f_max", "motor_f_max"), ("estimate_bands", "estimate_bands")):
+                      ("motor_f_max", "motor_f_max"), ("estimate_bands", "estimate_bands"),
+                      ("airframe_drag", "airframe_drag")):
         v = getattr(args, flag, None)
         if v is not None:
             ch[key] = v

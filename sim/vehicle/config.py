@@ -47,6 +47,10 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     estimate_bands = "auto"     # the estimate errors' faster part, 0.08-2.56 Hz: "px4" (PX4
                                 # SIH's EKF in the air, in octave bands), "none"; "auto": "px4"
                                 # with the px4 inner loop, else "none"
+    airframe_drag = "auto"      # drag beyond the params' linear k1..k3: "ardupilot-sitl"
+                                # (ArduPilot SITL's frame drag, momentum + quadratic in body
+                                # axes, sim.vehicle.aero), "none"; "auto": "ardupilot-sitl"
+                                # with the ardupilot inner loop, else "none"
     wind = [0.0, 0.0, 0.0]      # constant disturbance acceleration, world ENU, m/s^2
     latency = 0.0               # added telemetry latency, s (outgoing packets, wall clock)
     loss_in = 0.0               # probability of dropping an incoming datagram
@@ -96,7 +100,8 @@ from gs_core.config import Limits, build, check_table, from_table, load_toml
 from gs_core.params import Params
 
 __all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "PX4_HEIGHT_ERROR",
-           "PX4_HORIZONTAL_ERROR", "PX4_ESTIMATE_BANDS", "ESTIMATE_BANDS_CHOICES", "STREAM_NAMES",
+           "PX4_HORIZONTAL_ERROR", "PX4_ESTIMATE_BANDS", "ESTIMATE_BANDS_CHOICES", "AIRFRAME_DRAG_CHOICES",
+           "STREAM_NAMES",
            "load_config", "vehicle_limits"]
 
 PERSONALITIES = ("px4", "ardupilot")
@@ -120,6 +125,8 @@ PX4_ESTIMATE_BANDS = {
 }
 #: values of ``estimate_bands``
 ESTIMATE_BANDS_CHOICES = ("auto", "px4", "none")
+#: values of ``airframe_drag``
+AIRFRAME_DRAG_CHOICES = ("auto", "ardupilot-sitl", "none")
 #: PX4 SITL's default home (Zurich), harmless and familiar to every PX4 user
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 #: messages the vehicle can stream (names as in pymavlink)
@@ -199,6 +206,7 @@ class VehicleConfig:
     height_error: tuple[float, float] | str = "auto"
     horizontal_error: tuple[float, float] | str = "auto"
     estimate_bands: str = "auto"
+    airframe_drag: str = "auto"
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     latency: float = 0.0
     loss_in: float = 0.0
@@ -294,6 +302,12 @@ class VehicleConfig:
         if self.estimate_bands not in ESTIMATE_BANDS_CHOICES:
             raise ValueError(f"vehicle.estimate_bands must be one of {list(ESTIMATE_BANDS_CHOICES)}, "
                              f"got {self.estimate_bands!r}")
+        if self.airframe_drag not in AIRFRAME_DRAG_CHOICES:
+            raise ValueError(f"vehicle.airframe_drag must be one of {list(AIRFRAME_DRAG_CHOICES)}, "
+                             f"got {self.airframe_drag!r}")
+        if self.motor_input and self.airframe_drag == "ardupilot-sitl":
+            raise ValueError("vehicle.airframe_drag \"ardupilot-sitl\" goes with the ardupilot "
+                             "inner loop, not with motor_input")
         set_("wind", _vec("wind", self.wind, 3))
         for k in ("loss_in", "loss_out"):
             set_(k, _num(k, getattr(self, k), lo=0.0, hi=1.0))
@@ -345,6 +359,16 @@ class VehicleConfig:
         if v == "auto":
             v = "px4" if self.inner == "px4" else "none"
         return PX4_ESTIMATE_BANDS if v == "px4" else None
+
+    @property
+    def airframe_drag_in_force(self) -> str:
+        """The airframe drag in force: ``airframe_drag`` with "auto" resolved by the inner loop
+        in force (ardupilot: "ardupilot-sitl", ArduPilot SITL's frame drag; the others:
+        "none")."""
+        v = self.airframe_drag
+        if v == "auto":
+            v = "ardupilot-sitl" if self.inner == "ardupilot" else "none"
+        return v
 
     @property
     def hover(self) -> float:

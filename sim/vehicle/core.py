@@ -13,6 +13,7 @@ import dataclasses
 
 from gs_core.params import Params
 
+from .aero import SitlFrameDrag
 from .attitude import AttitudeLoop
 from .inner_loop import SIH_DRAG, InnerLoop, make_inner_loop
 from .commander import Commander
@@ -52,6 +53,9 @@ class Vehicle:
             p = self.params       # per unit mass as SIH's (1 N s/m on 1 kg), so k = m * 1.0 1/s
             k = p.m * SIH_DRAG
             self.params = dataclasses.replace(p, k1=p.k1 + k, k2=p.k2 + k, k3=p.k3 + k)
+        #: drag beyond the params' linear one (cfg.airframe_drag_in_force): ArduPilot SITL's
+        #: frame drag with the ardupilot inner loop (sim.vehicle.aero), else None
+        self.aero = SitlFrameDrag() if cfg.airframe_drag_in_force == "ardupilot-sitl" else None
         self.tunables = Tunables.from_config(cfg)
         self.stats = Stats()
         tun = self.tunables
@@ -60,7 +64,7 @@ class Vehicle:
                                  wind=cfg.wind, noise=cfg.noise, height_error=cfg.height_error_in_force,
                                  horizontal_error=cfg.horizontal_error_in_force,
                                  estimate_bands=cfg.estimate_bands_in_force,
-                                 seed=cfg.seed)
+                                 seed=cfg.seed, aero=self.aero)
         #: HIL motor-command input (``cfg.motor_input``), else None
         self.motor: MotorInput | None = None
         if cfg.motor_input:

@@ -6,6 +6,12 @@ One step of ``h = 1 / rate`` (default 1 ms)::
     u     = u + (1 - exp(-h / motor_tau)) (u_cmd - u)     # first-order motor lag (exact ZOH)
     ground contact, else  state = rk4_step(state, u, h)   # RK4 of (4.4), as sim.plant.Plant
 
+An optional drag law beyond the model's linear k1..k3 (``aero``, e.g. ArduPilot SITL's frame
+drag, :class:`sim.vehicle.aero.SitlFrameDrag`) is evaluated at the start of each step from the
+state and the lagged thrust ``u1`` and held over the step with the wind (as u is): at 1 kHz and
+drag rates of a few tenths per second, the hold changes a velocity by about 1e-4 of the drag's
+own effect per step.
+
 Ground: z = 0 is the ground and z >= 0 always. On the ground the vehicle rests level, at rest
 (velocities, rates, roll and pitch zero) and is not integrated until its thrust lifts it,
 ``u1 + wind_z > g``. When a step ends below z = 0 it touches down: z = 0 and the velocities,
@@ -29,7 +35,7 @@ import math
 import numpy as np
 
 from gs_core.config import Limits
-from gs_core.model import (IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, IVEL, IVZ, IZ, NX,
+from gs_core.model import (IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, IVEL, IVX, IVY, IVZ, IZ, NX,
                            rk4_step)
 from gs_core.params import Params
 from sim.plant import Plant
@@ -165,14 +171,19 @@ class Airframe:
         bands}`` added to x and y, and to z (each axis its own stream); None: none.
     x0 : (12,), optional
         Initial state (default: at rest on the ground at the origin, yaw 0).
+    aero : callable or None
+        Extra drag ``aero(vx, vy, vz, theta, phi, psi, u1) -> (ax, ay, az)`` (world ENU,
+        m/s^2) added to the wind each step (module docstring); None: none (the model's k1..k3
+        only).
     """
 
     def __init__(self, params: Params | None = None, *, rate: float = 1000.0,
                  limits: Limits | None = None, motor_tau: float = 0.02,
                  loop: AttitudeLoop | None = None, wind=None, noise=(0.0, 0.0),
                  height_error=(0.0, 0.0), horizontal_error=(0.0, 0.0), estimate_bands=None,
-                 seed: int | None = 0, x0=None) -> None:
+                 seed: int | None = 0, x0=None, aero=None) -> None:
         self.params = Params() if params is None else params
+        self.aero = aero
         pos, yaw = (float(v) for v in noise)
         self.plant = Plant(self.params, rate=rate, wind=wind, output_noise=(pos, pos, pos, yaw),
                            seed=seed)
@@ -297,8 +308,12 @@ class Airframe:
             if u[0] + self._wz <= self.params.g:
                 return  # resting: nothing moves
             self.on_ground = False
+        w = self._wind
+        if self.aero is not None:
+            ax, ay, az = self.aero(x[IVX], x[IVY], x[IVZ], x[ITHETA], x[IPHI], x[IPSI], u[0])
+            w = np.array([ax, ay, az]) if w is None else w + np.array([ax, ay, az])
         try:
-            xn = rk4_step(np.array(x), np.array(u), self.params, self.h, self._wind).tolist()
+            xn = rk4_step(np.array(x), np.array(u), self.params, self.h, w).tolist()
         except (ValueError, OverflowError):
             xn = [math.nan]
         if not all(map(math.isfinite, xn)):
