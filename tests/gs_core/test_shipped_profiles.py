@@ -35,6 +35,9 @@ def test_the_real_stacks_profiles_carry_their_facts():
     assert px4.drag + 0.005 == pytest.approx(1.0, abs=0.05)
     # the built-in PX4 personality has the same drag per unit mass (sim.vehicle.inner_loop.SIH_DRAG)
     assert resolve_profile("gsq-vehicle-px4").drag + 0.005 == pytest.approx(1.005, rel=0.1)
+    # the built-in ArduCopter personality has ArduPilot SITL's frame drag (sim.vehicle.aero):
+    # the manoeuvre identifies it as about the SITL's linear drag (0.275 against 0.265 1/s)
+    assert resolve_profile("gsq-vehicle-ardupilot").drag == pytest.approx(ac.drag, abs=0.03)
 
 
 def test_resolve_by_path_and_refuse_unknown_names(tmp_path):

@@ -118,6 +118,9 @@ def test_identify_the_ardupilot_personality_over_udp(tmp_path):
             half = step_time(ax.wn, ax.zeta, ax.delay, 0.5)
             assert half == pytest.approx(0.30, abs=0.04), (ax, half)
         assert prof.hover_thrust == pytest.approx(0.39, abs=0.02)
+        # ArduPilot SITL's frame drag (sim.vehicle.aero): about 0.27 1/s over the manoeuvre's
+        # speeds, as the manoeuvre measured on ArduCopter SITL (arducopter-sitl: 0.265 + 0.005)
+        assert prof.drag + 0.005 == pytest.approx(0.275, abs=0.04)
         assert prof.angle_boost is True
         assert prof.source.startswith("gsq identify --connect")
         summary = json.loads((tmp_path / "p.json").read_text())["manoeuvre"]
