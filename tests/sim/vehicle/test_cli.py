@@ -90,3 +90,24 @@ def test_user_errors_are_one_line(capsys, argv, msg):
     assert main(["vehicle", *argv, "--duration", "0.01", "--connect", "udpin:127.0.0.1:0"]) == 2
     err = capsys.readouterr().err
     assert msg in err and err.count("\n") == 1
+
+
+def test_the_airframe_drag_is_arducopter_sitls_with_the_ardupilot_inner_loop(tmp_path):
+    from sim.vehicle.config import load_config
+
+    assert config_from_args(parse("--autopilot", "ardupilot")).airframe_drag_in_force == "ardupilot-sitl"
+    assert config_from_args(parse()).airframe_drag_in_force == "none"                # PX4
+    assert config_from_args(parse("--inner-loop", "ideal")).airframe_drag_in_force == "none"
+    assert config_from_args(parse("--autopilot", "ardupilot", "--inner-loop", "ideal")
+                            ).airframe_drag_in_force == "none"
+    assert config_from_args(parse("--autopilot", "ardupilot", "--airframe-drag", "none")
+                            ).airframe_drag_in_force == "none"
+    assert config_from_args(parse("--airframe-drag", "ardupilot-sitl")).airframe_drag_in_force == "ardupilot-sitl"
+    p = tmp_path / "v.toml"
+    p.write_text('[vehicle]\nautopilot = "ardupilot"\nairframe_drag = "none"\n')
+    assert load_config(p).airframe_drag_in_force == "none"
+    p.write_text('[vehicle]\nairframe_drag = "linear"\n')
+    with pytest.raises(ValueError, match="airframe_drag must be one of"):
+        load_config(p)
+    with pytest.raises(SystemExit):
+        parse("--airframe-drag", "linear")
