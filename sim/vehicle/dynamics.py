@@ -8,9 +8,9 @@ One step of ``h = 1 / rate`` (default 1 ms)::
 
 An optional drag law beyond the model's linear k1..k3 (``aero``, e.g. ArduPilot SITL's frame
 drag, :class:`sim.vehicle.aero.SitlFrameDrag`) is evaluated at the start of each step from the
-state and the lagged thrust ``u1`` and held over the step with the wind (as u is): at 1 kHz and
-drag rates of a few tenths per second, the hold changes a velocity by about 1e-4 of the drag's
-own effect per step.
+state and the lagged thrust ``u1`` and held over the step with the wind (as u is): the drag held
+differs from the drag at the step's end by about ``k h`` of itself (3e-4 for k = 0.3 1/s, h = 1
+ms).
 
 Ground: z = 0 is the ground and z >= 0 always. On the ground the vehicle rests level, at rest
 (velocities, rates, roll and pitch zero) and is not integrated until its thrust lifts it,
