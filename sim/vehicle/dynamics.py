@@ -199,6 +199,7 @@ class Airframe:
         self.loop = loop if loop is not None else AttitudeLoop(drag=self.params.drag[3:])
         self._wind = self.plant.wind  # validated (None when zero)
         self._wz = 0.0 if self._wind is None else float(self._wind[2])
+        self._w_aero = np.zeros(3)  # wind + aero drag of the current step
         s0 = 0 if seed is None else int(seed)
         # per axis x, y, z: streams [seed, 2], [seed, 3], [seed, 1] (z's as before x and y
         # came), the faster parts' [seed, 4], [seed, 5], [seed, 6]
@@ -311,7 +312,12 @@ class Airframe:
         w = self._wind
         if self.aero is not None:
             ax, ay, az = self.aero(x[IVX], x[IVY], x[IVZ], x[ITHETA], x[IPHI], x[IPSI], u[0])
-            w = np.array([ax, ay, az]) if w is None else w + np.array([ax, ay, az])
+            w = self._w_aero
+            w0 = self._wind
+            if w0 is None:
+                w[0], w[1], w[2] = ax, ay, az
+            else:
+                w[0], w[1], w[2] = w0[0] + ax, w0[1] + ay, w0[2] + az
         try:
             xn = rk4_step(np.array(x), np.array(u), self.params, self.h, w).tolist()
         except (ValueError, OverflowError):

@@ -134,3 +134,19 @@ def test_only_the_arducopter_personality_gets_it():
     assert isinstance(forced.aero, SitlFrameDrag)
     with pytest.raises(ValueError, match="airframe_drag must be one of"):
         VehicleConfig(airframe_drag="quadratic")
+
+
+def test_drag_and_wind_add_up_to_a_terminal_speed():
+    # a steady 0.1 m/s^2 wind push east against (d1 + k) v + q v^2, a = 0.005 + 0.24134:
+    # v = (-a + sqrt(a^2 + 0.4 q)) / 2q = 0.3856 m/s
+    x0 = np.zeros(12)
+    x0[2] = 10.0
+    af = Airframe(P, x0=x0, loop=AttitudeLoop(drag=P.drag[3:]), motor_tau=0.0, aero=D,
+                  wind=(0.1, 0.0, 0.0))
+    af.u = [P.g, 0.0, 0.0, 0.0]
+    af.advance(AttitudeCommand(u1=P.g), 40000)
+    a = P.drag[0] + D.linear(P.g)
+    want = (-a + math.sqrt(a * a + 4 * Q * 0.1)) / (2 * Q)
+    assert want == pytest.approx(0.3856, abs=0.0005)
+    assert af.x[6] == pytest.approx(want, rel=2e-3)
+    assert af.x[7] == 0.0
