@@ -24,8 +24,8 @@ Defaults (``SIM_Frame.h``'s default model, the ``--model quad`` of the SITL): ma
 (ArduPilot's ``get_air_density_for_alt_amsl``) at ``refAlt`` for the split and at ``alt_amsl``
 (default 584 m, the SITL's default home, CMAC) in flight. That gives ``areaCd`` 0.174 m^2 and,
 per unit mass at hover thrust, 0.241 v + 0.0336 v|v| m/s^2: measured on ArduCopter SITL's truth
-(SIM_STATE body accelerations against body velocities, circle flights at 0.8-3.1 m/s), 0.245 v
-+ 0.031 v|v| (docs/vehicle.md).
+(SIM_STATE body accelerations against body velocities, circle flights at 0.8-3.1 m/s), 0.242 v
++ 0.033-0.034 v|v| (docs/vehicle.md).
 
 Here the forces act *per unit mass* of the SITL's frame: the acceleration is
 ``mdrag_coef sqrt(rho A u1 / m) v_b + areaCd rho v_b |v_b| / (2 m)`` with ``u1`` the thrust per
