@@ -6,6 +6,12 @@ One step of ``h = 1 / rate`` (default 1 ms)::
     u     = u + (1 - exp(-h / motor_tau)) (u_cmd - u)     # first-order motor lag (exact ZOH)
     ground contact, else  state = rk4_step(state, u, h)   # RK4 of (4.4), as sim.plant.Plant
 
+An optional drag law beyond the model's linear k1..k3 (``aero``, e.g. ArduPilot SITL's frame
+drag, :class:`sim.vehicle.aero.SitlFrameDrag`) is evaluated at the start of each step from the
+state and the lagged thrust ``u1`` and held over the step with the wind (as u is): the drag held
+differs from the drag at the step's end by about ``k h`` of itself (3e-4 for k = 0.3 1/s, h = 1
+ms).
+
 Ground: z = 0 is the ground and z >= 0 always. On the ground the vehicle rests level, at rest
 (velocities, rates, roll and pitch zero) and is not integrated until its thrust lifts it,
 ``u1 + wind_z > g``. When a step ends below z = 0 it touches down: z = 0 and the velocities,
@@ -29,7 +35,7 @@ import math
 import numpy as np
 
 from gs_core.config import Limits
-from gs_core.model import (IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, IVEL, IVZ, IZ, NX,
+from gs_core.model import (IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, IVEL, IVX, IVY, IVZ, IZ, NX,
                            rk4_step)
 from gs_core.params import Params
 from sim.plant import Plant
@@ -165,14 +171,19 @@ class Airframe:
         bands}`` added to x and y, and to z (each axis its own stream); None: none.
     x0 : (12,), optional
         Initial state (default: at rest on the ground at the origin, yaw 0).
+    aero : callable or None
+        Extra drag ``aero(vx, vy, vz, theta, phi, psi, u1) -> (ax, ay, az)`` (world ENU,
+        m/s^2) added to the wind each step (module docstring); None: none (the model's k1..k3
+        only).
     """
 
     def __init__(self, params: Params | None = None, *, rate: float = 1000.0,
                  limits: Limits | None = None, motor_tau: float = 0.02,
                  loop: AttitudeLoop | None = None, wind=None, noise=(0.0, 0.0),
                  height_error=(0.0, 0.0), horizontal_error=(0.0, 0.0), estimate_bands=None,
-                 seed: int | None = 0, x0=None) -> None:
+                 seed: int | None = 0, x0=None, aero=None) -> None:
         self.params = Params() if params is None else params
+        self.aero = aero
         pos, yaw = (float(v) for v in noise)
         self.plant = Plant(self.params, rate=rate, wind=wind, output_noise=(pos, pos, pos, yaw),
                            seed=seed)
@@ -188,6 +199,7 @@ class Airframe:
         self.loop = loop if loop is not None else AttitudeLoop(drag=self.params.drag[3:])
         self._wind = self.plant.wind  # validated (None when zero)
         self._wz = 0.0 if self._wind is None else float(self._wind[2])
+        self._w_aero = np.zeros(3)  # wind + aero drag of the current step
         s0 = 0 if seed is None else int(seed)
         # per axis x, y, z: streams [seed, 2], [seed, 3], [seed, 1] (z's as before x and y
         # came), the faster parts' [seed, 4], [seed, 5], [seed, 6]
@@ -297,8 +309,17 @@ class Airframe:
             if u[0] + self._wz <= self.params.g:
                 return  # resting: nothing moves
             self.on_ground = False
+        w = self._wind
+        if self.aero is not None:
+            ax, ay, az = self.aero(x[IVX], x[IVY], x[IVZ], x[ITHETA], x[IPHI], x[IPSI], u[0])
+            w = self._w_aero
+            w0 = self._wind
+            if w0 is None:
+                w[0], w[1], w[2] = ax, ay, az
+            else:
+                w[0], w[1], w[2] = w0[0] + ax, w0[1] + ay, w0[2] + az
         try:
-            xn = rk4_step(np.array(x), np.array(u), self.params, self.h, self._wind).tolist()
+            xn = rk4_step(np.array(x), np.array(u), self.params, self.h, w).tolist()
         except (ValueError, OverflowError):
             xn = [math.nan]
         if not all(map(math.isfinite, xn)):
