@@ -24,11 +24,20 @@ demo: $(STAMP)
 	mkdir -p $(OUT)
 	$(GSQ) demo --out $(OUT) $(DEMO_ARGS)
 
-## every test: the timing-sensitive ones alone first, then the rest on two workers; CI runs this
+## every test; CI runs this. The timing-sensitive (serial) tests run one at a time while the
+## offline computations run beside them at the lowest CPU priority (nice 19: they take only the
+## core the serial tests leave idle); then the rest on two workers. The offline log is printed
+## when they end.
 test: $(STAMP)
+	mkdir -p $(OUT); \
+	nice -n 19 $(PY) -m pytest -m "offline and not serial" -p no:cacheprovider --durations=10 \
+		> $(OUT)/test-offline.log 2>&1 & o=$$!; \
+	trap 'kill $$o 2>/dev/null' INT TERM; \
 	$(PY) -m pytest -m serial --durations=15; a=$$?; \
-	$(PY) -m pytest -m "not serial" -n 2 --durations=15; b=$$?; \
-	test $$a -eq 0 -a $$b -eq 0
+	wait $$o; c=$$?; echo "--- offline tests (nice 19, beside the serial ones) ---"; \
+	cat $(OUT)/test-offline.log; \
+	$(PY) -m pytest -m "not serial and not offline" -n 2 --durations=15; b=$$?; \
+	test $$a -eq 0 -a $$b -eq 0 -a $$c -eq 0
 
 test-unit: $(STAMP)
 	$(PY) -m pytest -m "not integration"

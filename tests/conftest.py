@@ -7,12 +7,16 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
-from hypothesis import settings  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
 
+# no wall-clock deadline per example (Hypothesis' default is 200 ms): machines here are shared,
+# and make test runs the offline tests at nice 19, where an example may wait for a core
+# (nor its "too slow" health check, a wall-clock judgement of the data generation)
+_UNTIMED = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("gsq", **_UNTIMED)
 # CI runs the property tests with a fixed seed: a failure there is reproducible, not a coin toss
-settings.register_profile("ci", derandomize=True)
-if os.environ.get("CI"):
-    settings.load_profile("ci")
+settings.register_profile("ci", derandomize=True, **_UNTIMED)
+settings.load_profile("ci" if os.environ.get("CI") else "gsq")
 
 #: test modules that run alone (marked ``serial``; ``make test`` runs them first, one at a time,
 #: then the rest on two workers): the real autopilots and what measures latency. The fault
@@ -29,11 +33,22 @@ ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("GSQ_CACHE_DIR", str(ROOT / ".pytest_cache" / "gsq-tables"))
 
 
+#: where the ``offline`` tests live: the pure core and the offline simulation (no processes,
+#: no sockets, no clocks: gs_core never touches the network, sim/closed_loop steps its own time),
+#: unless marked ``integration``. ``make test`` runs them at the lowest CPU priority beside the
+#: serial tests, on the core those leave idle
+OFFLINE = ("tests/gs_core/", "tests/gs_cstep/", "tests/sim/")
+NOT_OFFLINE = ("tests/sim/vehicle/",)   # the vehicle's servers and links
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         rel = Path(str(item.path)).resolve().relative_to(ROOT).as_posix()
         if (rel + "::" + item.name).startswith(SERIAL):
             item.add_marker(pytest.mark.serial)
+        elif (rel.startswith(OFFLINE) and not rel.startswith(NOT_OFFLINE)
+              and item.get_closest_marker("integration") is None):
+            item.add_marker(pytest.mark.offline)
 
 
 #: the shared, read-only flight logs (never copied into the repository)
