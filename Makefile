@@ -36,7 +36,7 @@ test: $(STAMP)
 	$(PY) -m pytest -m serial --durations=15; a=$$?; \
 	wait $$o; c=$$?; echo "--- offline tests (nice 19, beside the serial ones) ---"; \
 	cat $(OUT)/test-offline.log; \
-	$(PY) -m pytest -m "not serial and not offline" -n 2 --durations=15; b=$$?; \
+	$(PY) -m pytest -m "not serial and not offline" -n 2 --dist loadgroup --durations=15; b=$$?; \
 	test $$a -eq 0 -a $$b -eq 0 -a $$c -eq 0
 
 test-unit: $(STAMP)

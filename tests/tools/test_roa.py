@@ -66,6 +66,7 @@ def test_certified_lies_inside_sampled(table):
             assert roa_sample.run_from(table, x, psi_ref=psi, duration=8.0), (s.kind, x)
 
 
+@pytest.mark.xdist_group("switched_output_pi4")   # the SDP once per run (test_roa_report.py)
 def test_certified_output_feedback_lies_inside_sampled_output_feedback(table, switched_output_pi4):
     """The output-feedback certificates (gs_core.roa.output_roa, frozen, and switched_roa
     with feedback="output", here on 3 yaw samples verified on 7) against the nonlinear

@@ -6,6 +6,9 @@ import pytest
 from gs_core import roa
 from tools import roa_report
 
+# one worker computes the shared switched output-feedback SDP for these and tests/tools/test_roa.py's
+# (make test: xdist --dist loadgroup; conftest's switched_output_pi4)
+pytestmark = pytest.mark.xdist_group("switched_output_pi4")
 
 @pytest.fixture(scope="module")
 def table(table_pi4):
