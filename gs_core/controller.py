@@ -96,6 +96,9 @@ class Controller:
         self.dt = table.dt
         self.model = table.model
         self.params = self.model.params  # profile model: with the profile's drag
+        #: the profile's quadratic drag, 1/m (0 for the thesis model): pass it with the params
+        #: to the flatness feedforward (``full_reference(s, ctl.params, ctl.drag_quadratic)``)
+        self.drag_quadratic = float(getattr(self.model, "drag_quadratic", 0.0))
         self.profile_model = self.model.kind == "profile"
         self._C = self.model.C_meas
         self._ny = self._C.shape[0] if feedback == "output" else NX

@@ -90,7 +90,25 @@ def _perp(w) -> tuple[float, float, float]:
     return w[1], -w[0], 0.0
 
 
-def full_reference(s: FlatSample, p: Params) -> np.ndarray:
+def _add_quadratic_drag(dq: float, c: float, si: float, wd: float, wdd: float, v, a, j,
+                        b0, b1, b2):
+    """b, b', b'' of :func:`full_reference` plus the yaw-frame quadratic drag dq w o |w| and its
+    first two derivatives (w = Rz(-psi) v; the equations in full_reference's docstring)."""
+    w0 = _yaw_frame(c, si, v)
+    ra = _yaw_frame(c, si, a)
+    rj = _yaw_frame(c, si, j)
+    w1 = [r + wd * q for r, q in zip(ra, _perp(w0))]
+    w2 = [r + wd * q1 + wdd * q0 + wd * qq
+          for r, q1, q0, qq in zip(rj, _perp(ra), _perp(w0), _perp(w1))]
+    q0 = [dq * x * abs(x) for x in w0]
+    q1 = [2.0 * dq * abs(x) * x1 for x, x1 in zip(w0, w1)]
+    q2 = [2.0 * dq * (abs(x) * x2 + math.copysign(1.0, x) * x1 * x1 if x else abs(x) * x2)
+          for x, x1, x2 in zip(w0, w1, w2)]
+    return ([p + q for p, q in zip(b0, q0)], [p + q for p, q in zip(b1, q1)],
+            [p + q for p, q in zip(b2, q2)])
+
+
+def full_reference(s: FlatSample, p: Params, drag_quadratic: float = 0.0) -> np.ndarray:
     """Flatness map: the state and input (x_ref, u_ref) that realise the flat sample s exactly.
 
     The quadrotor (4.4) is differentially flat in (x, y, z, psi). With D = diag(d1, d2, d3)
@@ -111,6 +129,18 @@ def full_reference(s: FlatSample, p: Params) -> np.ndarray:
 
     differentiating the two atan2 expressions twice (J of :func:`_perp`). The angular rows of
     (4.4) then give u2 = theta'' + d4 theta', u3 = phi'' + d5 phi', u4 = psi'' + d6 psi'.
+
+    With a quadratic drag Dq = ``drag_quadratic`` (1/m; a vehicle profile's, per axis of the
+    yaw frame, :mod:`gs_core.vehicle_profile`) the yaw-frame thrust gains Q = Dq w o |w| with
+    w = Rz(-psi) v the yaw-frame velocity (o: per component):
+
+        b = Rz(-psi) (a + D v + (0, 0, g)) + Dq w o |w|,      u1 = |b|,
+        Q' = 2 Dq |w| o w',        Q'' = 2 Dq (|w| o w'' + sign(w) o w' o w'),
+        w' = Rz(-psi) a + psi' J w,
+        w'' = Rz(-psi) jerk + psi' J Rz(-psi) a + psi'' J w + psi' J w',
+
+    added to b, b', b'' above (in world ENU: f = a + D v + Rz(psi) Dq w o |w| + (0, 0, g)).
+    Dq = 0 (default) computes exactly what it did without the term, bit for bit.
     At a hover sample (v = a = jerk = snap = 0, psi' = psi'' = 0) the result is
     (C^T r, u_ss) of (4.7) exactly.
 
@@ -120,6 +150,8 @@ def full_reference(s: FlatSample, p: Params) -> np.ndarray:
         Flat outputs and derivatives (world ENU, SI, rad).
     p : Params
         Physical parameters (g and the drag coefficients are used).
+    drag_quadratic : float
+        Quadratic drag per unit mass, 1/m (>= 0; default 0: none).
 
     Returns
     -------
@@ -139,10 +171,6 @@ def full_reference(s: FlatSample, p: Params) -> np.ndarray:
     f0 = (a[0] + d1 * v[0], a[1] + d2 * v[1], a[2] + d3 * v[2] + p.g)
     f1 = (j[0] + d1 * a[0], j[1] + d2 * a[1], j[2] + d3 * a[2])
     f2 = (sn[0] + d1 * j[0], sn[1] + d2 * j[1], sn[2] + d3 * j[2])
-    u1 = math.sqrt(f0[0] ** 2 + f0[1] ** 2 + f0[2] ** 2)
-    if not u1 >= MIN_THRUST:
-        raise ValueError(f"the reference commands free fall (|a + D v + g e3| = {u1:.3g} m/s^2 "
-                         f"< {MIN_THRUST:g}): no attitude realises it")
     c, si = math.cos(s.psi), math.sin(s.psi)
     wd, wdd = s.psi_dot, s.psi_ddot
     b0 = _yaw_frame(c, si, f0)
@@ -151,6 +179,15 @@ def full_reference(s: FlatSample, p: Params) -> np.ndarray:
     b1 = [g + wd * q for g, q in zip(g1, _perp(b0))]
     b2 = [g + wd * q1 + wdd * q0 + wd * qq
           for g, q1, q0, qq in zip(g2, _perp(g1), _perp(b0), _perp(b1))]
+    if drag_quadratic:
+        b0, b1, b2 = _add_quadratic_drag(float(drag_quadratic), c, si, wd, wdd, v, a, j,
+                                         b0, b1, b2)
+        u1 = math.sqrt(b0[0] ** 2 + b0[1] ** 2 + b0[2] ** 2)
+    else:
+        u1 = math.sqrt(f0[0] ** 2 + f0[1] ** 2 + f0[2] ** 2)
+    if not u1 >= MIN_THRUST:
+        raise ValueError(f"the reference commands free fall (|a + D v + g e3| = {u1:.3g} m/s^2 "
+                         f"< {MIN_THRUST:g}): no attitude realises it")
     (bx, by, bz), (bx1, by1, bz1), (bx2, by2, bz2) = b0, b1, b2
 
     # pitch theta = atan2(bx, bz)

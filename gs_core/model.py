@@ -257,6 +257,8 @@ class ThesisModel:
     """
 
     kind = "thesis"
+    #: no quadratic drag in (4.4) (the profile model's :attr:`ProfileModel.drag_quadratic`)
+    drag_quadratic = 0.0
     C_meas = C_OUT                 # measured outputs (4, 12)
     delay_steps = (0, 0, 0, 0)     # per input channel, in core steps
     n_delay = 0

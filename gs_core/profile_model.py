@@ -11,7 +11,11 @@ wn_a, zeta_a and delay D_a::
     a'' = wn_a^2 (a_sp(t - D_a) - a) - 2 zeta_a wn_a a'
 
 and the translational rows of (4.4) with the drag of the params plus the profile's linear drag
-(``profile.drag``, 1/s, x, y, z alike; folded into k1..k3 of :attr:`ProfileModel.params`).
+(``profile.drag``, 1/s, x, y, z alike; folded into k1..k3 of :attr:`ProfileModel.params`) and
+its quadratic drag ``profile.drag_quadratic`` (1/m): the acceleration loses
+``Rz(psi) (Dq w o |w|)`` with ``w = Rz(-psi) (xd, yd, zd)`` the velocity in the yaw frame
+(:mod:`gs_core.vehicle_profile`). That term and its slope vanish at v = 0, so the
+linearisation about hover, A(psi*) and B, is the same with or without it.
 
 Hover at yaw psi is the equilibrium x_ss = C^T r, u_ss(psi) = (g, 0, 0, psi): in deviation
 coordinates (x - x_ss, u - u_ss(psi*)) the yaw input is the yaw setpoint relative to the
@@ -34,7 +38,8 @@ from .model import IPSI, ITHETA, ITHETAD, NX, jacobians, rk4_lists
 from .params import Params
 from .vehicle_profile import VehicleProfile
 
-__all__ = ["ProfileModel", "C_MEAS", "NY_MEAS", "effective_params", "delay_steps"]
+__all__ = ["ProfileModel", "C_MEAS", "NY_MEAS", "effective_params", "delay_steps",
+           "quadratic_drag"]
 
 NY_MEAS = 6
 #: y = (x, y, z, theta, phi, psi): the first six states
@@ -60,9 +65,20 @@ def delay_steps(profile: VehicleProfile, dt: float) -> tuple[int, int, int, int]
     return tuple(int(round(v / dt)) for v in d)
 
 
-def _f_profile(x: list, u: list, p: Params, c: tuple, w: list | None) -> list:
+def quadratic_drag(dq: float, vx: float, vy: float, vz: float, cps: float,
+                   sps: float) -> tuple[float, float, float]:
+    """The quadratic drag acceleration per unit mass, world ENU, m/s^2: ``-Rz(psi) (dq w o |w|)``
+    with ``w = Rz(-psi) v`` the velocity in the yaw frame (cps, sps = cos psi, sin psi)."""
+    wx = cps * vx + sps * vy
+    wy = -sps * vx + cps * vy
+    qx, qy = dq * wx * abs(wx), dq * wy * abs(wy)
+    return -(cps * qx - sps * qy), -(sps * qx + cps * qy), -dq * vz * abs(vz)
+
+
+def _f_profile(x: list, u: list, p: Params, c: tuple, w: list | None, dq: float = 0.0) -> list:
     """The profile model on float lists (module docstring); c = (wn^2, 2 zeta wn) per axis
-    (theta, phi, psi). psi_sp - psi is taken the short way round."""
+    (theta, phi, psi); dq the quadratic drag (1/m, 0: none). psi_sp - psi is taken the short way
+    round."""
     _, _, _, th, ph, ps, vx, vy, vz, thd, phd, psd = x
     u1, th_sp, ph_sp, ps_sp = u
     d1, d2, d3 = p.drag[:3]
@@ -72,6 +88,11 @@ def _f_profile(x: list, u: list, p: Params, c: tuple, w: list | None) -> list:
     ax = u1 * (cps * sth * cph + sps * sph) - d1 * vx
     ay = u1 * (sps * sth * cph - cps * sph) - d2 * vy
     az = u1 * (cth * cph) - p.g - d3 * vz
+    if dq:
+        qx, qy, qz = quadratic_drag(dq, vx, vy, vz, cps, sps)
+        ax += qx
+        ay += qy
+        az += qz
     if w is not None:
         ax += w[0]
         ay += w[1]
@@ -101,6 +122,10 @@ class ProfileModel:
     params : Params
         Effective params (k1..k3 include the profile's drag): the flatness feedforward and the
         observer use these.
+    drag_quadratic : float
+        The profile's quadratic drag, 1/m (in the nonlinear model and the feedforward
+        :func:`gs_core.flatness.full_reference`, not in the linearisation: its slope is 0 at
+        hover).
     delay_steps : tuple of 4 int
         Per input channel, in steps of dt.
     n_delay : int
@@ -117,6 +142,7 @@ class ProfileModel:
         self.profile = profile
         self.params = effective_params(p, profile)
         self.coef = tuple(v for ax in profile.axes for v in (ax.wn ** 2, 2.0 * ax.zeta * ax.wn))
+        self.drag_quadratic = float(profile.drag_quadratic)
         self.delay_steps = delay_steps(profile, dt)
         self.n_delay = max(self.delay_steps)
 
@@ -138,6 +164,8 @@ class ProfileModel:
     def step_lists(self, x: list, u: list, h: float, w: list | None = None) -> list:
         """RK4 of the profile model over h on float lists, u held (no delay: the caller
         passes the input that acts during the step)."""
+        if self.drag_quadratic:
+            return rk4_lists(_f_profile, x, u, h, self.params, self.coef, w, self.drag_quadratic)
         return rk4_lists(_f_profile, x, u, h, self.params, self.coef, w)
 
     def rk4_step(self, x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:

@@ -112,12 +112,15 @@ class Trajectory:
         s = self.flat(t)
         return np.array([*s.p.tolist(), s.psi])
 
-    def full(self, t: float, p: Params) -> np.ndarray:
+    def full(self, t: float, p: Params, drag_quadratic: float = 0.0) -> np.ndarray:
         """Full reference (x_ref (12,), u_ref (4,)) at t by the flatness map :func:`full_reference`.
 
         The attitude rates and angular accelerations are analytic (from the sample's jerk and
         snap), not finite differences. Shape (16,), the layout ``Controller.step`` accepts.
+        ``drag_quadratic``: a vehicle profile's quadratic drag, 1/m (``Controller.drag_quadratic``).
         """
+        if drag_quadratic:
+            return full_reference(self.flat(t), p, drag_quadratic)
         return full_reference(self.flat(t), p)
 
     def z_steps(self) -> tuple:

@@ -12,6 +12,7 @@ inner-loop response, identified by ``gsq identify`` or written by hand, in one T
     hover_thrust = 0.39        # normalised thrust that holds altitude level (0..1)
     angle_boost = true         # the autopilot divides the thrust by cos(tilt of the target)
     drag = 0.0                 # linear drag / mass not in the params, 1/s (x, y, z alike)
+    drag_quadratic = 0.0       # quadratic drag / mass, 1/m (optional, x, y, z alike)
     thrust_tau = 0.0           # first-order lag of the thrust response, s
     thrust_delay = 0.0         # transport delay of the thrust response, s
     [profile.roll]             # per axis: a'' = wn^2 (a_sp(t - delay) - a) - 2 zeta wn a'
@@ -26,6 +27,19 @@ inner-loop response, identified by ``gsq identify`` or written by hand, in one T
 Axes in the model frame (ENU/FLU, ZYX Euler angles): ``pitch`` is theta, ``roll`` is phi,
 ``yaw`` is psi; the response model is the same second-order lag with a transport delay on each.
 A first-order lag with time constant tau is approximated by ``zeta = 1, wn = 2 / tau``.
+
+Drag: the acceleration the airframe loses to drag beyond the params' linear k1..k3 is, per
+axis of the *yaw frame* (world ENU turned by the yaw psi: forward, left, up),
+``-(drag u + drag_quadratic u |u|)`` with ``u = Rz(-psi) v`` the velocity in that frame.
+The yaw frame is the body frame at zero tilt: ArduPilot SITL applies its drag per body axis,
+and a per-axis ``u |u|`` is not invariant under rotation, so world axes would make the drag
+of a flight along a diagonal 29 % smaller than along an axis; the tilt (a few degrees in
+tracking flight) is neglected. The linear term is the same in every frame.
+
+Format: there is no version key; new keys are optional with a default that means "as
+before", so older profiles load unchanged. ``drag_quadratic`` (added December 2026) defaults
+to 0; :meth:`VehicleProfile.to_dict` leaves it out when it is 0, so a profile without it
+serialises (and hashes into a gain table's metadata) exactly as before.
 
 Pure data: no I/O but :meth:`VehicleProfile.from_toml` (stdlib ``tomllib``).
 """
@@ -92,6 +106,9 @@ class VehicleProfile:
         (ArduCopter in GUIDED_NOGPS); the bridge then sends thrust * cos(tilt).
     drag : float
         Linear drag per unit mass the autopilot's airframe has beyond the params', 1/s.
+    drag_quadratic : float
+        Quadratic drag per unit mass, 1/m: ``drag_quadratic u |u|`` per axis of the yaw frame
+        (module docstring); 0 (default) for a linear drag only.
     thrust_tau, thrust_delay : float
         First-order lag and transport delay of the thrust response, s.
     roll, pitch, yaw : AxisResponse
@@ -108,6 +125,7 @@ class VehicleProfile:
     yaw: AxisResponse
     angle_boost: bool = False
     drag: float = 0.0
+    drag_quadratic: float = 0.0
     thrust_tau: float = 0.0
     thrust_delay: float = 0.0
     source: str = ""
@@ -122,7 +140,7 @@ class VehicleProfile:
         object.__setattr__(self, "hover_thrust", float(h))
         if not isinstance(self.angle_boost, bool):
             raise ValueError(f"profile.angle_boost must be true or false, got {self.angle_boost!r}")
-        for name in ("drag", "thrust_tau", "thrust_delay"):
+        for name in ("drag", "drag_quadratic", "thrust_tau", "thrust_delay"):
             object.__setattr__(self, name, _pos(name, getattr(self, name), zero_ok=True))
         for ax in _AXES:
             v = getattr(self, ax)
@@ -176,8 +194,11 @@ class VehicleProfile:
             raise ValueError(f"{path}: {e}") from None
 
     def to_dict(self) -> dict:
-        """The ``[profile]`` table as a dict (TOML-writable: no None values)."""
+        """The ``[profile]`` table as a dict (TOML-writable: no None values; ``drag_quadratic``
+        only when it is not 0, so that a linear-drag profile's table is as it always was)."""
         d = asdict(self)
+        if d.get("drag_quadratic") == 0.0:
+            del d["drag_quadratic"]
         return {k: v for k, v in d.items() if v is not None}
 
 

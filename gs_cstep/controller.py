@@ -9,7 +9,7 @@ computes that struct's values, for this backend and for ``gsq export``, whose gs
 initialises the same struct with the same numbers (thesis and profile tables alike).
 
 What the C step supports (:func:`unsupported` tells why not otherwise): the thesis model (4.4)
-and the profile model of a vehicle-profile table (its state predictor over a transport delay of
+and the profile model of a vehicle-profile table without a quadratic drag (its state predictor over a transport delay of
 at most ``GS_MAX_DELAY`` steps, the attitude measurement, preview), output or state feedback,
 the ``sector`` or ``fixed`` scheduler, P or PI, the full reference (16,), the box limits and
 the tilt limit. The ``switch``, ``interp`` and ``exact`` schedulers run on the numpy core only.
@@ -47,6 +47,10 @@ def unsupported(table, feedback: str = "output", scheduler="sector") -> str:
     """
     if table.model_kind not in ("thesis", "profile"):
         return f"the C step implements the thesis and profile models, not {table.model_kind!r}"
+    if table.model_kind == "profile" and table.profile.drag_quadratic:
+        return (f"the C step's profile model has a linear drag only; this table's vehicle "
+                f"profile {table.profile.name!r} has drag_quadratic "
+                f"{table.profile.drag_quadratic:g} 1/m (the numpy core flies it)")
     if table.model_kind == "profile" and table.model.n_delay > MAX_DELAY:
         return (f"the C step holds a transport delay of at most {MAX_DELAY} steps; this table's "
                 f"vehicle profile {table.profile.name!r} needs {table.model.n_delay}")

@@ -229,7 +229,8 @@ class Bridge:
         s = plan.flat(tp)
         if self._ground_offset is not None:
             s = self._ground_offset.apply(s, tp)
-        r = full_reference(s, self.ctl.params) if self.feedforward else np.array([*s.p.tolist(), s.psi])
+        r = full_reference(s, self.ctl.params, self.ctl.drag_quadratic) if self.feedforward \
+            else np.array([*s.p.tolist(), s.psi])
         if t > tp:
             r[:3] += (t - tp) * plan.flat(plan.duration).v
         return r

@@ -125,11 +125,11 @@ def _scheduler_tol(controller) -> float | None:
     return None
 
 
-def initial_state(trajectory, params) -> np.ndarray:
+def initial_state(trajectory, params, drag_quadratic: float = 0.0) -> np.ndarray:
     """The default initial state: the full reference x_ref(0) of the trajectory's flatness
-    feedforward (position, velocity, attitude, rates at t = 0); C^T r(0) if the trajectory
-    has no ``full``."""
-    full = getattr(trajectory, "full", None)
+    feedforward (position, velocity, attitude, rates at t = 0; with a profile's quadratic drag,
+    1/m); C^T r(0) if the trajectory has no ``full``."""
+    full = _full_of(trajectory, drag_quadratic)
     if full is not None:
         try:
             x0 = np.asarray(full(0.0, params), dtype=float)[:NX]
@@ -138,6 +138,15 @@ def initial_state(trajectory, params) -> np.ndarray:
         if x0 is not None and x0.shape == (NX,) and np.all(np.isfinite(x0)):
             return x0.copy()
     return C_OUT.T @ np.asarray(trajectory.output(0.0), dtype=float)
+
+
+def _full_of(trajectory, drag_quadratic: float):
+    """``trajectory.full`` (None without one); with a quadratic drag (1/m) the callable passes it
+    on (a trajectory's ``full(t, params)`` is called as before when it is 0)."""
+    full = getattr(trajectory, "full", None)
+    if full is None or not drag_quadratic:
+        return full
+    return lambda t, p: full(t, p, drag_quadratic)
 
 
 def _check(x: np.ndarray, r4, x_hat: np.ndarray | None) -> str:
@@ -228,6 +237,7 @@ def simulate(controller, trajectory, *, duration: float | None = None, plant: Pl
     SimResult
     """
     params = controller.params
+    dq = float(getattr(controller, "drag_quadratic", 0.0))
     if plant is None:
         plant = Plant(params)
     dt = float(controller.dt)
@@ -237,7 +247,7 @@ def simulate(controller, trajectory, *, duration: float | None = None, plant: Pl
         start = "given"
         x0 = np.array(x0, dtype=float)
     elif start == "reference":
-        x0 = initial_state(trajectory, params)
+        x0 = initial_state(trajectory, params, dq)
     else:
         x0 = C_OUT.T @ np.asarray(trajectory.output(0.0), dtype=float)
     if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
@@ -269,7 +279,7 @@ def simulate(controller, trajectory, *, duration: float | None = None, plant: Pl
     SAT = np.zeros((n_steps, NU), dtype=bool)
 
     out = trajectory.output
-    full = trajectory.full if feedforward else None
+    full = _full_of(trajectory, dq) if feedforward else None
     x_prior = None if x_hat0 is None else np.array(x_hat0, dtype=float)
     n = 0
     reason = ""

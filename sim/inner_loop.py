@@ -13,7 +13,9 @@ the short way round). Thrust: u1 delayed by ``thrust_delay`` through a first-ord
 ``thrust_tau``. With ``angle_boost`` the sender multiplies u1 by cos(tilt of the setpoint) (as
 :func:`mavbridge.setpoint.profile_setpoint` does) and the inner loop divides by cos(tilt of the
 setpoint it is acting on), like ArduCopter. The profile's ``drag`` is added to the plant's
-translational drag (:func:`gs_core.profile_model.effective_params`).
+translational drag (:func:`gs_core.profile_model.effective_params`), and its ``drag_quadratic``
+acts as in the profile model (:func:`gs_core.profile_model.quadratic_drag`, per axis of the
+yaw frame); without it (0) the plant integrates exactly what it did before.
 
 ``setpoint_of`` adapts another command: e.g. the thesis model's angular accelerations mapped like
 today's bridge (attitude = the observer's next-step prediction), for comparing designs on the
@@ -27,14 +29,25 @@ from collections import deque
 import numpy as np
 
 from gs_core.angles import wrap_pi as wrap_angle
-from gs_core.model import IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, NU, rk4_step
+from gs_core.model import IPHI, IPHID, IPSI, IPSID, ITHETA, ITHETAD, NU, _f, rk4_lists, rk4_step
 from gs_core.params import Params
-from gs_core.profile_model import effective_params
+from gs_core.profile_model import effective_params, quadratic_drag
 from gs_core.vehicle_profile import VehicleProfile
 
 from .plant import Plant, _std
 
 __all__ = ["InnerLoopPlant", "thesis_bridge_setpoint"]
+
+
+def _f_quadratic(x: list, u: list, p: Params, w: list | None, dq: float) -> list:
+    """(4.4) with the yaw-frame quadratic drag dq (1/m) on the translational rows."""
+    out = _f(x, u, p, w)
+    psi = x[IPSI]
+    qx, qy, qz = quadratic_drag(dq, x[6], x[7], x[8], math.cos(psi), math.sin(psi))
+    out[6] += qx
+    out[7] += qy
+    out[8] += qz
+    return out
 
 
 def thesis_bridge_setpoint(controller):
@@ -145,6 +158,8 @@ class InnerLoopPlant(Plant):
         line, lag = self._line, self._lag
         top = len(line) - 1
         tau = self.profile.thrust_tau
+        dq = self.profile.drag_quadratic
+        wl = None if w is None else w.tolist()
         a_thr = 1.0 - math.exp(-h / tau) if tau > 0 else 1.0
         x = self._x
         self.steps += n
@@ -162,7 +177,10 @@ class InnerLoopPlant(Plant):
                       k2 * (cph[2] - xl[IPHI]) - k3 * xl[IPHID] + d[4] * xl[IPHID],
                       k4 * wrap_angle(cps[3] - xl[IPSI]) - k5 * xl[IPSID] + d[5] * xl[IPSID]]
                 self.u = self.apply_limits(ua)
-                x = rk4_step(x, self.u, p, h, w)
+                if dq:
+                    x = np.array(rk4_lists(_f_quadratic, x.tolist(), self.u.tolist(), h, p, wl, dq))
+                else:
+                    x = rk4_step(x, self.u, p, h, w)
         except (ValueError, OverflowError):
             x = np.full(x.shape, np.nan)
         self._x = x if self._finite(x) else np.full(x.shape, np.nan)

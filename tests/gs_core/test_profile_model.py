@@ -172,3 +172,39 @@ def test_delay_steps_and_effective_params():
 def test_thesis_model_tables_are_unchanged_by_default():
     t, _ = build_table(Config(), 2 * math.pi / 4)
     assert t.model_kind == "thesis" and "model" not in t.meta and t.L.shape == (4, NX, 4)
+
+
+def test_the_quadratic_drag_leaves_the_linearisation_and_the_gains_unchanged():
+    """Dq w o |w| and its slope 2 Dq |w| vanish at v = 0: A(psi*), B and so every gain are those
+    of the linear profile, bit for bit; the design model's nonlinear rows carry the term."""
+    import dataclasses
+
+    lin = profile(drag=0.24)
+    quad = dataclasses.replace(lin, drag_quadratic=0.033)
+    m0, m1 = ProfileModel(Params(), lin, DT), ProfileModel(Params(), quad, DT)
+    assert m0.drag_quadratic == 0.0 and m1.drag_quadratic == 0.033
+    for psi in (0.0, 0.9, -2.2):
+        a0, b0 = m0.linearise(psi)
+        a1, b1 = m1.linearise(psi)
+        assert np.array_equal(a0, a1) and np.array_equal(b0, b1)
+    t0 = build_table(Config(), 2 * math.pi / 4, profile=lin)[0]
+    t1 = build_table(Config(), 2 * math.pi / 4, profile=quad)[0]
+    assert np.array_equal(t0.K, t1.K) and np.array_equal(t0.L, t1.L)
+    assert t1.profile.drag_quadratic == 0.033  # recorded in the table's metadata
+    assert "drag_quadratic" not in t0.meta["model"]["profile"]
+    # moving at 3 m/s forward in the yaw frame (psi = 0.9): decelerates by 0.033 * 9 more,
+    # along the velocity; the vertical drag likewise
+    x = np.zeros(NX)
+    x[5] = 0.9
+    x[6:9] = (3 * math.cos(0.9), 3 * math.sin(0.9), -1.0)
+    u = m0.u_ss(0.9)
+    f0 = np.array(_f_profile(x.tolist(), u, m0.params, m0.coef, None))
+    f1 = np.array(_f_profile(x.tolist(), u, m1.params, m1.coef, None, 0.033))
+    np.testing.assert_allclose(f1[6:9] - f0[6:9],
+                               [-0.033 * 9 * math.cos(0.9), -0.033 * 9 * math.sin(0.9), 0.033],
+                               rtol=1e-12)
+    assert np.array_equal(f0[:6], f1[:6]) and np.array_equal(f0[9:], f1[9:])
+    # one RK4 step: the step with Dq = 0 is the linear profile's, bit for bit
+    z = dataclasses.replace(lin, drag_quadratic=0.0)
+    assert ProfileModel(Params(), z, DT).step_lists(x.tolist(), u, DT) == m0.step_lists(x.tolist(), u, DT)
+    assert m1.step_lists(x.tolist(), u, DT) != m0.step_lists(x.tolist(), u, DT)

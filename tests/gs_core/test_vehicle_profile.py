@@ -40,3 +40,20 @@ def test_missing_axis_and_file_errors(tmp_path):
         VehicleProfile.from_toml(tmp_path / "empty.toml")
     assert AxisResponse(3.0).zeta == 1.0
     assert IDEAL.max_delay == 0.0
+
+
+def test_drag_quadratic_is_optional_validated_and_written_only_when_set(tmp_path):
+    tomli_w = pytest.importorskip("tomli_w")
+    d = IDEAL.to_dict()
+    assert "drag_quadratic" not in d  # a linear-drag profile serialises as before
+    assert VehicleProfile.from_dict(d).drag_quadratic == 0.0
+    for bad in (-0.01, float("nan"), float("inf"), "0.03", True):
+        with pytest.raises(ValueError, match="drag_quadratic"):
+            VehicleProfile.from_dict(dict(d, drag_quadratic=bad))
+    q = VehicleProfile.from_dict(dict(d, drag_quadratic=0.033))
+    assert q.drag_quadratic == 0.033 and q.to_dict()["drag_quadratic"] == 0.033
+    p = tmp_path / "q.toml"
+    p.write_bytes(tomli_w.dumps({"profile": q.to_dict()}).encode())
+    assert VehicleProfile.from_toml(p) == q
+    # an explicit 0 loads as the profile without the key
+    assert VehicleProfile.from_dict(dict(d, drag_quadratic=0)) == IDEAL

@@ -156,3 +156,59 @@ def test_a_profile_with_half_the_vehicles_drag_lags_on_the_circle(designed_drag,
     q = 3 * res.n // 4
     last = float(np.sqrt(np.mean(np.sum((res.x[q:, :3] - res.r[q:, :3]) ** 2, axis=1))))
     assert (last > 0.15) if lags else (last < 0.05), last
+
+
+def _golden_hash(res) -> str:
+    import hashlib
+
+    m = hashlib.sha256()
+    for a in (res.x, res.u, res.x_hat):
+        m.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return m.hexdigest()[:16]
+
+
+def test_without_quadratic_drag_the_thesis_and_profile_runs_are_bit_for_bit_as_before():
+    """The numbers of the commit before drag_quadratic existed (4a976ed; numpy 2.x on x86-64,
+    as CI runs): table content hashes and a sha256 of the 2 s runs' x, u and x_hat on the 10 s
+    circle with the feedforward. A platform whose libm rounds sin/cos differently may differ in
+    the last bits: re-record these there (tests/sim/test_profile_closed_loop.py)."""
+    tr = make_scenario("circle-tangent", period=10.0)
+    t = build_table(Config())[0]
+    res = simulate(Controller(t), tr, duration=2.0, feedforward=True)
+    assert (t.content_hash[:16], _golden_hash(res)) == ("a8a820c2ec8fc883", "e4108aaac8e0813c")
+    prof = VehicleProfile(name="golden", hover_thrust=0.39, angle_boost=True, drag=0.27,
+                          roll=AxisResponse(6.3, 0.93, 0.06), pitch=AxisResponse(6.5, 0.96, 0.06),
+                          yaw=AxisResponse(5.0, 0.49, 0.22))
+    tp = build_table(Config(), profile=prof)[0]
+    res = simulate(Controller(tp), tr, duration=2.0, feedforward=True,
+                   plant=InnerLoopPlant(Config().params, prof))
+    assert (tp.content_hash[:16], _golden_hash(res)) == ("2980f4d1a5891f82", "9d55d32e43b91b68")
+
+
+def _along_track_lag(res) -> float:
+    """Mean along-track lag over the second half, m (positive: behind the reference)."""
+    h = res.n // 2
+    e = res.r[h:, :3] - res.x[h:, :3]
+    v = np.gradient(res.r[h:, :3], res.dt, axis=0)
+    return float(np.mean(np.sum(e * v, axis=1) / np.linalg.norm(v, axis=1)))
+
+
+@pytest.mark.parametrize("designed, lags", [("linear", True), ("quadratic", False)])
+def test_a_quadratic_drag_in_the_profile_removes_the_lag_of_the_fast_circle(designed, lags):
+    """An offline vehicle with ArduCopter SITL's drag (0.242 v + 0.033 v|v| per unit mass, the
+    params' 0.005 included): designed with one linear coefficient identified at low speed
+    (0.27 1/s) the 10 s circle (3.1 m/s) lags, as on SITL (docs/autopilots.md); with the
+    quadratic term in the profile the feedforward supplies the drag and the lag is gone.
+    Measured: 0.094 m with the linear design, 0.00004 m with the quadratic one."""
+    import dataclasses
+
+    base = arducopter_like(0.06)
+    true = dataclasses.replace(base, drag=0.237, drag_quadratic=0.033)
+    design = dataclasses.replace(base, drag=0.265) if designed == "linear" else true
+    table = build_table(Config(), profile=design)[0]
+    res = simulate(Controller(table), make_scenario("circle-tangent", period=10.0),
+                   duration=DURATION, plant=InnerLoopPlant(Config().params, true),
+                   feedforward=True)
+    assert not res.diverged, res.reason
+    lag = _along_track_lag(res)
+    assert (lag > 0.06) if lags else (abs(lag) < 0.01), lag
