@@ -24,6 +24,13 @@ Drag (linear, per unit mass, x, y, z alike)
     phi)`` along the tilted body axis minus the measured horizontal acceleration is ``drag *
     v``; a least-squares line through the origin. Velocity and acceleration come from the
     positions by a Savitzky-Golay filter on a uniform 50 Hz grid.
+Quadratic drag (``drag_quadratic``, 1/m, per axis of the yaw frame)
+    Where the flight covers a speed range (:func:`speed_range`: the 95th percentile of the
+    horizontal speed at least ``QUADRATIC_MIN_SPEED``, and a tenth of the moving samples at
+    half of it or slower), the same balance turned into the yaw frame, per axis ``r_i = drag
+    w_i + drag_quadratic w_i |w_i|`` (w = Rz(-psi) v), is fitted for both coefficients (least
+    squares through the origin). Otherwise, or when either coefficient comes out negative,
+    the linear fit stands and ``drag_quadratic`` is 0, with the reason in the fit's ``note``.
 
 Frames: model ENU/FLU, ZYX Euler angles (thesis §4.1); positions world ENU, m; times s.
 Pure computation (numpy, scipy imported inside the functions that need it); no I/O.
@@ -37,13 +44,17 @@ import numpy as np
 
 from .vehicle_profile import AxisResponse, VehicleProfile
 
-__all__ = ["AxisFit", "simulate_axis", "fit_axis", "fit_hover", "fit_drag", "kinematics",
-           "step_time", "IdentifyData", "IdentifyResult", "identify", "AXES"]
+__all__ = ["AxisFit", "simulate_axis", "fit_axis", "fit_hover", "fit_drag", "fit_drag_quadratic",
+           "speed_range", "drag_fit", "profile_drag", "drag_samples", "kinematics", "step_time", "IdentifyData",
+           "IdentifyResult", "identify", "AXES", "QUADRATIC_MIN_SPEED"]
 
 #: axis names in the model's Euler order (theta, phi, psi)
 AXES = ("pitch", "roll", "yaw")
 _DT = 0.002
 _DELAY_MAX = 1.0
+#: the horizontal speed (95th percentile, m/s) a flight must reach for the quadratic drag fit:
+#: at 2 m/s ArduCopter SITL's quadratic term (0.033 v|v|) is a fifth of its drag
+QUADRATIC_MIN_SPEED = 2.0
 
 
 def _vec(name: str, v, n: int | None = None) -> np.ndarray:
@@ -306,6 +317,122 @@ def fit_drag(v, a, theta, phi, psi, g: float) -> tuple[float, float]:
     return d, float(np.sqrt(np.mean((r - d * vh) ** 2)))
 
 
+def _yaw_frame_balance(v, a, theta, phi, psi, g: float):
+    """(w, r): the horizontal velocity and the drag acceleration of the horizontal balance
+    (specific thrust minus measured acceleration), both in the yaw frame, stacked (2N,)."""
+    v = np.asarray(v, dtype=float)
+    a = np.asarray(a, dtype=float)
+    n = v.shape[0]
+    if v.shape != (n, 3) or a.shape != (n, 3):
+        raise ValueError(f"v and a must have shape (N, 3), got {v.shape}, {a.shape}")
+    th, ph, ps = _vec("theta", theta, n), _vec("phi", phi, n), _vec("psi", psi, n)
+    cth, sth, cph, sph, cps, sps = np.cos(th), np.sin(th), np.cos(ph), np.sin(ph), np.cos(ps), np.sin(ps)
+    u1 = (a[:, 2] + g) / (cth * cph)
+    rx = u1 * (cps * sth * cph + sps * sph) - a[:, 0]
+    ry = u1 * (sps * sth * cph - cps * sph) - a[:, 1]
+    w = np.concatenate([cps * v[:, 0] + sps * v[:, 1], -sps * v[:, 0] + cps * v[:, 1]])
+    r = np.concatenate([cps * rx + sps * ry, -sps * rx + cps * ry])
+    return w, r
+
+
+def fit_drag_quadratic(v, a, theta, phi, psi, g: float) -> tuple[float, float, float]:
+    """Linear (1/s) and quadratic (1/m) drag per unit mass from the horizontal balance in the
+    yaw frame (module docstring), both fitted; no sign constraint (the caller judges).
+
+    Returns
+    -------
+    (drag, drag_quadratic, rms) : 1/s, 1/m, rms residual of the horizontal acceleration (m/s^2)
+    """
+    w, r = _yaw_frame_balance(v, a, theta, phi, psi, g)
+    X = np.column_stack([w, w * np.abs(w)])
+    if float(w @ w) < 1e-6 * max(w.shape[0], 1):
+        raise ValueError("the vehicle hardly moved horizontally: no drag estimate")
+    coef, *_ = np.linalg.lstsq(X, r, rcond=None)
+    d, q = (float(c) for c in coef)
+    return d, q, float(np.sqrt(np.mean((r - X @ coef) ** 2)))
+
+
+def speed_range(v, min_speed: float = QUADRATIC_MIN_SPEED) -> tuple[bool, dict]:
+    """Whether the horizontal speeds in ``v`` (N, 3) span enough range for the quadratic drag
+    fit, and the numbers: ``speed_p95`` (the 95th percentile, m/s) at least ``min_speed``, and
+    ``speed_p10`` (the 10th percentile of the samples moving faster than 0.2 m/s) at most half
+    of ``speed_p95`` (one speed alone cannot tell v from v|v|)."""
+    v = np.asarray(v, dtype=float)
+    s = np.hypot(v[:, 0], v[:, 1])
+    moving = s[s > 0.2]
+    p95 = float(np.percentile(s, 95)) if s.shape[0] else 0.0
+    p10 = float(np.percentile(moving, 10)) if moving.shape[0] else 0.0
+    info = {"speed_p95": p95, "speed_p10": p10, "min_speed": float(min_speed)}
+    return bool(p95 >= min_speed and moving.shape[0] >= 10 and p10 <= 0.5 * p95), info
+
+
+def drag_fit(v, a, theta, phi, psi, g: float, *, params_drag: float = 0.0,
+             min_speed: float = QUADRATIC_MIN_SPEED) -> dict:
+    """The drag part of a profile from in-air samples: the ``[profile.fit.drag]`` table.
+
+    Keys: ``drag_total`` (1/s, the linear-only fit, params' drag included), ``rms_accel``
+    (m/s^2, of the linear fit), ``samples``, ``params_drag``, the speed range (``speed_p95``,
+    ``speed_p10``, ``min_speed``), and ``drag_quadratic`` (1/m, 0 unless fitted) with
+    ``drag_linear_total`` and ``rms_accel_quadratic`` when both were fitted, else ``note``
+    (why not). The profile's ``drag`` is ``drag_linear_total`` (or ``drag_total``) minus
+    ``params_drag``, never below 0.
+
+    Raises
+    ------
+    ValueError
+        The vehicle hardly moved horizontally.
+    """
+    d, rms = fit_drag(v, a, theta, phi, psi, g)
+    out = {"drag_total": d, "rms_accel": rms, "samples": int(np.asarray(v).shape[0]),
+           "params_drag": float(params_drag)}
+    ok, info = speed_range(v, min_speed)
+    out.update(info)
+    out["drag_quadratic"] = 0.0
+    if not ok:
+        out["note"] = (f"linear drag only: the horizontal speed (95th percentile "
+                       f"{info['speed_p95']:.2f} m/s, 10th of the moving samples "
+                       f"{info['speed_p10']:.2f} m/s) needs {min_speed:g} m/s or more with a "
+                       "tenth of the moving samples at half of it or slower: too narrow a range "
+                       "to tell v from v|v|")
+        return out
+    d2, q, rms2 = fit_drag_quadratic(v, a, theta, phi, psi, g)
+    if q < 0 or d2 < 0:
+        out["note"] = (f"linear drag only: the two-coefficient fit came out negative "
+                       f"({d2:.4g} 1/s, {q:.4g} 1/m)")
+        return out
+    out.update(drag_quadratic=q, drag_linear_total=d2, rms_accel_quadratic=rms2)
+    return out
+
+
+def profile_drag(fit: dict) -> tuple[float, float]:
+    """(drag, drag_quadratic) of a profile from a :func:`drag_fit` table: the linear part in
+    excess of the params' (never below 0) and the quadratic coefficient."""
+    total = fit.get("drag_linear_total", fit.get("drag_total", fit.get("params_drag", 0.0)))
+    return max(0.0, total - fit.get("params_drag", 0.0)), float(fit.get("drag_quadratic", 0.0))
+
+
+def drag_samples(t_pos, pos, t_att, att, window=None):
+    """In-air samples for the drag balance: (v, a, theta, phi, psi) on the 50 Hz grid of
+    :func:`kinematics`, where the vehicle is 0.5 m above its lowest point (all of it when it
+    never was lower) within ``window`` (t0, t1) s. ``att`` (N, 3): (theta, phi, psi), rad."""
+    t_att = _times("t_att", t_att)
+    att = np.asarray(att, dtype=float)
+    tk, v, a = kinematics(t_pos, pos)
+    z = np.interp(tk, _times("t_pos", t_pos), np.asarray(pos, float)[:, 2])
+    air = (z > np.min(z) + 0.5) | (np.ptp(z) < 0.5)
+    air &= (tk >= t_att[0]) & (tk <= t_att[-1])
+    if window is not None:
+        air &= (tk >= window[0]) & (tk <= window[1])
+    if np.count_nonzero(air) < 10:
+        raise ValueError("the vehicle was not 0.5 m above its lowest point long enough: "
+                         "no drag fit")
+    tk, v, a = tk[air], v[air], a[air]
+    th = np.interp(tk, t_att, att[:, 0])
+    ph = np.interp(tk, t_att, att[:, 1])
+    ps = np.interp(tk, t_att, np.unwrap(att[:, 2]))
+    return v, a, th, ph, ps
+
+
 # --------------------------------------------------------------------------- all of it
 @dataclass
 class IdentifyData:
@@ -355,7 +482,8 @@ def _unwrap_to(ref_t, ref, t, a):
 
 def identify(data: IdentifyData, *, name: str, source: str, g: float = 9.8,
              params_drag: float = 0.0, angle_boost: bool | None = False,
-             delay_max: float = _DELAY_MAX) -> IdentifyResult:
+             delay_max: float = _DELAY_MAX,
+             quadratic_min_speed: float = QUADRATIC_MIN_SPEED) -> IdentifyResult:
     """Fit every part of a :class:`VehicleProfile` (module docstring).
 
     Parameters
@@ -371,6 +499,8 @@ def identify(data: IdentifyData, *, name: str, source: str, g: float = 9.8,
         Whether the autopilot divides the thrust by cos(tilt) (ArduCopter in GUIDED_NOGPS);
         None: the hypothesis whose vertical balance fits better, by 10 % at least (else
         False).
+    quadratic_min_speed : float
+        The speed (m/s) the flight must reach for the quadratic drag fit (:func:`speed_range`).
 
     Raises
     ------
@@ -443,8 +573,8 @@ def identify(data: IdentifyData, *, name: str, source: str, g: float = 9.8,
                 else:
                     notes.append("no thrust in the setpoints: no hover thrust fit")
             try:
-                d, rms = fit_drag(v, a, th, ph, ps, g)
-                drag = {"drag_total": d, "rms_accel": rms, "samples": int(v.shape[0])}
+                drag = drag_fit(v, a, th, ph, ps, g, params_drag=params_drag,
+                                min_speed=quadratic_min_speed)
             except ValueError as e:
                 notes.append(f"drag: {e}")
     else:
@@ -456,13 +586,13 @@ def identify(data: IdentifyData, *, name: str, source: str, g: float = 9.8,
     if not 0 < h < 1:
         raise ValueError(f"the fitted hover thrust {h:.3f} is outside (0, 1): the thrust does not "
                          "explain the vertical motion")
-    d_excess = max(0.0, drag.get("drag_total", params_drag) - params_drag)
+    d_excess, d_quad = profile_drag(drag) if drag else (0.0, 0.0)
     fit = {ax: fits[ax].as_dict() for ax in AXES}
     fit["hover"] = hover
     if drag:
-        fit["drag"] = dict(drag, params_drag=params_drag)
+        fit["drag"] = drag
     fit["window_s"] = [float(w0), float(w1)]
     prof = VehicleProfile(name=name, hover_thrust=h, angle_boost=angle_boost, drag=d_excess,
-                          roll=fits["roll"].response, pitch=fits["pitch"].response,
+                          drag_quadratic=d_quad, roll=fits["roll"].response, pitch=fits["pitch"].response,
                           yaw=fits["yaw"].response, source=source, fit=fit)
     return IdentifyResult(prof, fits, hover, drag, series, notes)

@@ -8,9 +8,15 @@ thrust doublet at a safe height, abort on any limit, then the autopilot's own LA
 the profile as TOML (``[profile]``, gs_core.vehicle_profile) and optionally a figure of
 measured vs modelled response per axis. docs/identify.md has the method and the numbers.
 
+With ``--drag-only PROFILE`` only the drag (linear and, where the logs cover a speed range,
+quadratic) is fitted, from one or more logs that need nothing but the measured attitude and
+positions (a bridge flight's tlog, or a ground station's of any flight mode); everything else
+is the given profile's (a shipped name or a TOML file).
+
 Examples::
 
     gsq identify flight.tlog -o my-vehicle.toml --plot fit.png
+    gsq identify --drag-only arducopter-sitl circles-40.tlog circles-20.tlog circles-10.tlog
     gsq identify --connect udpin:127.0.0.1:14540 -o px4.toml --plot px4.png
     gsq identify --connect tcp:127.0.0.1:5790 --speedup 5 -o arducopter.toml
 
@@ -45,7 +51,8 @@ def register(subparsers) -> None:
         "identify", help="estimate a vehicle profile from a log or a short manoeuvre",
         description=doc.split("\n\n")[0] + "\n\n" + "\n\n".join(doc.split("\n\n")[1:]),
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("log", nargs="?", metavar="LOG", help="a flight log (.tlog, .bin, .ulg)")
+    p.add_argument("log", nargs="*", metavar="LOG",
+                   help="a flight log (.tlog, .bin, .ulg); several with --drag-only")
     p.add_argument("--connect", metavar="URL",
                    help="fly the manoeuvre on this vehicle instead (pymavlink connection string)")
     p.add_argument("-o", "--out", metavar="TOML", help="write the profile here (default: print)")
@@ -60,6 +67,13 @@ def register(subparsers) -> None:
                         "balance better")
     p.add_argument("--delay-max", type=float, default=1.0, metavar="S",
                    help="largest attitude delay considered (default 1 s)")
+    p.add_argument("--drag-only", metavar="PROFILE",
+                   help="fit only the drag, from the LOGs (attitude and positions suffice); the "
+                        "rest of the profile is PROFILE's (a shipped name or a TOML file)")
+    p.add_argument("--quadratic-min-speed", type=float, default=None, metavar="M/S",
+                   help="the horizontal speed (95th percentile) a flight must reach for the "
+                        "quadratic drag fit (default 2 m/s; a tenth of the moving samples must "
+                        "also be at half of it or slower)")
     g = p.add_argument_group("log")
     g.add_argument("--window", metavar="T0,T1",
                    help="fit only this part, s since the log's start (default: in the air)")
@@ -86,8 +100,12 @@ def register(subparsers) -> None:
 
 def _source(args) -> str:
     parts = ["gsq", "identify"]
-    if args.log:
-        parts.append(Path(args.log).name)
+    if args.drag_only:
+        parts += ["--drag-only", args.drag_only]
+    if args.quadratic_min_speed is not None:
+        parts += ["--quadratic-min-speed", f"{args.quadratic_min_speed:g}"]
+    logs = args.log if isinstance(args.log, list) else [args.log] if args.log else []
+    parts += [Path(x).name for x in logs]
     if args.connect:
         parts += ["--connect", args.connect]
         for k in ("speedup", "height", "amplitude", "step", "thrust_step"):
@@ -157,10 +175,97 @@ def data_from_log(path, window=None):
     return data, d
 
 
+def drag_data_from_log(path, window=None):
+    """The in-air drag samples (v, a, theta, phi, psi) of a log (gs_core.identify.drag_samples)
+    and the LogData, or ValueError naming what is missing (attitude and positions suffice)."""
+    import numpy as np
+
+    from gs_core.identify import drag_samples
+    from mavwire import frames
+    from mavbridge.logs import read_log
+
+    d = read_log(path)
+    missing = [w for w, ok in (("the measured attitude", d.attitude is not None),
+                               ("positions", d.position is not None and len(d.position) > 10))
+               if not ok]
+    if missing:
+        found = ", ".join(f"{k} {v}" for k, v in sorted(d.messages.items()))
+        raise ValueError(f"{path}: cannot fit the drag: the log has no {' and no '.join(missing)} "
+                         f"(found: {found or 'nothing'})")
+    t0 = d.t0_us
+    at = d.attitude
+    att = np.column_stack(frames.model_euler_from_mavlink(at.roll, at.pitch, at.yaw))
+    try:
+        return drag_samples((d.position.t_us - t0) * 1e-6, d.position.pos, (at.t_us - t0) * 1e-6,
+                            att, window), d
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
+
+
+#: in a --drag-only profile's source: what follows is where the rest of the profile came from
+_REST = "; everything but the drag from "
+
+
+def _run_drag_only(args, p) -> int:
+    """``--drag-only PROFILE LOG...``: the profile with the drag fitted from the logs."""
+    import dataclasses
+
+    import numpy as np
+
+    from gs_core.identify import QUADRATIC_MIN_SPEED, drag_fit, profile_drag
+    from gs_core.vehicle_profile import resolve_profile
+
+    if args.connect:
+        raise ValueError("--drag-only fits logs: give LOGs, not --connect")
+    if not args.log:
+        raise ValueError("--drag-only needs at least one LOG")
+    if args.window and len(args.log) > 1:
+        raise ValueError("--window applies to one LOG only")
+    base = resolve_profile(args.drag_only)
+    parts = [drag_data_from_log(path, _window(args.window))[0] for path in args.log]
+    v, a, th, ph, ps = (np.concatenate([q[i] for q in parts]) for i in range(5))
+    ms = QUADRATIC_MIN_SPEED if args.quadratic_min_speed is None else args.quadratic_min_speed
+    try:
+        fit = drag_fit(v, a, th, ph, ps, p.g, params_drag=p.drag[0], min_speed=ms)
+    except ValueError as e:
+        raise ValueError(f"{', '.join(args.log)}: cannot fit the drag: {e}") from None
+    fit["logs"] = [Path(x).name for x in args.log]
+    drag, dq = profile_drag(fit)
+    rest = base.source.split(_REST, 1)[1] if _REST in base.source else f"{base.name}: {base.source}"
+    source = _source(args) + _REST + rest
+    prof = dataclasses.replace(base, name=args.name or base.name, drag=drag, drag_quadratic=dq,
+                               source=source, fit=dict(base.fit, drag=fit))
+    text = _toml(prof)
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        sys.stdout.write(text)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"profile": prof.to_dict(), "notes": []}, indent=2,
+                                              default=str) + "\n")
+    quad = (f"drag {fit['drag_linear_total']:.3f} v + {dq:.4f} v|v| (rms {fit['rms_accel_quadratic']:.3f} "
+            f"m/s^2; linear alone {fit['drag_total']:.3f}, rms {fit['rms_accel']:.3f})"
+            if dq else f"drag {fit['drag_total']:.3f} 1/s (rms {fit['rms_accel']:.3f} m/s^2)")
+    print(f"gsq identify: {prof.name}: {quad} over {fit['samples']} samples, speed p95 "
+          f"{fit['speed_p95']:.2f} m/s -> profile drag {drag:.3f} 1/s, drag_quadratic {dq:.4f} 1/m"
+          + (f"; wrote {args.out}" if args.out else ""), file=sys.stderr)
+    if "note" in fit:
+        print(f"gsq identify: note: {fit['note']}", file=sys.stderr)
+    return 0
+
+
 def run(args) -> int:
-    from gs_core.identify import identify
+    from gs_core.identify import QUADRATIC_MIN_SPEED, identify
     from gs_core.params import Params
 
+    if args.quadratic_min_speed is not None and not (
+            args.quadratic_min_speed > 0 and math.isfinite(args.quadratic_min_speed)):
+        raise ValueError(f"--quadratic-min-speed must be > 0, got {args.quadratic_min_speed}")
+    if args.drag_only:
+        return _run_drag_only(args, Params())
+    if len(args.log) > 1:
+        raise ValueError("give one LOG (several only with --drag-only)")
+    args.log = args.log[0] if args.log else None
     if bool(args.log) == bool(args.connect):
         raise ValueError("give a LOG or --connect URL (one of them)")
     if not (args.delay_max > 0 and math.isfinite(args.delay_max)):
@@ -194,7 +299,9 @@ def run(args) -> int:
     p = Params()
     try:
         res = identify(data, name=name, source=_source(args), g=p.g, params_drag=p.drag[0],
-                       angle_boost=boost, delay_max=args.delay_max)
+                       angle_boost=boost, delay_max=args.delay_max,
+                       quadratic_min_speed=(QUADRATIC_MIN_SPEED if args.quadratic_min_speed is None
+                                            else args.quadratic_min_speed))
     except ValueError as e:
         raise ValueError(f"{args.log or args.connect}: cannot identify: {e}") from None
     prof = res.profile
@@ -213,7 +320,8 @@ def run(args) -> int:
         Path(args.json).write_text(json.dumps(out, indent=2, default=str) + "\n")
     line = ", ".join(f"{ax} wn {f.wn:.2f} zeta {f.zeta:.2f} delay {f.delay * 1000:.0f} ms "
                      f"(63 % {f.lag63 * 1000:.0f} ms, r2 {f.r2:.3f})" for ax, f in res.axes.items())
-    print(f"gsq identify: {prof.name}: hover {prof.hover_thrust:.3f}, drag {prof.drag:.3f} 1/s, "
+    print(f"gsq identify: {prof.name}: hover {prof.hover_thrust:.3f}, drag {prof.drag:.3f} 1/s"
+          + (f" + {prof.drag_quadratic:.4f} v|v|" if prof.drag_quadratic else "") + ", "
           f"angle boost {str(prof.angle_boost).lower()}; {line}"
           + (f"; wrote {args.out}" if args.out else ""), file=sys.stderr)
     for n in res.notes:
@@ -225,7 +333,15 @@ def _toml(prof) -> str:
     import tomli_w
 
     d = prof.to_dict()
-    return tomli_w.dumps({"profile": _rounded(d)})
+    # identified: drag_quadratic is written even when 0 (to_dict leaves it out then), next to
+    # drag, so that the file shows the term was considered ([profile.fit.drag] note says why 0)
+    out = {}
+    for k, v in d.items():
+        if k != "drag_quadratic":
+            out[k] = v
+        if k == "drag":
+            out["drag_quadratic"] = prof.drag_quadratic
+    return tomli_w.dumps({"profile": _rounded(out)})
 
 
 def _rounded(v):

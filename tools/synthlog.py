@@ -99,21 +99,38 @@ class SynthInfo:
         self.faults[kind] = self.faults.get(kind, 0) + n
 
 
-def _circle(t: np.ndarray, radius: float, period: float, altitude: float, drag: float = 0.0):
-    """ENU position and velocity, model Euler angles (theta, phi, psi) and rates of the circle,
-    the thrust tilted forward against a linear drag ``drag`` (1/s) too."""
-    w = 2.0 * math.pi / period
-    c, s = np.cos(w * t), np.sin(w * t)
+def _circle(t: np.ndarray, radius: float, period: float, altitude: float, drag: float = 0.0,
+            drag_quadratic: float = 0.0, period_end: float | None = None):
+    """ENU position and velocity, model Euler angles (theta, phi, psi) and yaw rate (array) of
+    the circle, the thrust tilted forward against a drag ``drag v + drag_quadratic v|v|`` per
+    unit mass too. With ``period_end`` the angular rate ramps linearly from 2 pi / period at
+    t = 0 to 2 pi / period_end at the last sample (the speed sweeps a range)."""
+    w0 = 2.0 * math.pi / period
+    if period_end is None or t.shape[0] < 2 or t[-1] <= 0:
+        wd = 0.0
+    else:
+        wd = (2.0 * math.pi / period_end - w0) / t[-1]
+    ang = w0 * t + 0.5 * wd * t * t
+    w = w0 + wd * t
+    c, s = np.cos(ang), np.sin(ang)
     p = np.column_stack([radius * c, radius * s, np.full_like(t, altitude)])
     v = np.column_stack([-radius * w * s, radius * w * c, np.zeros_like(t)])
-    psi = w * t + math.pi / 2  # nose along the path (unwrapped; frames wraps)
+    psi = ang + math.pi / 2  # nose along the path (unwrapped; frames wraps)
     # bank into the turn: the centre is to the left; model phi > 0 accelerates towards -y_body
-    # thrust per mass (forward, left, up) in the yaw frame = (drag v, r w^2, g); (4.4):
-    # forward = u1 sin(theta) cos(phi), left = -u1 sin(phi), up = u1 cos(theta) cos(phi)
-    fwd, left = drag * radius * w, radius * w * w
-    u1 = math.sqrt(fwd * fwd + left * left + G * G)
-    phi = np.full_like(t, -math.asin(left / u1))
-    theta = np.full_like(t, math.atan2(fwd, G))
+    # thrust per mass (forward, left, up) in the yaw frame = (r w' + drag v + dq v^2, r w^2, g);
+    # (4.4): forward = u1 sin(theta) cos(phi), left = -u1 sin(phi), up = u1 cos(theta) cos(phi)
+    if wd == 0.0:  # one speed: the scalar attitude (math's functions, as it always was)
+        fwd, left = drag * radius * w0 + drag_quadratic * (radius * w0) ** 2, radius * w0 * w0
+        u1 = math.sqrt(fwd * fwd + left * left + G * G)
+        phi = np.full_like(t, -math.asin(left / u1))
+        theta = np.full_like(t, math.atan2(fwd, G))
+        return p, v, theta, phi, psi, w
+    speed = radius * w
+    fwd = radius * wd + drag * speed + drag_quadratic * speed * np.abs(speed)
+    left = radius * w * w
+    u1 = np.sqrt(fwd * fwd + left * left + G * G)
+    phi = -np.arcsin(left / u1)
+    theta = np.arctan2(fwd, G)
     return p, v, theta, phi, psi, w
 
 
@@ -125,6 +142,7 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
                          origin: tuple[float, float] = (47.397742, 8.545594),
                          origin_alt: float = 488.0, noise: float = 0.0, seed: int = 0,
                          setpoints: bool = False, speedup: float = 1.0, drag: float = 0.0,
+                         drag_quadratic: float = 0.0, period_end: float | None = None,
                          faults: Faults | None = None) -> SynthInfo:
     """Write a synthetic tlog and return what it holds.
 
@@ -159,6 +177,13 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
     drag : float
         Linear drag per unit mass the attitude holds against, 1/s (>= 0): the vehicle pitches
         forward by atan(drag v / g).
+    drag_quadratic : float
+        Quadratic drag per unit mass, 1/m (>= 0): the forward thrust is drag v + drag_quadratic
+        v^2 (the velocity is forward in the yaw frame).
+    period_end : float, optional
+        The circle's period at the end (s): the angular rate ramps linearly from 2 pi / period
+        to 2 pi / period_end (the speed sweeps that range; the thrust tilts forward by the
+        tangential acceleration too). Default: constant.
     faults : Faults, optional
     """
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -180,15 +205,17 @@ def write_synthetic_tlog(path, duration: float = 60.0, rate: float = 50.0, *,
     period_us = 1e6 / rate
     t_us = np.round(np.arange(n) * period_us).astype(np.int64)
     t = t_us * 1e-6
-    p, v, theta, phi, psi, w = _circle(t, radius, period, altitude, drag)
+    p, v, theta, phi, psi, w = _circle(t, radius, period, altitude, drag, drag_quadratic,
+                                       period_end)
     if noise > 0:
         p = p + rng.normal(0.0, noise, p.shape)
     p_ned = frames.enu_to_ned(p)
     v_ned = frames.enu_to_ned(v)
     roll, pitch, yaw = frames.mavlink_euler_from_model(theta, phi, psi)
-    # body rates of a steady turn at psi_dot = w
+    # body rates of the turn at psi_dot = w (the tilt's own rates, nonzero only while the speed
+    # ramps, are left out)
     p_r, q_r, r_r = frames.body_rates_frd_from_model_euler_rates(
-        theta, phi, psi, np.zeros(n), np.zeros(n), np.full(n, w))
+        theta, phi, psi, np.zeros(n), np.zeros(n), w)
     quat = frames.quat_ned_frd_from_model(theta, phi, psi)
     if global_position:
         lat0, lon0 = origin

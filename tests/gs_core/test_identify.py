@@ -139,3 +139,72 @@ def test_identify_refuses_too_little_data():
     sp = np.column_stack([doublets(t)] * 3)
     with pytest.raises(ValueError, match="no hover thrust"):
         identify(IdentifyData(t, sp, t, sp, np.full(t.shape, math.nan)), name="x", source="")
+
+
+def _sweep(d=0.24, q=0.035, n=4000, seed=3, speeds=(0.3, 4.0), yaw_offset=0.6):
+    """In-air samples of a vehicle whose speed sweeps ``speeds`` in a direction ``yaw_offset``
+    rad off its nose (the yaw frame's velocity has both components), holding the drag d w +
+    q w|w| (yaw frame) with its tilt: v, a = 0, theta, phi, psi."""
+    rng = np.random.default_rng(seed)
+    psi = np.linspace(0.0, 6.0, n)
+    sp = np.linspace(*speeds, n)
+    wx, wy = sp * np.cos(yaw_offset), sp * np.sin(yaw_offset)
+    fx, fy = d * wx + q * wx * np.abs(wx), d * wy + q * wy * np.abs(wy)   # yaw-frame thrust
+    # (4.4) in the yaw frame: fx = u1 sin(theta) cos(phi), fy = -u1 sin(phi), fz = G
+    theta = np.arctan2(fx, G)
+    phi = np.arctan2(-fy, np.hypot(fx, G))
+    c, s = np.cos(psi), np.sin(psi)
+    v = np.column_stack([c * wx - s * wy, s * wx + c * wy, np.zeros(n)])
+    a = rng.normal(0.0, 0.01, (n, 3))
+    return v, a, theta, phi, psi
+
+
+def test_the_quadratic_drag_fit_recovers_both_coefficients_in_the_yaw_frame():
+    from gs_core.identify import drag_fit, fit_drag_quadratic, profile_drag
+
+    v, a, th, ph, ps = _sweep()
+    d, q, rms = fit_drag_quadratic(v, a, th, ph, ps, G)
+    assert d == pytest.approx(0.24, rel=0.03) and q == pytest.approx(0.035, rel=0.03)
+    fit = drag_fit(v, a, th, ph, ps, G, params_drag=0.005)
+    assert fit["drag_quadratic"] == pytest.approx(0.035, rel=0.03) and "note" not in fit
+    assert fit["drag_linear_total"] == pytest.approx(0.24, rel=0.03)
+    assert fit["rms_accel_quadratic"] < 0.5 * fit["rms_accel"]  # the linear fit cannot follow
+    drag, dq = profile_drag(fit)
+    assert drag == pytest.approx(fit["drag_linear_total"] - 0.005) and dq == fit["drag_quadratic"]
+    # a world-frame fit would be off here: the velocity is 0.6 rad off the nose and turns
+
+
+@pytest.mark.parametrize("speeds, why", [((3.1, 3.2), "narrow a range"),   # one speed
+                                         ((0.3, 1.5), "2 m/s or more")])   # slow
+def test_without_a_speed_range_the_linear_fit_stands_with_a_note(speeds, why):
+    from gs_core.identify import drag_fit, profile_drag, speed_range
+
+    v, a, th, ph, ps = _sweep(speeds=speeds)
+    ok, info = speed_range(v)
+    assert not ok and info["speed_p95"] == pytest.approx(speeds[1], rel=0.05)
+    fit = drag_fit(v, a, th, ph, ps, G, params_drag=0.005)
+    assert fit["drag_quadratic"] == 0.0 and why in fit["note"] and "linear drag only" in fit["note"]
+    assert "drag_linear_total" not in fit
+    assert profile_drag(fit) == (pytest.approx(fit["drag_total"] - 0.005), 0.0)
+    # with a lower threshold the slow sweep is fitted for both
+    if speeds[1] < 2:
+        assert speed_range(v, min_speed=1.0)[0]
+
+
+def test_a_negative_quadratic_fit_keeps_the_linear_one():
+    from gs_core.identify import drag_fit
+
+    v, a, th, ph, ps = _sweep(d=0.4, q=-0.02)
+    fit = drag_fit(v, a, th, ph, ps, G)
+    assert fit["drag_quadratic"] == 0.0 and "came out negative" in fit["note"]
+
+
+def test_the_doublet_flight_is_linear_only_with_the_reason_in_the_fit():
+    t, att, thrust, pos, sp = _flight(hover=0.39, drag=0.3, lag=(7.0, 0.9, 0.05))
+    sp[:, 2] = doublets(t, math.radians(15.0), 6.0, 1.0)
+    att[:, 2] = simulate_axis(t, t, sp[:, 2], 4.0, 0.7, 0.1, a0=0.0)
+    data = IdentifyData(t_att=t, att=att, t_sp=t, sp=sp, thrust=thrust, t_pos=t, pos=pos)
+    res = identify(data, name="synthetic", source="test", g=G, params_drag=Params().drag[0])
+    assert res.profile.drag_quadratic == 0.0
+    assert "linear drag only" in res.profile.fit["drag"]["note"]
+    assert res.profile.fit["drag"]["params_drag"] == Params().drag[0]

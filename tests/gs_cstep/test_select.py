@@ -52,14 +52,15 @@ def test_unsupported_scheduler(table_pi, scheduler):
         CController(table_pi, scheduler="interp")
 
 
-def _as_profile_table(table_pi, delay):
+def _as_profile_table(table_pi, delay, drag_quadratic=0.0):
     """The thesis table's arrays labelled as designed for a vehicle profile with this delay on
     every channel (what the selection reads; designing a real one takes seconds), L widened to
     the profile's y (x, y, z, theta, phi, psi)."""
     from gs_core.table import GainTable
     from gs_core.vehicle_profile import AxisResponse, VehicleProfile
 
-    prof = VehicleProfile(name="t", hover_thrust=0.4, roll=AxisResponse(8.0, 0.9, delay),
+    prof = VehicleProfile(name="t", hover_thrust=0.4, drag_quadratic=drag_quadratic,
+                          roll=AxisResponse(8.0, 0.9, delay),
                           pitch=AxisResponse(8.0, 0.9, delay), yaw=AxisResponse(5.0, 1.0, delay))
     L = np.zeros((table_pi.n_sectors, 12, 6))
     L[..., [0, 1, 2, 5]] = table_pi.L
@@ -82,6 +83,18 @@ def test_a_profile_table_runs_on_the_c_step_up_to_its_longest_delay(table_pi):
     assert type(ctl) is Controller and "at most 64 steps" in note and "'t' needs 70" in note
     with pytest.raises(ValueError, match="at most 64 steps"):
         make_controller(long, backend="c")
+
+
+@needs_c
+def test_a_profile_with_quadratic_drag_falls_back_to_the_numpy_core(table_pi):
+    """The C step's profile model has the linear drag only: a profile with drag_quadratic runs
+    on the numpy core under auto (the note says why) and is refused under c."""
+    quad = _as_profile_table(table_pi, 0.2, drag_quadratic=0.033)
+    ctl, note = make_controller(quad, backend="auto")
+    assert type(ctl) is Controller and ctl.drag_quadratic == 0.033
+    assert "drag_quadratic 0.033" in note and "numpy core flies it" in note
+    with pytest.raises(ValueError, match="linear drag only"):
+        make_controller(quad, backend="c")
 
 
 def test_bad_backend_name(table_pi):

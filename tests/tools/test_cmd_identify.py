@@ -221,3 +221,75 @@ def test_drag_and_hover_of_a_sped_up_sitl_tlog(tmp_path, speedup):
     thr = np.interp(tk, data.t_sp, data.thrust)
     hover, _ = fit_hover(thr, th, ph, a[:, 2], 9.80665, angle_boost=False)
     assert hover == pytest.approx(0.5, abs=0.01)
+
+
+def test_drag_only_fits_both_coefficients_from_a_speed_sweep(tmp_path, capsys):
+    """A synthetic tlog (no setpoints: a ground station's) of a circle whose period ramps from
+    60 s to 8 s (0.5-3.9 m/s) against 0.25 v + 0.04 v|v|: --drag-only recovers both within 3 %
+    and keeps everything else of the base profile."""
+    from gs_core.vehicle_profile import resolve_profile
+
+    log = tmp_path / "sweep.tlog"
+    write_synthetic_tlog(log, duration=120.0, period=60.0, period_end=8.0, drag=0.25,
+                         drag_quadratic=0.04)
+    out = tmp_path / "q.toml"
+    assert main(["identify", "--drag-only", "arducopter-sitl", str(log), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "v|v|" in err and "wrote" in err
+    prof, base = VehicleProfile.from_toml(out), resolve_profile("arducopter-sitl")
+    assert prof.drag_quadratic == pytest.approx(0.04, rel=0.03)
+    assert prof.drag + 0.005 == pytest.approx(0.25, rel=0.03)
+    assert (prof.hover_thrust, prof.roll, prof.pitch, prof.yaw, prof.angle_boost) == \
+        (base.hover_thrust, base.roll, base.pitch, base.yaw, base.angle_boost)
+    assert prof.fit["drag"]["logs"] == ["sweep.tlog"] and prof.fit["roll"] == base.fit["roll"]
+    assert prof.source.startswith("gsq identify --drag-only arducopter-sitl sweep.tlog; "
+                                  "everything but the drag from arducopter-sitl: gsq identify")
+    # re-fitting on the result does not nest the sources
+    out2 = tmp_path / "q2.toml"
+    assert main(["identify", "--drag-only", str(out), str(log), "-o", str(out2)]) == 0
+    assert VehicleProfile.from_toml(out2).source.count("everything but the drag") == 1
+
+
+def test_drag_only_at_one_speed_writes_a_zero_quadratic_term_and_says_why(tmp_path, capsys):
+    log = tmp_path / "one.tlog"
+    write_synthetic_tlog(log, duration=30.0, period=10.0, drag=0.25, drag_quadratic=0.04)
+    out = tmp_path / "l.toml"
+    assert main(["identify", "--drag-only", "arducopter-sitl", str(log), "-o", str(out)]) == 0
+    text = out.read_text()
+    assert "drag_quadratic = 0.0\n" in text.split("[profile.roll]")[0]  # written, as 0
+    prof = VehicleProfile.from_toml(out)
+    assert prof.drag_quadratic == 0.0 and "linear drag only" in prof.fit["drag"]["note"]
+    # at one speed the linear coefficient is the speed's: 0.25 + 0.04 x 3.14
+    assert prof.drag + 0.005 == pytest.approx(0.25 + 0.04 * 3.1416, rel=0.03)
+    assert "note: linear drag only" in capsys.readouterr().err
+
+
+def test_drag_only_refusals(tmp_path, capsys):
+    assert main(["identify", "--drag-only", "arducopter-sitl"]) == 2
+    assert "at least one LOG" in capsys.readouterr().err
+    assert main(["identify", "--drag-only", "arducopter-sitl", "--connect", "udpin:127.0.0.1:9"]) == 2
+    assert "not --connect" in capsys.readouterr().err
+    log = tmp_path / "nopos.tlog"
+    write_synthetic_tlog(log, duration=5.0, position="none")
+    assert main(["identify", "--drag-only", "arducopter-sitl", str(log)]) == 2
+    assert "no position data" in capsys.readouterr().err
+    assert main(["identify", str(log), str(log)]) == 2
+    assert "several only with --drag-only" in capsys.readouterr().err
+    assert main(["identify", "--drag-only", "no-such-profile", str(log)]) == 2
+    assert "unknown vehicle profile" in capsys.readouterr().err
+
+
+@pytest.mark.integration
+def test_drag_only_on_the_shared_guided_logs_finds_the_sitl_frame_drag(tmp_path):
+    """ArduCopter SITL's own position controller on the circle, helix and Lissajous curve
+    (../shared/logs, no attitude setpoints): 0.233 v + 0.0338 v|v| against the SITL frame's
+    0.242 + 0.033-0.034 measured on its truth (sim/vehicle/aero.py). arducopter-sitl.toml
+    ships this fit."""
+    logs = [SHARED_LOGS / f"arducopter-sitl-guided-{n}.tlog" for n in ("circle", "helix", "lissajous")]
+    if not all(p.exists() for p in logs):
+        pytest.skip(f"shared logs not found at {SHARED_LOGS} (../shared/logs)")
+    out = tmp_path / "g.toml"
+    assert main(["identify", "--drag-only", "arducopter-sitl", *map(str, logs), "-o", str(out)]) == 0
+    prof = VehicleProfile.from_toml(out)
+    assert prof.drag + 0.005 == pytest.approx(0.242, abs=0.015)
+    assert prof.drag_quadratic == pytest.approx(0.033, abs=0.004)
