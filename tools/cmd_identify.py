@@ -230,6 +230,9 @@ def _run_drag_only(args, p) -> int:
     except ValueError as e:
         raise ValueError(f"{', '.join(args.log)}: cannot fit the drag: {e}") from None
     fit["logs"] = [Path(x).name for x in args.log]
+    # what the base profile had, for the record ([profile.fit.drag.replaced])
+    fit["replaced"] = {"drag": base.drag, "drag_quadratic": base.drag_quadratic,
+                       **{k: v for k, v in base.fit.get("drag", {}).items() if k != "replaced"}}
     drag, dq = profile_drag(fit)
     rest = base.source.split(_REST, 1)[1] if _REST in base.source else f"{base.name}: {base.source}"
     source = _source(args) + _REST + rest

@@ -16,7 +16,11 @@ def test_every_shipped_profile_loads_and_says_where_it_came_from():
     for n in SHIPPED:
         p = resolve_profile(n)
         assert isinstance(p, VehicleProfile) and p.name == n
-        assert p.source.startswith("gsq identify --connect"), p.source
+        # the manoeuvre's command, or the drag refitted from logs with the manoeuvre's for the rest
+        assert p.source.startswith("gsq identify --connect") or (
+            p.source.startswith("gsq identify --drag-only")
+            and "everything but the drag from" in p.source
+            and "gsq identify --connect" in p.source), p.source
         assert "/work/" not in p.source and "/tmp/" not in p.source
         for ax in ("roll", "pitch", "yaw"):
             assert p.fit[ax]["r2"] > 0.95, (n, ax, p.fit[ax])
@@ -35,9 +39,19 @@ def test_the_real_stacks_profiles_carry_their_facts():
     assert px4.drag + 0.005 == pytest.approx(1.0, abs=0.05)
     # the built-in PX4 personality has the same drag per unit mass (sim.vehicle.inner_loop.SIH_DRAG)
     assert resolve_profile("gsq-vehicle-px4").drag + 0.005 == pytest.approx(1.005, rel=0.1)
-    # the built-in ArduCopter personality has ArduPilot SITL's frame drag (sim.vehicle.aero):
-    # the manoeuvre identifies it as about the SITL's linear drag (0.275 against 0.265 1/s)
-    assert resolve_profile("gsq-vehicle-ardupilot").drag == pytest.approx(ac.drag, abs=0.03)
+    # ArduCopter SITL's frame drag is 0.242 v + 0.033 v|v| per unit mass on its truth
+    # (sim/vehicle/aero.py); its guided logs (../shared/logs) identify 0.233 + 0.0338
+    assert ac.drag + 0.005 == pytest.approx(0.242, abs=0.015)
+    assert ac.drag_quadratic == pytest.approx(0.033, abs=0.004)
+    assert ac.fit["drag"]["replaced"]["drag_total"] == pytest.approx(0.27, abs=0.01)  # manoeuvre
+    # the built-in ArduCopter personality has the same frame drag (sim.vehicle.aero), and its
+    # profile the same two coefficients, identified from a Lissajous flight on it
+    ap = resolve_profile("gsq-vehicle-ardupilot")
+    assert ap.drag == pytest.approx(ac.drag, abs=0.02)
+    assert ap.drag_quadratic == pytest.approx(ac.drag_quadratic, abs=0.005)
+    # the other shipped profiles have a linear drag only
+    for n in ("px4-sih", "gsq-vehicle-px4", "gsq-vehicle-ideal", "px4-sih-kdv0"):
+        assert resolve_profile(n).drag_quadratic == 0.0, n
 
 
 def test_resolve_by_path_and_refuse_unknown_names(tmp_path):

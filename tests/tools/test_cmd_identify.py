@@ -242,6 +242,7 @@ def test_drag_only_fits_both_coefficients_from_a_speed_sweep(tmp_path, capsys):
     assert (prof.hover_thrust, prof.roll, prof.pitch, prof.yaw, prof.angle_boost) == \
         (base.hover_thrust, base.roll, base.pitch, base.yaw, base.angle_boost)
     assert prof.fit["drag"]["logs"] == ["sweep.tlog"] and prof.fit["roll"] == base.fit["roll"]
+    assert prof.fit["drag"]["replaced"]["drag"] == base.drag  # the base's drag, for the record
     assert prof.source.startswith("gsq identify --drag-only arducopter-sitl sweep.tlog; "
                                   "everything but the drag from arducopter-sitl: gsq identify")
     # re-fitting on the result does not nest the sources
