@@ -31,6 +31,7 @@ typedef struct {
     const double *K_fixed; const double *L_fixed; const char *hash;
     int scheduler; int ny; double psi_fixed; double max_tilt; double brake[2];
     int model; double coef[6]; int n_delay; int hold[4]; int preview; double max_yaw_offset;
+    double drag_quadratic;
 } gs_table_t;
 typedef struct {
     const gs_table_t *t;

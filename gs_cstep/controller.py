@@ -9,7 +9,7 @@ computes that struct's values, for this backend and for ``gsq export``, whose gs
 initialises the same struct with the same numbers (thesis and profile tables alike).
 
 What the C step supports (:func:`unsupported` tells why not otherwise): the thesis model (4.4)
-and the profile model of a vehicle-profile table without a quadratic drag (its state predictor over a transport delay of
+and the profile model of a vehicle-profile table, its quadratic drag included (its state predictor over a transport delay of
 at most ``GS_MAX_DELAY`` steps, the attitude measurement, preview), output or state feedback,
 the ``sector`` or ``fixed`` scheduler, P or PI, the full reference (16,), the box limits and
 the tilt limit. The ``switch``, ``interp`` and ``exact`` schedulers run on the numpy core only.
@@ -47,10 +47,6 @@ def unsupported(table, feedback: str = "output", scheduler="sector") -> str:
     """
     if table.model_kind not in ("thesis", "profile"):
         return f"the C step implements the thesis and profile models, not {table.model_kind!r}"
-    if table.model_kind == "profile" and table.profile.drag_quadratic:
-        return (f"the C step's profile model has a linear drag only; this table's vehicle "
-                f"profile {table.profile.name!r} has drag_quadratic "
-                f"{table.profile.drag_quadratic:g} 1/m (the numpy core flies it)")
     if table.model_kind == "profile" and table.model.n_delay > MAX_DELAY:
         return (f"the C step holds a transport delay of at most {MAX_DELAY} steps; this table's "
                 f"vehicle profile {table.profile.name!r} needs {table.model.n_delay}")
@@ -68,7 +64,8 @@ def unsupported(table, feedback: str = "output", scheduler="sector") -> str:
 #: gs_table_t's fields in the order of gs_step.h (the exported header initialises it in this order)
 TABLE_FIELDS = ("n_sectors", "nk", "dt", "g", "drag", "u_lo", "u_hi", "sector_width", "keep",
                 "psi_star", "K", "L", "K_fixed", "L_fixed", "hash", "scheduler", "ny", "psi_fixed",
-                "max_tilt", "brake", "model", "coef", "n_delay", "hold", "preview", "max_yaw_offset")
+                "max_tilt", "brake", "model", "coef", "n_delay", "hold", "preview", "max_yaw_offset",
+                "drag_quadratic")
 #: the fields that point to arrays of doubles
 ARRAY_FIELDS = ("psi_star", "K", "L", "K_fixed", "L_fixed")
 #: the fields whose values are C enum constants (given by name)
@@ -132,6 +129,7 @@ def table_fields(ctl: Controller) -> dict:
         "hold": [int(h) for h in ctl._hold] if prof else [0] * 4,  # = Controller's hold-back
         "preview": int(ctl.preview) if prof else 0,
         "max_yaw_offset": float(lim.max_yaw_offset) if prof else 0.0,
+        "drag_quadratic": float(ctl.model.drag_quadratic) if prof else 0.0,
     }
     assert tuple(f) == TABLE_FIELDS
     return f

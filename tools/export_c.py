@@ -45,8 +45,10 @@ __all__ = ["export_table", "header_text", "json_data", "C_SOURCES", "EXPORT_FORM
 #: export: GS_TABLE's profile fields filled (GS_MODEL_PROFILE, coef, n_delay, hold, preview,
 #: max_yaw_offset), the macros GS_TABLE_NY, GS_N_DELAY, GS_PREVIEW, GS_PREVIEW_S and, for a
 #: profile table, GS_PROFILE_NAME; GS_L and GS_L_FIXED are [.][12][GS_TABLE_NY]; the JSON
-#: gained ny, g, psi_fixed, model (kind, coef, delay steps, hold, preview) and profile)
-EXPORT_FORMAT = 4
+#: gained ny, g, psi_fixed, model (kind, coef, delay steps, hold, preview) and profile; 5:
+#: gs_table_t's drag_quadratic, the profile's quadratic drag, last, 0 for a linear profile and
+#: the thesis model)
+EXPORT_FORMAT = 5
 #: the hand-written C step shipped with the project (gs_cstep's, the runtime backend's source)
 _C_DIR = Path(__file__).resolve().parent.parent / "gs_cstep" / "c"
 C_SOURCES = (_C_DIR / "gs_step.c", _C_DIR / "gs_step.h")
@@ -117,7 +119,7 @@ def _model(ctl, fields: dict) -> dict:
     """The model section of gs_table.json."""
     m = {"kind": ctl.model.kind, "ny": fields["ny"], "coef": fields["coef"],
          "n_delay": fields["n_delay"], "hold": fields["hold"], "preview": bool(fields["preview"]),
-         "max_yaw_offset": fields["max_yaw_offset"]}
+         "max_yaw_offset": fields["max_yaw_offset"], "drag_quadratic": fields["drag_quadratic"]}
     if ctl.profile_model:
         m["delay_steps"] = [int(v) for v in ctl.model.delay_steps]
         m["preview_s"] = float(ctl.preview_s)

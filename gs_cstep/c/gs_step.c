@@ -96,6 +96,7 @@ typedef struct {
     double g;
     const double *d;
     const double *coef;   /* wn^2, 2 zeta wn of theta, phi, psi (profile model only) */
+    double dq;            /* quadratic drag, 1/m (profile model only; 0: none) */
 } model_ctx;
 
 typedef void (*model_fn)(const model_ctx *m, const double *x, const double *u, const double *w,
@@ -116,6 +117,17 @@ static void translation_f(const model_ctx *m, const double *x, double u1, const 
     double ax = u1 * (cps * sth * cph + sps * sph) - d[0] * vx;
     double ay = u1 * (sps * sth * cph - cps * sph) - d[1] * vy;
     double az = u1 * (cth * cph) - g - d[2] * vz;   /* consistent gravity term */
+    if (m->dq != 0.0) {
+        /* gs_core.profile_model.quadratic_drag: dq w |w| per axis of the yaw frame,
+         * w = Rz(-psi) v, turned back to world ENU (the same operations, in the same order) */
+        const double dq = m->dq;
+        const double wx = cps * vx + sps * vy;
+        const double wy = -sps * vx + cps * vy;
+        const double qx = dq * wx * fabs(wx), qy = dq * wy * fabs(wy);
+        ax += -(cps * qx - sps * qy);
+        ay += -(sps * qx + cps * qy);
+        az += -dq * vz * fabs(vz);
+    }
     if (w != NULL) {
         ax += w[0];
         ay += w[1];
@@ -188,6 +200,7 @@ static model_fn table_model(const gs_table_t *t, model_ctx *m)
     m->g = t->g;
     m->d = t->drag;
     m->coef = t->coef;
+    m->dq = (t->model == GS_MODEL_PROFILE) ? t->drag_quadratic : 0.0;
     return (t->model == GS_MODEL_PROFILE) ? profile_f : model_f;
 }
 
@@ -196,6 +209,7 @@ void gs_rk4_step(const gs_table_t *t, const double x[GS_NX], const double u[GS_N
 {
     model_ctx m;
     table_model(t, &m);
+    m.dq = 0.0;   /* (4.4): the thesis model's rows, whatever the table */
     rk4(model_f, &m, x, u, NULL, h, out);
 }
 
@@ -209,6 +223,7 @@ void gs_rk4_steps(double g, const double drag[6], double x[GS_NX], const double 
     m.g = g;
     m.d = drag;
     m.coef = NULL;
+    m.dq = 0.0;
     for (k = 0; k < n; k++) {
         rk4(model_f, &m, x, u, w, h, tmp);
         for (i = 0; i < GS_NX; i++)

@@ -106,6 +106,8 @@ typedef struct {
     int hold[GS_NU];          /* per channel: n_delay - its own delay, steps */
     int preview;              /* 1: the caller passes the reference n_delay steps ahead */
     double max_yaw_offset;    /* |psi_sp - psi_ref| bound, rad */
+    /* the profile's quadratic drag (format 5; 0, a linear drag only, when left out) */
+    double drag_quadratic;    /* 1/m, per axis of the yaw frame (VehicleProfile.drag_quadratic) */
 } gs_table_t;
 
 /* The controller: everything Controller.step keeps between steps. */

@@ -209,8 +209,11 @@ def profile_tables():
 
     even = VehicleProfile(name="t", hover_thrust=0.4, roll=AxisResponse(8.0, 0.9, 0.2),
                           pitch=AxisResponse(8.0, 0.9, 0.2), yaw=AxisResponse(5.0, 1.0, 0.2))
+    ac = resolve_profile("arducopter-sitl")
+    assert ac.drag_quadratic > 0   # its quadratic drag: the C step's predictor carries it too
     return {"even": build_table(Config(), profile=even)[0],
-            "px4-sih": build_table(Config(), profile=resolve_profile("px4-sih"))[0]}
+            "px4-sih": build_table(Config(), profile=resolve_profile("px4-sih"))[0],
+            "arducopter-sitl": build_table(Config(), profile=ac)[0]}
 
 
 def record_profile(table, n=1500, *, feedback="output", full=False, preview=False, seed=1):
@@ -252,6 +255,8 @@ def record_profile(table, n=1500, *, feedback="output", full=False, preview=Fals
     dict(name="even", full=True),                    # the helix; the core propagates r itself
     dict(name="px4-sih", full=True, preview=True),   # the helix given ahead (gsq fly's way)
     dict(name="even", feedback="state"),
+    dict(name="arducopter-sitl", full=True),         # the quadratic drag, in the predictors
+    dict(name="arducopter-sitl", full=True, preview=True),
 ])
 def test_a_profile_table_replays_within_1e_12(case, profile_tables):
     case = dict(case)

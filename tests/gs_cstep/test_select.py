@@ -86,15 +86,11 @@ def test_a_profile_table_runs_on_the_c_step_up_to_its_longest_delay(table_pi):
 
 
 @needs_c
-def test_a_profile_with_quadratic_drag_falls_back_to_the_numpy_core(table_pi):
-    """The C step's profile model has the linear drag only: a profile with drag_quadratic runs
-    on the numpy core under auto (the note says why) and is refused under c."""
+def test_a_profile_with_quadratic_drag_runs_on_the_c_step(table_pi):
     quad = _as_profile_table(table_pi, 0.2, drag_quadratic=0.033)
     ctl, note = make_controller(quad, backend="auto")
-    assert type(ctl) is Controller and ctl.drag_quadratic == 0.033
-    assert "drag_quadratic 0.033" in note and "numpy core flies it" in note
-    with pytest.raises(ValueError, match="linear drag only"):
-        make_controller(quad, backend="c")
+    assert type(ctl) is CController and ctl.drag_quadratic == 0.033
+    assert gs_cstep.controller.table_fields(ctl)["drag_quadratic"] == 0.033
 
 
 def test_bad_backend_name(table_pi):

@@ -378,7 +378,7 @@ def test_a_profile_table_json_carries_the_struct_and_the_profile(table_px4, tmp_
     export_table(table_px4, tmp_path, sources=False, preview=True)
     d = json.loads((tmp_path / "gs_table.json").read_text())
     f = table_fields(Controller(table_px4, feedback="output", scheduler="sector", preview=True))
-    assert d["format_version"] == 4 and d["ny"] == 6 and d["nk"] == 16
+    assert d["format_version"] == 5 and d["ny"] == 6 and d["nk"] == 16
     for name in ("dt", "g", "drag", "sector_width", "keep", "psi_fixed"):
         assert d[name] == f[name], name
     assert d["limits"]["lower"] == f["u_lo"] and d["limits"]["upper"] == f["u_hi"]
