@@ -101,7 +101,7 @@ def register(subparsers) -> None:
 def _source(args) -> str:
     parts = ["gsq", "identify"]
     if args.drag_only:
-        parts += ["--drag-only", args.drag_only]
+        parts += ["--drag-only", Path(args.drag_only).name]   # a file by its name, as the logs
     if args.quadratic_min_speed is not None:
         parts += ["--quadratic-min-speed", f"{args.quadratic_min_speed:g}"]
     logs = args.log if isinstance(args.log, list) else [args.log] if args.log else []
@@ -244,8 +244,9 @@ def _run_drag_only(args, p) -> int:
     else:
         sys.stdout.write(text)
     if args.json:
-        Path(args.json).write_text(json.dumps({"profile": prof.to_dict(), "notes": []}, indent=2,
-                                              default=str) + "\n")
+        notes = [fit["note"]] if "note" in fit else []
+        Path(args.json).write_text(json.dumps({"profile": prof.to_dict(), "notes": notes},
+                                              indent=2, default=str) + "\n")
     quad = (f"drag {fit['drag_linear_total']:.3f} v + {dq:.4f} v|v| (rms {fit['rms_accel_quadratic']:.3f} "
             f"m/s^2; linear alone {fit['drag_total']:.3f}, rms {fit['rms_accel']:.3f})"
             if dq else f"drag {fit['drag_total']:.3f} 1/s (rms {fit['rms_accel']:.3f} m/s^2)")

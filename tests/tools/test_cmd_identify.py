@@ -255,7 +255,9 @@ def test_drag_only_at_one_speed_writes_a_zero_quadratic_term_and_says_why(tmp_pa
     log = tmp_path / "one.tlog"
     write_synthetic_tlog(log, duration=30.0, period=10.0, drag=0.25, drag_quadratic=0.04)
     out = tmp_path / "l.toml"
-    assert main(["identify", "--drag-only", "arducopter-sitl", str(log), "-o", str(out)]) == 0
+    assert main(["identify", "--drag-only", "arducopter-sitl", str(log), "-o", str(out),
+                 "--json", str(tmp_path / "l.json")]) == 0
+    assert "linear drag only" in json.loads((tmp_path / "l.json").read_text())["notes"][0]
     text = out.read_text()
     assert "drag_quadratic = 0.0\n" in text.split("[profile.roll]")[0]  # written, as 0
     prof = VehicleProfile.from_toml(out)
