@@ -45,8 +45,8 @@ import numpy as np
 from .vehicle_profile import AxisResponse, VehicleProfile
 
 __all__ = ["AxisFit", "simulate_axis", "fit_axis", "fit_hover", "fit_drag", "fit_drag_quadratic",
-           "speed_range", "drag_fit", "profile_drag", "drag_samples", "kinematics", "step_time", "IdentifyData",
-           "IdentifyResult", "identify", "AXES", "QUADRATIC_MIN_SPEED"]
+           "speed_range", "drag_fit", "profile_drag", "drag_samples", "kinematics", "step_time",
+           "IdentifyData", "IdentifyResult", "identify", "AXES", "QUADRATIC_MIN_SPEED"]
 
 #: axis names in the model's Euler order (theta, phi, psi)
 AXES = ("pitch", "roll", "yaw")
