@@ -23,9 +23,13 @@ settings.load_profile("ci" if os.environ.get("CI") else "gsq")
 #: probes, CAN and lockstep tests run in parallel: they judge outcomes on the vehicle's clock
 #: or with bounds measured under a loaded machine. So did HIL, until its two real-time helix
 #: flights (a 100 Hz loop flying the motors over CAN) diverged in 2 of 3 clean-clone CI runs
-#: beside the other worker's tests while passing alone (December 2026): those run alone too
+#: beside the other worker's tests while passing alone (December 2026): those run alone too, and
+#: so does the one e2e flight of a real-time vehicle with the fixed-rate loop (noise, loss and
+#: latency): among the parallel integration tests alone its loop fell to 0.9x real time and the
+#: vehicle landed hard (1 of 4 clean-clone CI runs; alone 2 of 2 pass)
 SERIAL = ("tests/autopilots/", "tests/tools/test_identify_real_stacks.py", "tests/tools/test_bench_latency.py",
-          "tests/sim/vehicle/test_wire_latency.py", "tests/tools/test_hil.py::test_helix_")
+          "tests/sim/vehicle/test_wire_latency.py", "tests/tools/test_hil.py::test_helix_",
+          "tests/mavbridge/test_bridge_e2e.py::test_noise_loss_and_latency_stay_within_bounds")
 ROOT = Path(__file__).resolve().parents[1]
 
 # the commands the tests start share one design cache (tools.design_cache), never the user's:
