@@ -528,7 +528,11 @@ def test_sigterm_mid_flight_hands_over_to_the_autopilot_before_exit(tmp_path, ve
 def test_profile_none_waits_for_the_user_to_arm(tmp_path, vehicle):
     from tools.procs import OutputWatcher
 
-    port = vehicle()
+    # the wait for the user is wall-clock, and the lockstep vehicle's time runs about 9x faster
+    # meanwhile (about 28 s of it): the default height error (0.35 m std, 6 s, harsher than SIH's
+    # on the ground) then moved the estimate 0.63 m and the bridge rightly refused the take-off
+    # (1 of 4 clean-clone runs). On the ground SIH's EKF wanders by 0.08 m std (docs/vehicle.md)
+    port = vehicle("--height-error", "0.08,6")
     out = tmp_path / "fly.json"
     proc = subprocess.Popen(gsq_command("fly", "--connect", f"udpout:127.0.0.1:{port}", "--timing", "event",
                                         "--profile", "none", "--scenario", "hover", "--set", "duration=2",
