@@ -90,16 +90,24 @@ def _perp(w) -> tuple[float, float, float]:
     return w[1], -w[0], 0.0
 
 
+def _in_yaw_frame(c: float, si: float, wd: float, wdd: float, x0, x1, x2):
+    """y = Rz(-psi) x and its first two derivatives from x, x', x'' (world ENU) and psi',
+    psi'': y' = Rz(-psi) x' + psi' J y, y'' = Rz(-psi) x'' + psi' J Rz(-psi) x' + psi'' J y
+    + psi' J y'."""
+    y0 = _yaw_frame(c, si, x0)
+    r1 = _yaw_frame(c, si, x1)
+    r2 = _yaw_frame(c, si, x2)
+    y1 = [r + wd * q for r, q in zip(r1, _perp(y0))]
+    y2 = [r + wd * q1 + wdd * q0 + wd * qq
+          for r, q1, q0, qq in zip(r2, _perp(r1), _perp(y0), _perp(y1))]
+    return y0, y1, y2
+
+
 def _add_quadratic_drag(dq: float, c: float, si: float, wd: float, wdd: float, v, a, j,
                         b0, b1, b2):
     """b, b', b'' of :func:`full_reference` plus the yaw-frame quadratic drag dq w o |w| and its
     first two derivatives (w = Rz(-psi) v; the equations in full_reference's docstring)."""
-    w0 = _yaw_frame(c, si, v)
-    ra = _yaw_frame(c, si, a)
-    rj = _yaw_frame(c, si, j)
-    w1 = [r + wd * q for r, q in zip(ra, _perp(w0))]
-    w2 = [r + wd * q1 + wdd * q0 + wd * qq
-          for r, q1, q0, qq in zip(rj, _perp(ra), _perp(w0), _perp(w1))]
+    w0, w1, w2 = _in_yaw_frame(c, si, wd, wdd, v, a, j)
     q0 = [dq * x * abs(x) for x in w0]
     q1 = [2.0 * dq * abs(x) * x1 for x, x1 in zip(w0, w1)]
     q2 = [2.0 * dq * (abs(x) * x2 + math.copysign(1.0, x) * x1 * x1 if x else abs(x) * x2)
@@ -173,12 +181,7 @@ def full_reference(s: FlatSample, p: Params, drag_quadratic: float = 0.0) -> np.
     f2 = (sn[0] + d1 * j[0], sn[1] + d2 * j[1], sn[2] + d3 * j[2])
     c, si = math.cos(s.psi), math.sin(s.psi)
     wd, wdd = s.psi_dot, s.psi_ddot
-    b0 = _yaw_frame(c, si, f0)
-    g1 = _yaw_frame(c, si, f1)
-    g2 = _yaw_frame(c, si, f2)
-    b1 = [g + wd * q for g, q in zip(g1, _perp(b0))]
-    b2 = [g + wd * q1 + wdd * q0 + wd * qq
-          for g, q1, q0, qq in zip(g2, _perp(g1), _perp(b0), _perp(b1))]
+    b0, b1, b2 = _in_yaw_frame(c, si, wd, wdd, f0, f1, f2)
     if drag_quadratic:
         b0, b1, b2 = _add_quadratic_drag(float(drag_quadratic), c, si, wd, wdd, v, a, j,
                                          b0, b1, b2)

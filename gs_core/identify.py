@@ -298,17 +298,9 @@ def fit_drag(v, a, theta, phi, psi, g: float) -> tuple[float, float]:
     -------
     (drag, rms) : 1/s, rms residual of the horizontal acceleration (m/s^2)
     """
-    v = np.asarray(v, dtype=float)
-    a = np.asarray(a, dtype=float)
+    v, rx, ry, _, _ = _horizontal_balance(v, a, theta, phi, psi, g)
     n = v.shape[0]
-    if v.shape != (n, 3) or a.shape != (n, 3):
-        raise ValueError(f"v and a must have shape (N, 3), got {v.shape}, {a.shape}")
-    th, ph, ps = _vec("theta", theta, n), _vec("phi", phi, n), _vec("psi", psi, n)
-    cth, sth, cph, sph, cps, sps = np.cos(th), np.sin(th), np.cos(ph), np.sin(ph), np.cos(ps), np.sin(ps)
-    u1 = (a[:, 2] + g) / (cth * cph)
-    fx = u1 * (cps * sth * cph + sps * sph)
-    fy = u1 * (sps * sth * cph - cps * sph)
-    r = np.concatenate([fx - a[:, 0], fy - a[:, 1]])
+    r = np.concatenate([rx, ry])
     vh = np.concatenate([v[:, 0], v[:, 1]])
     svv = float(vh @ vh)
     if svv < 1e-6 * max(n, 1):
@@ -317,9 +309,9 @@ def fit_drag(v, a, theta, phi, psi, g: float) -> tuple[float, float]:
     return d, float(np.sqrt(np.mean((r - d * vh) ** 2)))
 
 
-def _yaw_frame_balance(v, a, theta, phi, psi, g: float):
-    """(w, r): the horizontal velocity and the drag acceleration of the horizontal balance
-    (specific thrust minus measured acceleration), both in the yaw frame, stacked (2N,)."""
+def _horizontal_balance(v, a, theta, phi, psi, g: float):
+    """(v, rx, ry, cos psi, sin psi): the checked velocity (N, 3) and the drag acceleration of
+    the horizontal balance (specific thrust minus measured acceleration, world ENU x and y)."""
     v = np.asarray(v, dtype=float)
     a = np.asarray(a, dtype=float)
     n = v.shape[0]
@@ -330,6 +322,13 @@ def _yaw_frame_balance(v, a, theta, phi, psi, g: float):
     u1 = (a[:, 2] + g) / (cth * cph)
     rx = u1 * (cps * sth * cph + sps * sph) - a[:, 0]
     ry = u1 * (sps * sth * cph - cps * sph) - a[:, 1]
+    return v, rx, ry, cps, sps
+
+
+def _yaw_frame_balance(v, a, theta, phi, psi, g: float):
+    """(w, r): the horizontal velocity and the drag acceleration of the horizontal balance
+    (specific thrust minus measured acceleration), both in the yaw frame, stacked (2N,)."""
+    v, rx, ry, cps, sps = _horizontal_balance(v, a, theta, phi, psi, g)
     w = np.concatenate([cps * v[:, 0] + sps * v[:, 1], -sps * v[:, 0] + cps * v[:, 1]])
     r = np.concatenate([cps * rx + sps * ry, -sps * rx + cps * ry])
     return w, r

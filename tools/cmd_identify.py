@@ -238,11 +238,7 @@ def _run_drag_only(args, p) -> int:
     source = _source(args) + _REST + rest
     prof = dataclasses.replace(base, name=args.name or base.name, drag=drag, drag_quadratic=dq,
                                source=source, fit=dict(base.fit, drag=fit))
-    text = _toml(prof)
-    if args.out:
-        Path(args.out).write_text(text)
-    else:
-        sys.stdout.write(text)
+    _write_profile(prof, args.out)
     if args.json:
         notes = [fit["note"]] if "note" in fit else []
         Path(args.json).write_text(json.dumps({"profile": prof.to_dict(), "notes": notes},
@@ -309,11 +305,7 @@ def run(args) -> int:
     except ValueError as e:
         raise ValueError(f"{args.log or args.connect}: cannot identify: {e}") from None
     prof = res.profile
-    text = _toml(prof)
-    if args.out:
-        Path(args.out).write_text(text)
-    else:
-        sys.stdout.write(text)
+    _write_profile(prof, args.out)
     if args.plot:
         from tools.plots import plot_identification
 
@@ -331,6 +323,15 @@ def run(args) -> int:
     for n in res.notes:
         print(f"gsq identify: note: {n}", file=sys.stderr)
     return 0
+
+
+def _write_profile(prof, out: str | None) -> None:
+    """The profile's TOML to ``out`` (-o), else to stdout."""
+    text = _toml(prof)
+    if out:
+        Path(out).write_text(text)
+    else:
+        sys.stdout.write(text)
 
 
 def _toml(prof) -> str:
