@@ -72,7 +72,7 @@ class AttitudeTarget:
 @functools.lru_cache(maxsize=256)
 def _angles_of(q: tuple) -> tuple[float, float, float]:
     """Model Euler angles of a unit quaternion (memoised: setpoint streams repeat values)."""
-    th, ph, ps = frames.model_euler_from_quat_ned_frd(tuple(map(float, q)))
+    th, ph, ps = frames.model_euler_from_quat_ned_frd(q)  # plain floats: the math path
     return float(th), float(ph), float(ps)
 
 
