@@ -123,14 +123,14 @@ def register(subparsers) -> None:
     g.add_argument("--height-error", metavar="STD,TAU",
                    help="estimator height error on the reported z: std m, correlation time s; 0,0: "
                         "none; auto (default): the inner loop's (px4: PX4 SIH's EKF, 0.35,6; "
-                        "ardupilot, ideal: none)")
+                        "ardupilot: ArduCopter SITL's EKF, 0.007,2.4; ideal: none)")
     g.add_argument("--horizontal-error", metavar="STD,TAU",
                    help="the same on the reported x and y; auto (default): px4: PX4 SIH's EKF "
-                        "in the air, 0.15,4.5; ardupilot, ideal: none")
-    g.add_argument("--estimate-bands", choices=("auto", "px4", "none"),
-                   help="the estimate errors' faster part (0.08-2.56 Hz, on x, y and z): px4: PX4 "
-                        "SIH's EKF in the air, in octave bands; auto (default): px4 with the px4 "
-                        "inner loop, else none")
+                        "in the air, 0.15,4.5; ardupilot: ArduCopter SITL's, 0.007,2.3; ideal: none")
+    g.add_argument("--estimate-bands", choices=("auto", "px4", "ardupilot", "none"),
+                   help="the estimate errors' faster part (0.08-2.56 Hz, on x, y and z), in "
+                        "octave bands: px4: PX4 SIH's EKF in the air; ardupilot: ArduCopter "
+                        "SITL's; auto (default): the inner loop's (ideal: none)")
     g.add_argument("--airframe-drag", choices=("auto", "ardupilot-sitl", "none"),
                    help="drag beyond the params' linear one: ardupilot-sitl: ArduPilot SITL's "
                         "frame drag (rotor momentum drag + quadratic body drag, in body axes); "

@@ -40,13 +40,15 @@ Every key has a default; the command line (``gsq vehicle --help``) overrides the
     noise = [0.0, 0.0]          # telemetry noise std: position m, yaw rad (seeded)
     height_error = "auto"       # estimator height error on the reported z: [std m, correlation
                                 # time s] (seeded), [0, 0] none; "auto": the inner loop's
-                                # (px4: PX4 SIH's EKF, [0.35, 6]; ardupilot, ideal: none;
-                                # docs/vehicle.md)
+                                # (px4: PX4 SIH's EKF, [0.35, 6]; ardupilot: ArduCopter SITL's
+                                # EKF, [0.007, 2.4]; ideal: none; docs/vehicle.md)
     horizontal_error = "auto"   # the same on the reported x and y ("auto": px4: PX4 SIH's EKF
-                                # in the air, [0.15, 4.5]; ardupilot, ideal: none)
-    estimate_bands = "auto"     # the estimate errors' faster part, 0.08-2.56 Hz: "px4" (PX4
-                                # SIH's EKF in the air, in octave bands), "none"; "auto": "px4"
-                                # with the px4 inner loop, else "none"
+                                # in the air, [0.15, 4.5]; ardupilot: ArduCopter SITL's,
+                                # [0.007, 2.3]; ideal: none)
+    estimate_bands = "auto"     # the estimate errors' faster part, 0.08-2.56 Hz, in octave
+                                # bands: "px4" (PX4 SIH's EKF in the air), "ardupilot"
+                                # (ArduCopter SITL's), "none"; "auto": the inner loop's
+                                # (ideal: "none")
     airframe_drag = "auto"      # drag beyond the params' linear k1..k3: "ardupilot-sitl"
                                 # (ArduPilot SITL's frame drag, momentum + quadratic in body
                                 # axes, sim.vehicle.aero), "none"; "auto": "ardupilot-sitl"
@@ -100,7 +102,8 @@ from gs_core.config import Limits, build, check_table, from_table, load_toml
 from gs_core.params import Params
 
 __all__ = ["VehicleConfig", "DEFAULT_HOME", "PERSONALITIES", "INNER_LOOP_CHOICES", "PX4_HEIGHT_ERROR",
-           "PX4_HORIZONTAL_ERROR", "PX4_ESTIMATE_BANDS", "ESTIMATE_BANDS_CHOICES", "AIRFRAME_DRAG_CHOICES",
+           "PX4_HORIZONTAL_ERROR", "PX4_ESTIMATE_BANDS", "ARDUPILOT_HEIGHT_ERROR", "ARDUPILOT_HORIZONTAL_ERROR",
+           "ARDUPILOT_ESTIMATE_BANDS", "ESTIMATE_ERRORS", "ESTIMATE_BANDS_CHOICES", "AIRFRAME_DRAG_CHOICES",
            "STREAM_NAMES",
            "load_config", "vehicle_limits"]
 
@@ -123,8 +126,31 @@ PX4_ESTIMATE_BANDS = {
     "vertical": ((0.08, 0.16, 0.057), (0.16, 0.32, 0.026), (0.32, 0.64, 0.0147),
                  (0.64, 1.28, 0.0071), (1.28, 2.56, 0.0023)),
 }
+#: ArduCopter SITL's EKF height error in the air, its slow part (std m, correlation time s):
+#: against SITL's truth (SIM_STATE) on a hover and two circles at ``--speedup 1``, the std with
+#: the bands below taken out (docs/vehicle.md, "ArduCopter SITL, against its truth")
+ARDUPILOT_HEIGHT_ERROR = (0.007, 2.4)
+#: the same horizontally, from the hover (the circles' error is mostly the estimate's lag at
+#: the circle's frequency, which a random wander does not reproduce)
+ARDUPILOT_HORIZONTAL_ERROR = (0.007, 2.3)
+#: ArduCopter SITL's EKF position error in the air above 0.08 Hz, octave bands (f_lo Hz, f_hi
+#: Hz, rms m), x and y pooled as horizontal: the rms over the same three flights
+ARDUPILOT_ESTIMATE_BANDS = {
+    "horizontal": ((0.08, 0.16, 0.0034), (0.16, 0.32, 0.0016), (0.32, 0.64, 0.0015),
+                   (0.64, 1.28, 0.0014), (1.28, 2.56, 0.0012)),
+    "vertical": ((0.08, 0.16, 0.0006), (0.16, 0.32, 0.0021), (0.32, 0.64, 0.0024),
+                 (0.64, 1.28, 0.0014), (1.28, 2.56, 0.0013)),
+}
+#: the estimate errors of each autopilot's simulator (its EKF against its truth), by inner
+#: loop: what "auto" resolves to (the ideal inner loop: none)
+ESTIMATE_ERRORS = {
+    "px4": {"height": PX4_HEIGHT_ERROR, "horizontal": PX4_HORIZONTAL_ERROR,
+            "bands": PX4_ESTIMATE_BANDS},
+    "ardupilot": {"height": ARDUPILOT_HEIGHT_ERROR, "horizontal": ARDUPILOT_HORIZONTAL_ERROR,
+                  "bands": ARDUPILOT_ESTIMATE_BANDS},
+}
 #: values of ``estimate_bands``
-ESTIMATE_BANDS_CHOICES = ("auto", "px4", "none")
+ESTIMATE_BANDS_CHOICES = ("auto", "px4", "ardupilot", "none")
 #: values of ``airframe_drag``
 AIRFRAME_DRAG_CHOICES = ("auto", "ardupilot-sitl", "none")
 #: PX4 SITL's default home (Zurich), harmless and familiar to every PX4 user
@@ -333,32 +359,33 @@ class VehicleConfig:
             return "ideal" if self.motor_input else self.autopilot
         return self.inner_loop
 
-    def _error_in_force(self, value, px4: tuple[float, float]) -> tuple[float, float]:
+    def _error_in_force(self, value, part: str) -> tuple[float, float]:
         if value == "auto":
-            return px4 if self.inner == "px4" else (0.0, 0.0)
+            return ESTIMATE_ERRORS.get(self.inner, {}).get(part, (0.0, 0.0))
         return value
 
     @property
     def height_error_in_force(self) -> tuple[float, float]:
         """The estimator height error in force, (std m, correlation time s): ``height_error``
-        with "auto" resolved by the inner loop in force (px4: ``PX4_HEIGHT_ERROR``, the others:
-        none, (0, 0))."""
-        return self._error_in_force(self.height_error, PX4_HEIGHT_ERROR)
+        with "auto" resolved by the inner loop in force (``ESTIMATE_ERRORS``: px4
+        ``PX4_HEIGHT_ERROR``, ardupilot ``ARDUPILOT_HEIGHT_ERROR``; ideal: none, (0, 0))."""
+        return self._error_in_force(self.height_error, "height")
 
     @property
     def horizontal_error_in_force(self) -> tuple[float, float]:
-        """The same for ``horizontal_error`` (px4: ``PX4_HORIZONTAL_ERROR``)."""
-        return self._error_in_force(self.horizontal_error, PX4_HORIZONTAL_ERROR)
+        """The same for ``horizontal_error`` (px4 ``PX4_HORIZONTAL_ERROR``, ardupilot
+        ``ARDUPILOT_HORIZONTAL_ERROR``)."""
+        return self._error_in_force(self.horizontal_error, "horizontal")
 
     @property
     def estimate_bands_in_force(self) -> dict | None:
         """The estimate errors' faster part in force (``sim.vehicle.dynamics.BandError``'s
         bands by axis group): ``estimate_bands`` with "auto" resolved by the inner loop in force
-        (px4: ``PX4_ESTIMATE_BANDS``, the others: None)."""
+        (px4: ``PX4_ESTIMATE_BANDS``, ardupilot: ``ARDUPILOT_ESTIMATE_BANDS``, ideal: None)."""
         v = self.estimate_bands
         if v == "auto":
-            v = "px4" if self.inner == "px4" else "none"
-        return PX4_ESTIMATE_BANDS if v == "px4" else None
+            v = self.inner
+        return ESTIMATE_ERRORS.get(v, {}).get("bands")
 
     @property
     def airframe_drag_in_force(self) -> str:

@@ -29,13 +29,18 @@ def test_flags_override_the_config_file(tmp_path):
 
 
 def test_the_height_error_is_the_inner_loops_by_default(tmp_path):
-    from sim.vehicle.config import PX4_HEIGHT_ERROR, PX4_HORIZONTAL_ERROR, load_config
+    from sim.vehicle.config import (ARDUPILOT_HEIGHT_ERROR, ARDUPILOT_HORIZONTAL_ERROR,
+                                    PX4_HEIGHT_ERROR, PX4_HORIZONTAL_ERROR, load_config)
 
     assert config_from_args(parse()).height_error_in_force == PX4_HEIGHT_ERROR == (0.35, 6.0)
     assert config_from_args(parse()).horizontal_error_in_force == PX4_HORIZONTAL_ERROR == (0.15, 4.5)
-    assert config_from_args(parse("--autopilot", "ardupilot")).horizontal_error_in_force == (0.0, 0.0)
+    ardu = config_from_args(parse("--autopilot", "ardupilot"))
+    assert ardu.horizontal_error_in_force == ARDUPILOT_HORIZONTAL_ERROR == (0.007, 2.3)
+    assert ardu.height_error_in_force == ARDUPILOT_HEIGHT_ERROR == (0.007, 2.4)
+    # the inner loop in force decides, not the autopilot's name
+    assert config_from_args(parse("--autopilot", "ardupilot", "--inner-loop", "ideal")
+                            ).height_error_in_force == (0.0, 0.0)
     assert config_from_args(parse("--horizontal-error", "0.1,2")).horizontal_error_in_force == (0.1, 2.0)
-    assert config_from_args(parse("--autopilot", "ardupilot")).height_error_in_force == (0.0, 0.0)
     assert config_from_args(parse("--inner-loop", "ideal")).height_error_in_force == (0.0, 0.0)
     assert config_from_args(parse("--height-error", "0,0")).height_error_in_force == (0.0, 0.0)
     assert config_from_args(parse("--height-error", "0.2,3")).height_error_in_force == (0.2, 3.0)
@@ -49,11 +54,12 @@ def test_the_height_error_is_the_inner_loops_by_default(tmp_path):
         load_config(p)
 
 
-def test_the_estimate_bands_are_px4_sihs_with_the_px4_inner_loop_by_default(tmp_path):
-    from sim.vehicle.config import PX4_ESTIMATE_BANDS, load_config
+def test_the_estimate_bands_are_the_inner_loops_stacks_by_default(tmp_path):
+    from sim.vehicle.config import ARDUPILOT_ESTIMATE_BANDS, PX4_ESTIMATE_BANDS, load_config
 
     assert config_from_args(parse()).estimate_bands_in_force is PX4_ESTIMATE_BANDS
-    assert config_from_args(parse("--autopilot", "ardupilot")).estimate_bands_in_force is None
+    assert config_from_args(parse("--autopilot", "ardupilot")).estimate_bands_in_force is ARDUPILOT_ESTIMATE_BANDS
+    assert config_from_args(parse("--estimate-bands", "ardupilot")).estimate_bands_in_force is ARDUPILOT_ESTIMATE_BANDS
     assert config_from_args(parse("--inner-loop", "ideal")).estimate_bands_in_force is None
     assert config_from_args(parse("--estimate-bands", "none")).estimate_bands_in_force is None
     assert config_from_args(parse("--autopilot", "ardupilot", "--estimate-bands", "px4")
@@ -62,7 +68,7 @@ def test_the_estimate_bands_are_px4_sihs_with_the_px4_inner_loop_by_default(tmp_
     p.write_text('[vehicle]\nestimate_bands = "none"\n')
     assert load_config(p).estimate_bands_in_force is None
     p.write_text('[vehicle]\nestimate_bands = "sih"\n')
-    with pytest.raises(ValueError, match=r"estimate_bands must be one of \['auto', 'px4', 'none'\]"):
+    with pytest.raises(ValueError, match=r"estimate_bands must be one of \['auto', 'px4', 'ardupilot', 'none'\]"):
         load_config(p)
 
 
