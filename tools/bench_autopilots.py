@@ -22,7 +22,9 @@ speed, landed per the vehicle's land detector; and the tilt command's verdict on
 oscillation (:mod:`gs_core.spectrum`): for the bridge the setpoints it sent (``gsq fly``'s
 ``tilt_oscillation``), for the autopilot's own controller its ATTITUDE_TARGET in the tlog. ArduCopter's own controller flies at
 ``--speedup 5`` (its tracking was unchanged within 0.3 % from 1 to 5, README); the bridge and
-everything on PX4 fly in real time. ``--quick``: the circle only. Takes about 35 minutes.
+everything on PX4 fly in real time. ``--quick``: the circle only; ``--scenario``: the
+trajectories named; ``--flight``: the flights named (keys of :data:`FLIGHTS`). All of it takes
+about an hour.
 The flights' tlogs and CSVs are kept in ``$GSQ_BENCH_LOGS`` if that is set (``gsq autopilot
 check`` reads them), else removed.
 """
@@ -222,6 +224,14 @@ def trajectories(args) -> tuple:
     return tuple(t for t in trajs if t[1] in only) if only else trajs
 
 
+def flights(args, flown: tuple) -> tuple:
+    """The flights of :data:`FLIGHTS` flown on a stack that flies ``flown``: those of
+    ``--flight`` if given (``gsq bench --flight bridge_profile``: the profile design alone, a
+    quarter of the bench's time), else all of ``flown``."""
+    only = getattr(args, "flight", None)
+    return tuple(k for k in flown if not only or k in only)
+
+
 def run(args) -> list[dict]:
     from tools import autopilots
 
@@ -236,6 +246,9 @@ def run(args) -> list[dict]:
         tmp = Path(keep or d)
         tmp.mkdir(parents=True, exist_ok=True)
         for label, kind, start, profile, flown in STACKS:
+            flown = flights(args, flown)
+            if not flown:
+                continue
             for name, scenario, over in trajs:
                 row = {"stack": label, "trajectory": name, "scenario": scenario, "overrides": over,
                        "profile": profile, "start": start,

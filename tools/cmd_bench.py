@@ -16,6 +16,8 @@ GROUPS = ("core", "backend", "sim", "vehicle", "bridge", "latency", "replay", "f
 
 
 def register(sub) -> None:
+    from tools.bench_autopilots import ALL_FLIGHTS
+
     p = sub.add_parser("bench", help="run the benchmarks (core step, schedulers, ...)",
                        description=__doc__)
     p.add_argument("--only", action="append", choices=GROUPS,
@@ -25,6 +27,12 @@ def register(sub) -> None:
     p.add_argument("--scenario", action="append", metavar="NAME",
                    choices=("circle-tangent", "helix", "lissajous"),
                    help="autopilots group: fly only this trajectory (repeatable; default all three)")
+    p.add_argument("--flight", action="append", metavar="KEY",
+                   choices=ALL_FLIGHTS,
+                   help="autopilots group: fly only these flights (repeatable; default all): the "
+                        "autopilot's own controller (own_pos_yaw, own_feedforward), the bridge "
+                        "with the thesis design (bridge_rate, bridge_event) or with the stack's "
+                        "profile (bridge_profile)")
     p.set_defaults(func=run)
 
 

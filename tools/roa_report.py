@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 __all__ = ["build_report", "format_report", "plot_report", "certified_curves", "slice_ellipse",
-           "SLICES", "CERTIFIED"]
+           "zoom_limits", "SLICES", "CERTIFIED"]
 
 #: the 2-D slices of the plot (others zero, sigma = 0)
 SLICES = (("x", "vx"), ("theta", "thetad"), ("x", "psi"))
@@ -285,6 +285,18 @@ def certified_curves(rep: dict) -> dict:
     return out
 
 
+def zoom_limits(curves, margin: float = 1.25) -> tuple[float, float]:
+    """The zoomed row's half-widths of one slice, (first axis, second axis): ``margin`` times
+    the largest extent of the certified curves along each axis on its own (axes in their own
+    units, so a set far longer along one error than the other is not drawn flat); (1, 1)
+    without curves."""
+    if not curves:
+        return 1.0, 1.0
+    ext = np.max([np.abs(np.asarray(p, dtype=float)).max(axis=1) for p in curves], axis=0)
+    ext = np.where(ext > 0, ext, 1.0)
+    return float(margin * ext[0]), float(margin * ext[1])
+
+
 def plot_report(rep: dict, path: str) -> dict:
     """Certified ellipses (state and output feedback, frozen and switched: :data:`CERTIFIED`)
     against the sampled boundary (state feedback) in :data:`SLICES`: top row at the sampled
@@ -323,10 +335,9 @@ def plot_report(rep: dict, path: str) -> dict:
                 ax.plot(pts[:, 0], pts[:, 1], "C3o-", ms=3, label="sampled boundary")
                 drawn[f"{a}/{b}"]["sampled boundary"] = pts.T
             if row == 1:
-                ext = max((_entry(rep, k)["bounds"][n]["extent"] for k, _, _, _ in here
-                           for n in (a, b)), default=1.0)
-                ax.set_xlim(-1.5 * ext, 1.5 * ext)
-                ax.set_ylim(-1.5 * ext, 1.5 * ext)
+                xm, ym = zoom_limits([pts for *_, pts in here])
+                ax.set_xlim(-xm, xm)
+                ax.set_ylim(-ym, ym)
                 ax.set_title(f"zoom: certified sets ({a}, {b})", fontsize=9)
             else:
                 ax.set_title(f"slice ({a}, {b}), other errors zero", fontsize=9)

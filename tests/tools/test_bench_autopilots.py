@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from gs_core.reference import make_scenario
-from tools.bench_autopilots import TARGET_DT, _osc, _verdict_of, attitude_target_tilt, trajectories
+from tools.bench_autopilots import (TARGET_DT, _osc, _verdict_of, attitude_target_tilt, flights,
+                                    trajectories)
 from tools.synthlog import write_synthetic_tlog
 
 
@@ -71,3 +72,18 @@ def test_the_bench_flies_the_trajectories_asked_for():
     assert [t[1] for t in trajectories(args)] == ["circle-tangent"]
     with pytest.raises(SystemExit):
         build_parser().parse_args(["bench", "--scenario", "hover"])
+
+
+def test_the_bench_flies_the_flights_asked_for():
+    from tools.bench_autopilots import ALL_FLIGHTS, STACKS
+    from tools.cli import build_parser
+
+    args = build_parser().parse_args(["bench", "--only", "autopilots", "--flight", "bridge_profile",
+                                      "--flight", "own_feedforward"])
+    assert flights(args, ALL_FLIGHTS) == ("own_feedforward", "bridge_profile")  # table order
+    assert flights(args, STACKS[2][4]) == ("own_feedforward", "bridge_profile")
+    args = build_parser().parse_args(["bench", "--only", "autopilots", "--flight", "bridge_rate"])
+    assert flights(args, STACKS[2][4]) == ()  # the drag-off stack flies no thesis design
+    assert flights(build_parser().parse_args(["bench"]), ALL_FLIGHTS) == ALL_FLIGHTS
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["bench", "--flight", "bridge"])

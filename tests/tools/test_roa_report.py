@@ -50,6 +50,20 @@ def test_slice_ellipse_by_hand():
         roa_report.slice_ellipse(X, 1.0, 2, 2)
 
 
+def test_zoom_limits_fit_each_axis_on_its_own():
+    """The zoomed row scales each axis to the curves' own extent along it: a set 100x longer
+    along its second axis than its first is not drawn flat against the first."""
+    X = np.eye(12)
+    X[0, 0] = 1e4  # extent 0.01 along the first axis, 1 along the second
+    thin = roa_report.slice_ellipse(X, 1.0, 0, 6)
+    round_ = roa_report.slice_ellipse(np.eye(12) * 16.0, 1.0, 0, 6)  # 0.25 along both
+    xm, ym = roa_report.zoom_limits([thin])
+    assert (xm, ym) == pytest.approx((0.0125, 1.25), rel=1e-6)
+    xm, ym = roa_report.zoom_limits([thin, round_], margin=1.0)
+    assert (xm, ym) == pytest.approx((0.25, 1.0), rel=1e-6)
+    assert roa_report.zoom_limits([]) == (1.0, 1.0)
+
+
 @pytest.mark.slow  # the report's switched output-feedback SDP: about 30 s
 def test_plot_draws_the_output_feedback_certificates(table, report, tmp_path):
     """Every slice has the four certified curves, labelled apart; the output-feedback ones are
