@@ -300,13 +300,15 @@ def zoom_limits(curves, margin: float = 1.25) -> tuple[float, float]:
 def plot_report(rep: dict, path: str) -> dict:
     """Certified ellipses (state and output feedback, frozen and switched: :data:`CERTIFIED`)
     against the sampled boundary (state feedback) in :data:`SLICES`: top row at the sampled
-    scale, bottom row zoomed to the certified sets.
+    scale, middle row zoomed to the certified sets, bottom row zoomed to the output-feedback
+    ones (far smaller along some axes, e.g. 0.002 against 0.3-0.5 rad/s of pitch rate at π/6,
+    so flat in the middle row).
 
     Returns
     -------
     dict
         What was drawn: ``{"a/b": {label: pts (2, n)}}`` per slice (the certified curves and,
-        with rays in the report, ``"sampled boundary"``), the legend labels of either row.
+        with rays in the report, ``"sampled boundary"``), the legend labels of every row.
     """
     import matplotlib
 
@@ -316,7 +318,7 @@ def plot_report(rep: dict, path: str) -> dict:
     from gs_core.roa import STATE_NAMES
 
     idx = {n: i for i, n in enumerate(STATE_NAMES)}
-    fig, axes = plt.subplots(2, len(SLICES), figsize=(4.6 * len(SLICES), 8.4))
+    fig, axes = plt.subplots(3, len(SLICES), figsize=(4.6 * len(SLICES), 12.6))
     smp = rep.get("sampled") or {}
     curves = certified_curves(rep)
     drawn = {}
@@ -324,27 +326,30 @@ def plot_report(rep: dict, path: str) -> dict:
         ia, ib = idx[a], idx[b]
         here = curves[f"{a}/{b}"]
         drawn[f"{a}/{b}"] = {label: pts for _, label, _, pts in here}
-        for row in (0, 1):
+        for row in (0, 1, 2):
             ax = axes[row, j]
-            for _, label, style, pts in here:
+            shown = [c for c in here if row < 2 or c[0].startswith("output")]
+            for _, label, style, pts in shown:
                 ax.plot(pts[0], pts[1], style, label=label)
-            rays = smp.get("rays", {}).get(f"{a}/{b}")
+            rays = smp.get("rays", {}).get(f"{a}/{b}") if row < 2 else None
             if rays:
                 pts = np.array([[r["s"] * r["d"][ia], r["s"] * r["d"][ib]] for r in rays])
                 pts = np.vstack([pts, pts[:1]])
                 ax.plot(pts[:, 0], pts[:, 1], "C3o-", ms=3, label="sampled boundary")
                 drawn[f"{a}/{b}"]["sampled boundary"] = pts.T
-            if row == 1:
-                xm, ym = zoom_limits([pts for *_, pts in here])
+            if row > 0:
+                xm, ym = zoom_limits([pts for *_, pts in shown])
                 ax.set_xlim(-xm, xm)
                 ax.set_ylim(-ym, ym)
-                ax.set_title(f"zoom: certified sets ({a}, {b})", fontsize=9)
+                what = "certified sets" if row == 1 else "output-feedback certified sets"
+                ax.set_title(f"zoom: {what} ({a}, {b})", fontsize=9)
             else:
                 ax.set_title(f"slice ({a}, {b}), other errors zero", fontsize=9)
             ax.set_xlabel(f"{a} error [{_UNITS[a]}]")
             ax.set_ylabel(f"{b} error [{_UNITS[b]}]")
             ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=7, loc="upper right")
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(f"region of attraction, sector width {rep['sector_width']:.4f} rad, "
                  f"{rep['control'].upper()}; certified: state and output feedback (the "
                  f"estimate from the first measurement); sampled: state feedback", fontsize=10)
