@@ -26,7 +26,7 @@ import argparse
 import math
 import sys
 
-__all__ = ["register", "run", "simulate_case", "prepare_case", "case_metrics", "make_plant",
+__all__ = ["register", "run", "simulate_case", "run_case", "prepare_case", "case_metrics", "make_plant",
            "add_scenario_options", "add_controller_options", "trajectory_from_args",
            "table_and_config", "config_from_args", "table_sector_width"]
 
@@ -570,13 +570,20 @@ def simulate_case(args, design=None, *, progress: bool = True, note: bool = True
     -------
     (trajectory, table, SimResult, metrics dict)
     """
+    case, res = run_case(args, design, progress=progress, note=note)
+    return case["trajectory"], case["table"], res, case_metrics(args, case, res)
+
+
+def run_case(args, design=None, *, progress: bool = True, note: bool = True):
+    """:func:`simulate_case`'s run: the case of :func:`prepare_case` (its controller, plant,
+    trajectory, table) and the closed loop's :class:`sim.closed_loop.SimResult`."""
     from sim.closed_loop import simulate
 
     case = prepare_case(args, design, note=note)
     n_steps = int(math.floor(case["sim_kw"]["duration"] / case["controller"].dt + 1e-9))
     res = simulate(case["controller"], case["trajectory"], plant=case["plant"],
                    progress=_progress(n_steps) if progress else None, **case["sim_kw"])
-    return case["trajectory"], case["table"], res, case_metrics(args, case, res)
+    return case, res
 
 
 def make_plant(table, controller, profile, *, rate, wind, output_noise, state_noise, seed,
@@ -620,7 +627,10 @@ def run(args) -> int:
     if args.x_hat_error is not None and args.feedback == "state":
         print("gsq simulate: note: --x-hat-error has no effect with state feedback",
               file=sys.stderr)
-    trajectory, table, res, m = simulate_case(args)
+    case, res = run_case(args)
+    # the metrics of the case, and which step ran them (as gsq fly's and gsq hil's JSON)
+    m = {**case_metrics(args, case, res),
+         "step_backend": getattr(case["controller"], "backend", "numpy")}
     if not args.quiet:
         for line in _summary(m, res):
             print(line)
@@ -639,7 +649,8 @@ def run(args) -> int:
 
         try:
             plot_result(res, args.plot, metrics=m,
-                        reference_tilt=_reference_tilt(trajectory, table, res.dt, res.duration))
+                        reference_tilt=_reference_tilt(case["trajectory"], case["table"], res.dt,
+                                                       res.duration))
         except OSError as e:
             raise UserError(f"cannot write {args.plot}: {e.strerror}") from None
     return 1 if res.diverged else 0

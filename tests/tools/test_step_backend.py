@@ -89,6 +89,7 @@ def test_the_c_step_offline_gives_the_numpy_results(table_file, tmp_path, capsys
         out[b] = json.loads(js.read_text())
     assert "gsq simulate: step backend: c (compiled gs_step.c)" in capsys.readouterr().err
     m_np, m_c = out["numpy"], out["c"]
+    assert (m_np["step_backend"], m_c["step_backend"]) == ("numpy", "c")  # as gsq fly's JSON
     for k in ("rmse_pos_m", "max_pos_err_m", "rmse_yaw_rad", "max_tilt_deg", "final_pos_err_m"):
         assert m_c[k] == pytest.approx(m_np[k], rel=1e-12), k
     log = write_synthetic_tlog(tmp_path / "f.tlog", duration=10.0, period=10.0, noise=0.01).path
