@@ -127,9 +127,11 @@ def _model(ctl, fields: dict) -> dict:
 
 
 def json_data(table: GainTable, *, force: bool = False, source: str = "",
-              preview: bool = False) -> dict:
-    """Everything ``gs_table.json`` holds (the header's data plus the table metadata)."""
-    ctl, c = _check(table, force, preview)
+              preview: bool = False, checked=None) -> dict:
+    """Everything ``gs_table.json`` holds (the header's data plus the table metadata).
+    ``checked``: the controller and fields of ``_check(table, force, preview)`` when already
+    built (:func:`export_table` builds them once for both files)."""
+    ctl, c = checked or _check(table, force, preview)
     prof = ctl.profile_model
     ny = c["ny"]
     return {
@@ -192,9 +194,9 @@ _BY_NAME = {"n_sectors": "GS_N_SECTORS", "nk": "GS_NK", "dt": "GS_DT",
 
 
 def header_text(table: GainTable, *, force: bool = False, source: str = "",
-                preview: bool = False) -> str:
-    """The text of ``gs_table.h``."""
-    ctl, c = _check(table, force, preview)
+                preview: bool = False, checked=None) -> str:
+    """The text of ``gs_table.h`` (``checked``: as :func:`json_data`)."""
+    ctl, c = checked or _check(table, force, preview)
     n = c["n_sectors"]
     lim = table.meta["limits"]
     h = table.content_hash
@@ -308,8 +310,9 @@ def export_table(table: GainTable, out_dir: str | Path, *, force: bool = False,
     Returns the paths written. Raises ``ValueError`` for a table the sector C step cannot run
     (see module docstring) and ``OSError`` if the directory cannot be written.
     """
-    header = header_text(table, force=force, source=source, preview=preview)
-    data = json_data(table, force=force, source=source, preview=preview)
+    checked = _check(table, force, preview)
+    header = header_text(table, source=source, checked=checked)
+    data = json_data(table, source=source, checked=checked)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
