@@ -1,6 +1,6 @@
 """Is a reference flyable? Checked before take-off, with the first offending time.
 
-A reference (a :class:`gs_core.reference.FlightPlan` or any trajectory with ``flat(t)`` and
+A reference (a :class:`gs_core.flight_plan.FlightPlan` or any trajectory with ``flat(t)`` and
 ``duration``) is sampled at the controller's dt; velocities and accelerations are its flat
 outputs' own derivatives (for a step reference, zero: the regulator, not the reference, decides
 how fast the vehicle moves). Refused, as a ``ValueError`` naming the first offending time and

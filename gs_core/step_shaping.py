@@ -18,7 +18,7 @@ and jerk at both ends, so the flatness feedforward carries the climb's thrust an
 goes with it. Its length T = sqrt(S2_PEAK |z1 - z0| / step_accel) makes the peak vertical
 acceleration ``step_accel``; a transition that would overlap a neighbour or leave the mission is
 shortened to fit (and accelerates harder). The mission's own reference, with its steps, stays
-what tracking is scored against (:meth:`gs_core.reference.FlightPlan.scored_output`).
+what tracking is scored against (:meth:`gs_core.flight_plan.FlightPlan.scored_output`).
 
 Pure: no I/O.
 """

@@ -1,7 +1,7 @@
 """The bridge: telemetry -> measurement -> ``ControlLoop.tick`` -> command -> setpoint, safely.
 
 One :class:`Bridge` flies one flight plan (take-off, mission, landing; see
-:func:`gs_core.reference.flight_plan`) on one vehicle over a :class:`~mavbridge.link.Link`:
+:func:`gs_core.flight_plan.flight_plan`) on one vehicle over a :class:`~mavbridge.link.Link`:
 
 ``connect``    our HEARTBEAT, lock onto the vehicle, request LOCAL_POSITION_NED, ATTITUDE,
                EXTENDED_SYS_STATE and ATTITUDE_TARGET, wait for the first position and yaw; build
@@ -42,7 +42,7 @@ from gs_core.feasibility import ReferenceLimits, check_reference
 from gs_core.flatness import full_reference
 from gs_core.loop import ControlLoop, LoopBounds
 from gs_core.model import IPSI, NX
-from gs_core.reference import FlightPlan
+from gs_core.flight_plan import FlightPlan
 
 from .config import BridgeConfig
 from .crosscheck import CrossCheck
@@ -493,7 +493,7 @@ class Bridge:
                            x_hat=self.ctl.x_hat, sp=sp, latency_us=lat)
             # the next slot's references now, off the path from a sample to its setpoint
             r_next = (loop.next_t, *self._references(plan, loop.next_t - t0))
-            # the touchdown leg presses the vehicle onto the ground (gs_core.reference.flight_plan):
+            # the touchdown leg presses the vehicle onto the ground (gs_core.flight_plan.flight_plan):
             # look for the ground once its reference is below it
             below = phase in ("touchdown", "ground") and r[2] < self._ground_z
             carried = self._carry.update(now, float(telem.vel[2]), float(u[0]), armed=below)

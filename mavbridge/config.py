@@ -56,7 +56,7 @@ class BridgeConfig:
     run_accel : float
         Mean acceleration of the plan's run-in leg into a mission that starts moving and its
         run-out leg after one that ends moving, m/s^2 (0: none; the reference's velocity then
-        jumps at the mission's start and end). gs_core.reference.flight_plan.
+        jumps at the mission's start and end). gs_core.flight_plan.flight_plan.
     step_accel : float
         Peak vertical acceleration of the smooth transitions the plan flies for a mission's
         height steps (the Lissajous'), m/s^2 (0: the steps as they are); tracking is still

@@ -4,7 +4,7 @@ A vehicle in the air that gets less thrust than it hovers with accelerates downw
 window its descent speed grows by the integrated shortfall, ``S = integral (u1_hover - u1) dt``
 (the vertical acceleration is ``u1 cos(tilt) - g``; near the ground the tilt is small). On the
 ground the ground's reaction makes up the shortfall and the descent speed does not grow. So once
-the touchdown leg's reference lies below the ground (gs_core.reference.flight_plan), the vehicle
+the touchdown leg's reference lies below the ground (gs_core.flight_plan.flight_plan), the vehicle
 stands on the ground when, within the last ``GROUND_WINDOW_S`` s, the shortfall reached
 ``GROUND_SHORTFALL_MPS`` and the measured descent speed grew by less than ``GROUND_SEEN_FRACTION``
 of it, whatever the height estimate says.

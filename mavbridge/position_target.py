@@ -1,6 +1,6 @@
 """Fly a reference with the autopilot's *own* position controller (SET_POSITION_TARGET_LOCAL_NED).
 
-The comparison path for the bridge: the same flight plan (:func:`gs_core.reference.flight_plan`:
+The comparison path for the bridge: the same flight plan (:func:`gs_core.flight_plan.flight_plan`:
 take-off, hold, mission, settle) given to ArduCopter's GUIDED or PX4's OFFBOARD position
 controller as position targets at a fixed rate of *vehicle* time, then the autopilot's own
 landing mode. Frames through :mod:`mavwire.frames` (ENU -> NED, model yaw -> MAVLink yaw).
@@ -48,7 +48,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gs_core.reference import FlatSample, Trajectory, flight_plan
+from gs_core.reference import FlatSample, Trajectory
+from gs_core.flight_plan import flight_plan
 from gs_core.step_shaping import STEP_ACCEL
 from mavwire import frames
 from mavwire.modes import ARDUCOPTER, arducopter_mode_name, px4_mode, px4_mode_name

@@ -11,7 +11,7 @@ PX4 SIH and PX4 SIH with its linear drag off (``SIH_KDV`` 0), flown
   --vehicle-profile arducopter-sitl|px4-sih|px4-sih-kdv0 --feedforward --timing event``
   (the thesis' design is not flown on the drag-off stack).
 
-Every flight flies the same plan (:func:`gs_core.reference.flight_plan` with its run-in and
+Every flight flies the same plan (:func:`gs_core.flight_plan.flight_plan` with its run-in and
 run-out legs, both flown by the autopilot's own controller too), and the RMSE is over the
 mission leg only.
 

@@ -73,7 +73,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from gs_core.reference import flight_plan
+    from gs_core.flight_plan import flight_plan
 
     from mavbridge.bridge import Bridge, BridgeError
     from mavbridge.link import Link

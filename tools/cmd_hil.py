@@ -7,7 +7,7 @@ select() on the MAVLink socket taking telemetry as it comes and spins the last m
 firmware's own source, where it was built: ``--step-backend``), u mapped to four rotor forces by inverting (4.3)
 (:class:`gs_core.mixer.Mixer`), normalised commands sent as DroneCAN
 ``uavcan.equipment.esc.RawCommand`` on the CAN bus (:mod:`mavwire.can_bus`). It flies a
-take-off / mission / landing plan (:func:`gs_core.reference.flight_plan`) and stops the motors.
+take-off / mission / landing plan (:func:`gs_core.flight_plan.flight_plan`) and stops the motors.
 
 Run the vehicle in motor-input mode first::
 
@@ -195,7 +195,7 @@ class Firmware:
     def run(self) -> dict:
         import numpy as np
 
-        from gs_core.reference import flight_plan
+        from gs_core.flight_plan import flight_plan
 
         a, ctl, dt = self.args, self.ctl, self.dt
         t_wall0 = time.monotonic()

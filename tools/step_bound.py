@@ -1,7 +1,7 @@
 """The lowest RMSE any vehicle can score against a height step: a floor for the benchmarks.
 
 A mission with height steps (the thesis' Lissajous, z 2 -> 6 -> 10 m) is scored against its
-own reference, steps included (``gs_core.reference.FlightPlan.scored_output``), so every
+own reference, steps included (``gs_core.flight_plan.FlightPlan.scored_output``), so every
 flight pays for each step however it flies it. With the vertical acceleration bounded,
 ``-a_down <= z'' <= a_up`` (a multicopter: full thrust up, the autopilot's thrust floor down),
 the trajectory from rest at z0 to rest at z0 + dz with the least integral of (z - step)^2 is a

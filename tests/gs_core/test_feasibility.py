@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from gs_core.feasibility import ReferenceLimits, check_reference
-from gs_core.reference import flight_plan, make_scenario
+from gs_core.reference import make_scenario
+from gs_core.flight_plan import flight_plan
 
 
 def _plan(name, **over):
