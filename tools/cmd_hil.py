@@ -33,7 +33,7 @@ SPIN_S = 0.001
 
 
 def register(sub) -> None:
-    from gs_core.reference import RUN_ACCEL
+    from gs_core.flight_plan import RUN_ACCEL
     from gs_core.step_shaping import STEP_ACCEL
     from tools.cmd_fly import RUN_ACCEL_HELP, STEP_ACCEL_HELP
     from tools.cmd_simulate import add_controller_options, add_scenario_options
