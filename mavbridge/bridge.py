@@ -78,6 +78,11 @@ PRESS_MARGIN_M = 0.2
 PLAN_END_WAIT_S = 5.0
 #: after a disarm on the ground, how long to wait for the land detector to say ON_GROUND, s
 LAND_REPORT_WAIT_S = 2.0
+#: after the autopilot refused the disarm on the ground and was put in its LAND mode there, how
+#: long its land detector may take to confirm the landing and disarm, s: PX4 SIH took 8.0 s
+#: from the LAND command to ON_GROUND and disarmed 2.0 s later (COM_DISARM_LAND) after a helix
+#: (docs/bridge.md, "touchdown")
+GROUND_LAND_WAIT_S = 15.0
 #: position samples kept for judging the touchdown (10 min at 50 Hz)
 TRACK_SAMPLES = 30000
 
@@ -537,12 +542,14 @@ class Bridge:
         detector needs a descent demanded of its own position controller, so it never sees the
         landing) is put in its own LAND mode, on the ground, whose land detector confirms the
         landing and disarms it: still a normal landing. If it is still armed 5 s after the
-        first disarm (10 s with the LAND mode), hand over (``disarm-refused``)."""
+        first disarm (with the LAND mode: ``GROUND_LAND_WAIT_S`` after the LAND command), hand
+        over (``disarm-refused``)."""
         res = self.result
         t0 = self.clock()
         last = -math.inf
         idle = self._idle()
         ground_land: Handover | None = None
+        ground_land_at = math.inf
         disarmed_at: float | None = None
         arm_cmd = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
         while True:
@@ -572,18 +579,23 @@ class Bridge:
                           "ground: its LAND mode confirms the landing and disarms")
                 res.touchdown += "; disarmed by the autopilot's LAND mode on the ground"
                 ground_land = Handover(self.link, self.telem, action="land", now=now)
+                ground_land_at = now
             elif ground_land is None and now - t0 > 0.5 and now - last >= 0.5:
                 hs.disarm()
                 last = now
             if self._stop and self._stops > 1:
                 self._say("stopped on the ground before the disarm was confirmed")
                 return
-            limit = 5.0 if ground_land is None else 10.0
-            if now - t0 > limit:
-                res.disarm_refused = True
-                self._handover(f"the vehicle did not confirm disarming on the ground within {limit:g} s",
-                               "disarm-refused")
-                return
+            if ground_land is None and now - t0 > 5.0:
+                why = "the vehicle did not confirm disarming on the ground within 5 s"
+            elif now - ground_land_at > GROUND_LAND_WAIT_S:
+                why = (f"the vehicle's LAND mode did not disarm it on the ground within "
+                       f"{GROUND_LAND_WAIT_S:g} s")
+            else:
+                continue
+            res.disarm_refused = True
+            self._handover(why, "disarm-refused")
+            return
 
     def _handover(self, why: str, kind: str) -> None:
         """Stop streaming and let the autopilot land (module docstring)."""
