@@ -481,7 +481,9 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     -------
     list of SimResult
         One per plant, equal array for array to :func:`simulate`'s with the same controller
-        backend (``wall_s`` is the batch's wall time over its runs). ``extra["redo"]`` is True
+        backend (``wall_s`` is the batch's wall time over its runs). A run's ``x``, ``x_hat``,
+        ``u``, ``sector``, ``psi_star`` and ``saturated`` are views of the batch's records
+        (strided, each run its own elements; they keep the batch's records alive). ``extra["redo"]`` is True
         for a run that must be rerun one at a time (module docstring); ``extra["core"]`` is
         :func:`core_of`.
 
@@ -661,14 +663,16 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     results = []
     for r, pl in enumerate(plants):
         n = int(nrec[r])
-        psi_star = REC_PSI[:n, r].copy()
+        psi_star = REC_PSI[:n, r]
         psi_star[~np.isfinite(psi_star)] = 0.0
         # ControlLoop resets the controller after a refusal: its switches are then 0
         switches = 0 if refused[r] else int(switches_all[r])
+        # the run's records are views into the batch's (no copy: a batch's memory is its
+        # records once, not twice); t and r, which every run shares, are copies
         res = SimResult(
-            t=T[:n].copy(), x=REC_X[:n, r].copy(), x_hat=REC_XH[:n, r].copy(), r=R[:n].copy(),
-            u=REC_U[:n, r].copy(), sector=REC_SEC[:n, r].copy(), psi_star=psi_star,
-            saturated=REC_SAT[:n, r].copy(), switches=switches, diverged=bool(reason[r]),
+            t=T[:n].copy(), x=REC_X[:n, r], x_hat=REC_XH[:n, r], r=R[:n].copy(),
+            u=REC_U[:n, r], sector=REC_SEC[:n, r], psi_star=psi_star,
+            saturated=REC_SAT[:n, r], switches=switches, diverged=bool(reason[r]),
             reason=reason[r], t_end=float(n * dt), duration=duration, dt=dt,
             plant_rate=pl.rate, feedback=feedback, scheduler=scheduler_name,
             control=table.control, psi_tol=tol, n_sectors=int(table.n_sectors),

@@ -20,8 +20,10 @@ import math
 
 __all__ = ["plan", "run_items", "BATCH_MAX"]
 
-#: most runs stepped together in one task (memory: about 20 kB per run per simulated 1 s)
-BATCH_MAX = 512
+#: most runs stepped together in one task (memory: the records, about 15 kB per run per
+#: simulated 1 s at 100 Hz, so 0.45 GB for 1,024 runs of 30 s; on one core a larger batch
+#: spreads numpy's per-call cost of every control step over more runs)
+BATCH_MAX = 1024
 #: fewest runs per batched task when a family is split for parallelism
 BATCH_MIN = 16
 
