@@ -60,8 +60,10 @@ __all__ = ["simulate_batch", "batchable", "BATCH_SCHEDULERS"]
 TWO_PI = 2.0 * math.pi
 #: schedulers the batch mirrors
 BATCH_SCHEDULERS = ("fixed", "switch", "sector", "interp", "exact")
-#: steps of noise drawn per generator call
-_NOISE_BLOCK = 256
+#: most steps of noise drawn per generator call, and most numbers of a batch's noise block
+#: (2**22: 32 MB)
+_NOISE_BLOCK = 1024
+_NOISE_NUMBERS = 2 ** 22
 
 
 def batchable(controller, plant) -> str:
@@ -86,6 +88,15 @@ def _wrap(a):
     a = np.fmod(a + math.pi, TWO_PI)
     a = np.where(a <= 0.0, a + TWO_PI, a)
     return a - math.pi
+
+
+def _finite_cols(a):
+    """Which columns of ``a`` (rows, N) are finite, ``np.all(np.isfinite(a), axis=0)``; None
+    when every one is (the common case, from one sum: a NaN or an infinity makes the sum
+    non-finite; a sum of finite numbers that overflows takes the exact test)."""
+    if math.isfinite(a.sum()):
+        return None
+    return np.all(np.isfinite(a), axis=0)
 
 
 def _where_max(v, lo):
@@ -211,6 +222,8 @@ class _Schedule:
         if self.name in ("sector", "switch"):
             keep_band = s._keep if self.name == "sector" else s.psi_tol
             keep = (sector >= 0) & (np.abs(psi - psi_star) <= keep_band)
+            if keep.all():  # no run leaves its sector: nothing changes, no switch
+                return sector, psi_star, switches, K, L
             k = np.minimum(np.floor_divide(np.remainder(psi, TWO_PI), t.sector_width).astype(int),
                            t.n_sectors - 1)
             k = np.where(keep, sector, k)
@@ -218,8 +231,6 @@ class _Schedule:
                 sw = switches + ((sector >= 0) & (k != sector) & ~keep)
             else:
                 sw = switches + ((sector >= 0) & ~keep)
-            if keep.all():  # no run left its sector: the gains stay (no gather)
-                return k, psi_star, sw, K, L
             c = t.psi_star[k]
             ps = np.where(keep, psi_star, c + TWO_PI * np.rint((psi - c) / TWO_PI))
             return k, ps, sw, t.K[k], t.L[k]
@@ -281,9 +292,10 @@ class _NumpyCore:
         self.pi = controller.pi
         self.nk = NX + NY if self.pi else NX
         limits = controller.limits
-        self.lo, self.hi = list(limits.lower), list(limits.upper)
+        self.lo = np.array(limits.lower, dtype=float)[:, None]   # (4, 1)
+        self.hi = np.array(limits.upper, dtype=float)[:, None]
         self.tilt = float(limits.max_tilt)
-        self.brake = [0.5 * a for a in limits.u_ang_max[:2]]
+        self.brake = np.array([0.5 * a for a in limits.u_ang_max[:2]])[:, None]  # (2, 1)
         self.params = controller.params
         self.g = controller.params.g
         self.d_nom = np.array(controller.params.drag)[:, None]
@@ -297,6 +309,7 @@ class _NumpyCore:
         self.sigma = np.zeros((NY, n))
         self.att = self.x_hat[[ITHETA, ITHETAD, IPHI, IPHID]].copy() if given else None
         self.sched = _Schedule(controller.scheduler, n)
+        self._no_ref = np.zeros(n, dtype=bool)  # no run refused (never written)
 
     sector = property(lambda self: self.sched.sector)
     psi_star = property(lambda self: self.sched.psi_star)
@@ -366,16 +379,20 @@ class _NumpyCore:
             Kxi = np.matmul(K, xi[:, :, None])[:, :, 0].T
         else:
             Kxi = np.matmul(K, xi[:, :NX, None])[:, :, 0].T
-        u_raw = np.array([u_ref[i] - Kxi[i] for i in range(NU)])
+        u_raw = np.array(u_ref)[:, None] - Kxi          # u_ref[i] - Kxi[i], row by row
         u = _saturate(u_raw, att_k, self.lo, self.hi, self.tilt, self.brake, dt)
-        bad_u = ~np.all(np.isfinite(u), axis=0)
+        fin_u = _finite_cols(u)
         saturated = u != u_raw
         # 5. integrator with anti-windup
         sigma = self.sigma
         if self.pi:
-            d_sigma = np.array([dt * (y_out[0] - rl[0]), dt * (y_out[1] - rl[1]),
-                                dt * (y_out[2] - rl[2]),
-                                dt * _wrap(y_out[3] - rl[IPSI if rl.shape[0] != NY else 3])])
+            # dt * (y_out[i] - r_i), the yaw row wrapped (a C-ordered (4, N), as np.matmul
+            # got it before: the operands' layout picks its kernel)
+            d_sigma = np.empty((NY, N))
+            np.subtract(yl if output_fb else yl[[IX, IY, IZ, IPSI]],
+                        rl[[0, 1, 2, IPSI if rl.shape[0] != NY else 3]][:, None], out=d_sigma)
+            d_sigma[3] = _wrap(d_sigma[3])
+            d_sigma *= dt
             du = -np.matmul(K[:, :, NX:], d_sigma.T[:, :, None])[:, :, 0].T
             push = saturated & ((u_raw - u) * du > 0.0)
             integrate = ~np.any(push, axis=0)
@@ -384,16 +401,18 @@ class _NumpyCore:
             sigma_new = sigma
         # 6. the observer's prediction and the commanded attitude
         x_next = self.rk4(x_hat, u, dt, 1, d_nom, g, None)
-        a_th = u[1] - d_nom[3] * att_k[1]
-        a_ph = u[2] - d_nom[4] * att_k[3]
-        att_n = np.array([att_k[0] + dt * (att_k[1] + 0.5 * dt * a_th), att_k[1] + dt * a_th,
-                          att_k[2] + dt * (att_k[3] + 0.5 * dt * a_ph), att_k[3] + dt * a_ph])
-        att_n[0] += k_att * (x_next[ITHETA] - att_n[0])
-        att_n[1] += k_att * (x_next[ITHETAD] - att_n[1])
-        att_n[2] += k_att * (x_next[IPHI] - att_n[2])
-        att_n[3] += k_att * (x_next[IPHID] - att_n[3])
-        bad_x = ~np.all(np.isfinite(x_next), axis=0)
-        ref = alive & (bad_u | bad_x)
+        # theta and phi (rows 0, 2 of att) at once: a = u - d * rate, then angle and rate
+        a = u[1:3] - d_nom[3:5] * att_k[1::2]
+        att_n = np.empty((4, N))
+        att_n[0::2] = att_k[0::2] + dt * (att_k[1::2] + (0.5 * dt) * a)
+        att_n[1::2] = att_k[1::2] + dt * a
+        att_n += k_att * (x_next[[ITHETA, ITHETAD, IPHI, IPHID]] - att_n)
+        fin_x = _finite_cols(x_next)
+        if fin_u is None and fin_x is None:
+            self._new = (new, x_next, sigma_new, att_n, att_k)
+            return u, saturated, self._no_ref
+        bad_u = np.zeros(N, dtype=bool) if fin_u is None else ~fin_u
+        ref = alive & (bad_u | (False if fin_x is None else ~fin_x))
         for rr in np.flatnonzero(ref):
             why = ("controller produced a non-finite input (diverged estimate?); state "
                    "unchanged") if bad_u[rr] else \
@@ -546,7 +565,8 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     std = np.array([pl.output_noise if output_fb else pl.state_noise for pl in plants]).T.copy()
     noisy = [bool(np.any(s)) for s in std.T]
     rngs = [pl.rng for pl in plants]
-    Z = np.zeros((_NOISE_BLOCK, ny, N))
+    block = max(1, min(_NOISE_BLOCK, _NOISE_NUMBERS // (ny * N)))
+    Z = np.zeros((block, ny, N))
 
     X = np.tile(x0[:, None], (1, N))                 # true state (12, N)
     x_prior = x_hat0.T.copy() if given else None
@@ -568,24 +588,41 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     refused = np.zeros(N, dtype=bool)
     out = trajectory.output
     fullref = trajectory.full if feedforward else None
-    cos_lim = math.cos(MAX_TILT) + 1e-12
+    # the pre-check's bounds, on the safe side of _check's: a run flagged near a bound gets the
+    # scalar _check, which decides; one not flagged is inside all of them. _check's tilt bound
+    # is cos(theta) cos(phi) <= c = cos(MAX_TILT) + 1e-12, or |theta| or |phi| >= pi; with
+    # |theta|, |phi| < a = acos(sqrt(max(c, 0) + 1e-9)) (< pi / 2) both cosines exceed cos(a),
+    # so the product exceeds c + 1e-9
+    tilt_near = math.acos(math.sqrt(max(math.cos(MAX_TILT) + 1e-12, 0.0) + 1e-9))
     pos2 = (MAX_POS_ERR * (1.0 - 1e-9)) ** 2
 
-    def check(r4, prior, kk):
-        """Set ``reason`` (scalar :func:`_check`) for every live run near a bound."""
-        fin = np.all(np.isfinite(X), axis=0)
-        c = np.cos(X[ITHETA]) * np.cos(X[IPHI])
-        e2 = (X[0] - r4[0]) ** 2 + (X[1] - r4[1]) ** 2 + (X[2] - r4[2]) ** 2
-        near = ~fin | (c <= cos_lim + 1e-9) | (np.abs(X[ITHETA]) >= math.pi - 1e-9) \
-            | (np.abs(X[IPHI]) >= math.pi - 1e-9) | ~(e2 <= pos2)
+    def dist2(a, b):
+        """Squared distance of the positions of a (>= 3, N) and b (>= 3, N) or (3, 1)."""
+        d = a[0:3] - b[0:3]
+        d *= d
+        return d.sum(axis=0)
+
+    def check(r4, prior):
+        """Set ``reason`` (scalar :func:`_check`) for every live run near a bound; returns
+        :func:`_finite_cols` of the state ``X``."""
+        fin = _finite_cols(X)
+        near = ~(dist2(X, r4[:3, None]) <= pos2)
+        near |= np.abs(X[ITHETA:IPHI + 1]).max(axis=0) >= tilt_near
+        if fin is not None:
+            near |= ~fin
         if prior is not None:
-            eh2 = (X[0] - prior[0]) ** 2 + (X[1] - prior[1]) ** 2 + (X[2] - prior[2]) ** 2
-            near |= ~np.all(np.isfinite(prior), axis=0) | ~(eh2 <= pos2)
-        for r in np.flatnonzero(near & alive):
-            why = _check(X[:, r].copy(), r4, None if prior is None else prior[:, r].copy())
-            if why:
-                reason[r] = why
-                alive[r] = False
+            near |= ~(dist2(X, prior) <= pos2)
+            fin_h = _finite_cols(prior)
+            if fin_h is not None:
+                near |= ~fin_h
+        near &= alive
+        if near.any():
+            for r in np.flatnonzero(near):
+                why = _check(X[:, r].copy(), r4, None if prior is None else prior[:, r].copy())
+                if why:
+                    reason[r] = why
+                    alive[r] = False
+        return fin
 
     wall0 = time.perf_counter()
     with np.errstate(all="ignore"):
@@ -594,18 +631,18 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
                 break
             t = k * dt
             r4 = np.asarray(out(t), dtype=float)
-            check(r4, x_prior if output_fb else None, k)
+            fin = check(r4, x_prior if output_fb else None)
             if not alive.any():
                 break
             # measurement (Plant.measure_output / measure_state)
-            b = k % _NOISE_BLOCK
+            b = k % block
             if b == 0:
-                nb = min(_NOISE_BLOCK, n_steps - k)
+                nb = min(block, n_steps - k)
                 for r in range(N):
                     if noisy[r]:
                         Z[:nb, :, r] = rngs[r].standard_normal((nb, ny))
             if output_fb:
-                y = X[[IX, IY, IZ, IPSI]].copy()
+                y = X[[IX, IY, IZ, IPSI]]   # a copy (fancy indexing)
             else:
                 y = X.copy()
             if any(noisy):
@@ -645,16 +682,18 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
             x_prior = core.x_hat.copy()
             # plant: Plant.advance (input gain after the limits), RK4 at its rate
             ua = u * gain if gain is not None else u
-            fin = np.all(np.isfinite(X), axis=0)
-            Xn = rk4(X, ua, h, n_sub, d_pl, g_pl, w_pl)
-            ok = fin & np.all(np.isfinite(Xn), axis=0)
-            if every and ok.all():
+            Xn = rk4(X, ua, h, n_sub, d_pl, g_pl, w_pl)   # X is as check() saw it: fin is its
+            fin_n = _finite_cols(Xn)
+            if every and fin is None and fin_n is None:
                 X = Xn
             else:
+                ok = np.ones(N, dtype=bool)
+                for f in (fin, fin_n):
+                    if f is not None:
+                        ok &= f
                 X = np.where(alive, np.where(ok, Xn, np.nan), X)
         else:
-            check(np.asarray(out(n_steps * dt), dtype=float), x_prior if output_fb else None,
-                  n_steps)
+            check(np.asarray(out(n_steps * dt), dtype=float), x_prior if output_fb else None)
     wall = (time.perf_counter() - wall0) / N
 
     scheduler_name = controller.scheduler.name
@@ -696,27 +735,26 @@ def x_hat0_from(y, output_fb: bool):
 
 
 def _saturate(u_raw, att, lo, hi, tilt, brake, dt):
-    """``Controller._saturate`` of the thesis model over runs: u_raw (4, N), att (4, N)."""
-    u = np.empty_like(u_raw)
-    u[0] = _where_min(_where_max(u_raw[0], lo[0]), hi[0])
+    """``Controller._saturate`` of the thesis model over runs: u_raw (4, N), att (4, N) (theta,
+    theta', phi, phi'); lo, hi (4, 1) the input box, brake (2, 1) the braking accelerations
+    of theta and phi. The box of all four inputs, then both tilt axes at once as rows of (2, N)
+    arrays: every element gets the operations the scalar path gives it. The scalar
+    ``sqrt(a2 m) if m > 0 else -sqrt(-a2 m)`` is ``copysign(sqrt(|a2 m|), m)`` bit for bit
+    (the signed zeros included: m = +0 gives +0, m = -0 gives -0), and its mirror
+    ``-sqrt(a2 m) if m > 0 else sqrt(-a2 m)`` is ``copysign(sqrt(|a2 m|), -m)``."""
+    u = _where_min(_where_max(u_raw, lo), hi)
     if tilt == math.inf:
-        for i in (1, 2, 3):
-            u[i] = _where_min(_where_max(u_raw[i], lo[i]), hi[i])
         return u
-    for i in (0, 1):
-        a2 = 2.0 * brake[i]
-        ang, rate = att[2 * i], att[2 * i + 1]
-        ahead = ang + rate * dt
-        lo_i, hi_i = lo[1 + i], hi[1 + i]
-        m = tilt - ahead
-        w = np.where(m > 0.0, np.sqrt(a2 * m), -np.sqrt(-a2 * m))
-        b = (w - rate) / dt
-        h_ = np.where(b < hi_i, np.where(b > lo_i, b, lo_i), hi_i)
-        m = tilt + ahead
-        w = np.where(m > 0.0, -np.sqrt(a2 * m), np.sqrt(-a2 * m))
-        b = (w - rate) / dt
-        l_ = np.where(b > lo_i, np.where(b < h_, b, h_), lo_i)
-        v = u_raw[1 + i]
-        u[1 + i] = np.where(v > h_, h_, np.where(v < l_, l_, v))
-    u[3] = _where_min(_where_max(u_raw[3], lo[3]), hi[3])
+    a2 = 2.0 * brake
+    ang, rate = att[0::2], att[1::2]          # (theta, phi) and their rates, (2, N)
+    lo_t, hi_t = lo[1:3], hi[1:3]
+    ahead = ang + rate * dt
+    m = tilt - ahead                          # room to the upper limit
+    b = (np.copysign(np.sqrt(np.abs(a2 * m)), m) - rate) / dt
+    h_ = np.where(b < hi_t, np.where(b > lo_t, b, lo_t), hi_t)
+    m = tilt + ahead                          # room to the lower limit
+    b = (np.copysign(np.sqrt(np.abs(a2 * m)), -m) - rate) / dt
+    l_ = np.where(b > lo_t, np.where(b < h_, b, h_), lo_t)
+    v = u_raw[1:3]
+    u[1:3] = np.where(v > h_, h_, np.where(v < l_, l_, v))
     return u

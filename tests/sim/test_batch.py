@@ -113,6 +113,15 @@ def test_batch_equals_simulate_with_an_initial_estimate_error_and_the_switch_rul
     assert max(r.switches for r in b) > 0  # the rule switched
 
 
+@pytest.mark.parametrize("feedback", ["output", "state"])
+def test_the_noise_drawn_in_blocks_of_any_size_is_the_per_step_stream(tables, feedback,
+                                                                      monkeypatch):
+    """A block of 37 steps (the default is longer than these runs) crosses block boundaries at
+    steps that do not divide the run."""
+    monkeypatch.setattr(sim.batch, "_NOISE_BLOCK", 37)
+    _same(tables["pi"], "sector", feedback, make_scenario("lissajous"), 1.5, RUNS)
+
+
 def test_batch_equals_simulate_when_runs_diverge_at_different_times(tables):
     runs = [(None, {}, 0.02, 0), ([30.0, 0.0, 0.0], {}, None, 1),
             ([0.0, 8.0, -20.0], {"inertia": 3.0}, None, 2),
