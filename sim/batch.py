@@ -84,10 +84,13 @@ def batchable(controller, plant) -> str:
 
 
 def _wrap(a):
-    """:func:`gs_core.angles.wrap_pi` elementwise (math.fmod, then the same branch)."""
-    a = np.fmod(a + math.pi, TWO_PI)
-    a = np.where(a <= 0.0, a + TWO_PI, a)
-    return a - math.pi
+    """:func:`gs_core.angles.wrap_pi` elementwise (math.fmod, then the same branch), a new
+    array (the operations in place on one temporary)."""
+    r = a + math.pi
+    np.fmod(r, TWO_PI, out=r)
+    np.add(r, TWO_PI, out=r, where=r <= 0.0)
+    r -= math.pi
+    return r
 
 
 def _finite_cols(a):
@@ -395,8 +398,10 @@ class _NumpyCore:
             d_sigma *= dt
             du = -np.matmul(K[:, :, NX:], d_sigma.T[:, :, None])[:, :, 0].T
             push = saturated & ((u_raw - u) * du > 0.0)
-            integrate = ~np.any(push, axis=0)
-            sigma_new = np.where(integrate, sigma + d_sigma, sigma)
+            if push.any():  # (a reduction over all of push is cheap, one along its rows not)
+                sigma_new = np.where(~np.any(push, axis=0), sigma + d_sigma, sigma)
+            else:
+                sigma_new = sigma + d_sigma
         else:
             sigma_new = sigma
         # 6. the observer's prediction and the commanded attitude
@@ -607,7 +612,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
         :func:`_finite_cols` of the state ``X``."""
         fin = _finite_cols(X)
         near = ~(dist2(X, r4[:3, None]) <= pos2)
-        near |= np.abs(X[ITHETA:IPHI + 1]).max(axis=0) >= tilt_near
+        near |= np.maximum(np.abs(X[ITHETA]), np.abs(X[IPHI])) >= tilt_near
         if fin is not None:
             near |= ~fin
         if prior is not None:
