@@ -382,7 +382,9 @@ class _NumpyCore:
             Kxi = np.matmul(K, xi[:, :, None])[:, :, 0].T
         else:
             Kxi = np.matmul(K, xi[:, :NX, None])[:, :, 0].T
-        u_raw = np.array(u_ref)[:, None] - Kxi          # u_ref[i] - Kxi[i], row by row
+        # u_ref[i] - Kxi[i], row by row, into a C-ordered (4, N) (Kxi is a transposed view):
+        # the saturation's row-wise operations then run along the runs
+        u_raw = np.subtract(np.array(u_ref)[:, None], Kxi, out=np.empty((NU, N)))
         u = _saturate(u_raw, att_k, self.lo, self.hi, self.tilt, self.brake, dt)
         fin_u = _finite_cols(u)
         saturated = u != u_raw
@@ -627,6 +629,9 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
                 if why:
                     reason[r] = why
                     alive[r] = False
+                    # a stopped run is no longer recorded; its state parked at 0 keeps every
+                    # state finite, so the sums of _finite_cols stay the fast path
+                    X[:, r] = 0.0
         return fin
 
     wall0 = time.perf_counter()
