@@ -446,7 +446,8 @@ def _summary(m: dict, res) -> list[str]:
     return lines
 
 
-def prepare_case(args, design=None, trajectory=None, *, note: bool = True) -> dict:
+def prepare_case(args, design=None, trajectory=None, *, note: bool = True,
+                 controller=None) -> dict:
     """Everything ``gsq simulate`` builds from ``args`` before it flies: ``trajectory``,
     ``table``, ``controller``, ``plant`` and the keyword arguments ``sim_kw`` of
     :func:`sim.closed_loop.simulate` (duration, feedforward, start, x_hat0_error).
@@ -457,6 +458,8 @@ def prepare_case(args, design=None, trajectory=None, *, note: bool = True) -> di
     one per batch family: the same scenario, parameters and files); default: built here.
     ``note``: print the step backend's note on stderr for a backend other than numpy (``gsq
     sweep`` does not, once per case).
+    ``controller``: the controller of these ``args`` when already built (``gsq sweep`` builds
+    one per batch family: the same design, feedback and step backend); default: built here.
     """
     from tools.cli import UserError
     from tools.step_backend import make_controller
@@ -481,9 +484,10 @@ def prepare_case(args, design=None, trajectory=None, *, note: bool = True) -> di
         raise UserError("--model-error applies to the thesis plant (4.4); with a vehicle "
                         "profile the inner loop's own response is the model (drop one)")
     try:  # the numpy core unless --step-backend (a sweep parameter too) says otherwise
-        controller = make_controller(args, table, "gsq simulate", default="numpy", say_numpy=False,
-                                     say=note, feedback=args.feedback, scheduler=scheduler,
-                                     psi_tol=switch_tol, force=force)
+        if controller is None:
+            controller = make_controller(args, table, "gsq simulate", default="numpy",
+                                         say_numpy=False, say=note, feedback=args.feedback,
+                                         scheduler=scheduler, psi_tol=switch_tol, force=force)
     except UserError as e:
         hint = " (--force runs it anyway)" if "delta_crit" in str(e) else ""
         raise UserError(f"{e}{hint}") from None

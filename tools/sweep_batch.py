@@ -6,8 +6,8 @@ is given, and the step backend) share a task of up to :data:`BATCH_MAX` runs; ca
 and every case with ``batch=False``, go in small tasks of one-at-a-time runs.
 
 :func:`run_items` runs one task. It builds every case exactly as ``gsq simulate`` does
-(:func:`tools.cmd_simulate.prepare_case`; the cases of one family share one trajectory, built
-once, as its key fixes everything the trajectory is built from), steps the cases :func:`sim.batch.batchable`
+(:func:`tools.cmd_simulate.prepare_case`; the cases of one family share one trajectory and
+one controller, built once, as its key fixes everything they are built from), steps the cases :func:`sim.batch.batchable`
 accepts together with :func:`sim.batch.simulate_batch` (row ``engine = batch``; a family of
 ``step_backend = "c"`` steps the C step run by run, one of ``numpy`` the numpy core
 vectorised: :func:`sim.batch.core_of`) and runs the others, and any run the batch marks
@@ -78,6 +78,7 @@ def run_items(items, batch: bool = True) -> list:
     rows: dict = {}
     families: dict = {}
     trajectories: dict = {}  # one per family (its key fixes everything the trajectory reads)
+    controllers: dict = {}   # one per family (its key fixes the design, feedback and backend)
     for key, argv in items:
         if not batch:
             rows[key] = run_case(argv)
@@ -85,12 +86,14 @@ def run_items(items, batch: bool = True) -> list:
         try:
             args = parse_case(argv)
             fam = _family(args)
-            case = prepare_case(args, _design(args), trajectories.get(fam), note=False)
+            case = prepare_case(args, _design(args), trajectories.get(fam), note=False,
+                                controller=controllers.get(fam))
         except (UserError, ValueError, FileNotFoundError):
             rows[key] = run_case(argv)  # the same error, as the one-at-a-time row
             continue
         if fam is not None:
             trajectories.setdefault(fam, case["trajectory"])
+            controllers.setdefault(fam, case["controller"])
         if fam is None or batchable(case["controller"], case["plant"]):
             rows[key] = run_case(argv)
         else:
