@@ -45,7 +45,7 @@ def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndar
         pos, psi, r, u = pos[None], psi[None], r[None], u[None]
     R, n = pos.shape[0], pos.shape[1]
     m = u.shape[1]
-    u_peak = np.max(np.abs(u), axis=1) if m else None        # (R, 4)
+    u_peak = _max_abs_along_rows(u) if m else None           # (R, 4)
     if n == 0:
         none4 = [None] * 4
         out = [dict(rmse_pos_m=None, rmse_x_m=None, rmse_y_m=None, rmse_z_m=None,
@@ -61,7 +61,7 @@ def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndar
     def rms(a):  # (R, N) -> (R,), each row as np.mean of that row alone
         return np.sqrt(np.mean(np.square(a), axis=-1))
 
-    jumps = np.max(np.abs(np.diff(u, axis=1)), axis=1) if m > 1 else np.zeros((R, 4))
+    jumps = _max_abs_along_rows(u[:, 1:] - u[:, :-1]) if m > 1 else np.zeros((R, 4))
     cols = dict(rmse_pos_m=rms(e_norm), rmse_x_m=rms(e[..., 0]), rmse_y_m=rms(e[..., 1]),
                 rmse_z_m=rms(e[..., 2]), rmse_yaw_rad=rms(e_psi),
                 max_pos_err_m=np.max(e_norm, axis=-1), lag_m=np.mean(e_norm[:, n // 2:], axis=-1),
@@ -70,6 +70,14 @@ def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndar
             "u_peak": u_peak[j].tolist() if m else [None] * 4,
             "u_jump_max": jumps[j].tolist()} for j in range(R)]
     return out[0] if one else out
+
+
+def _max_abs_along_rows(a: np.ndarray) -> np.ndarray:
+    """``np.max(np.abs(a), axis=1)`` of ``a`` (R, M, k), shape (R, k), one column at a time:
+    the same numbers (a maximum does not depend on the order of its terms; NaN propagates
+    either way), reduced along the long axis M instead of across rows of k (many times
+    faster for k = 4)."""
+    return np.stack([np.max(np.abs(a[..., i]), axis=-1) for i in range(a.shape[-1])], axis=-1)
 
 
 def json_safe(v):
