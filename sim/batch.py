@@ -509,7 +509,8 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
         One per plant, equal array for array to :func:`simulate`'s with the same controller
         backend (``wall_s`` is the batch's wall time over its runs). A run's ``x``, ``x_hat``,
         ``u``, ``sector``, ``psi_star`` and ``saturated`` are views of the batch's records
-        (strided, each run its own elements; they keep the batch's records alive). ``extra["redo"]`` is True
+        (strided, each run its own elements; they keep the batch's records alive); ``t`` and
+        ``r`` are read-only arrays shared by the runs of the same length (the same object). ``extra["redo"]`` is True
         for a run that must be rerun one at a time (module docstring); ``extra["core"]`` is
         :func:`core_of`.
 
@@ -709,17 +710,24 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     scheduler_name = controller.scheduler.name
     tol = _scheduler_tol(controller)
     switches_all = core.switches()
+    # t and r are the same for every run of a length: one read-only array each, shared
+    T.flags.writeable = False
+    R.flags.writeable = False
+    shared: dict = {}   # n -> (t, r)
     results = []
     for r, pl in enumerate(plants):
         n = int(nrec[r])
+        if n not in shared:
+            shared[n] = (T[:n], R[:n])
+        t_n, r_n = shared[n]
         psi_star = REC_PSI[:n, r]
         psi_star[~np.isfinite(psi_star)] = 0.0
         # ControlLoop resets the controller after a refusal: its switches are then 0
         switches = 0 if refused[r] else int(switches_all[r])
         # the run's records are views into the batch's (no copy: a batch's memory is its
-        # records once, not twice); t and r, which every run shares, are copies
+        # records once, not twice)
         res = SimResult(
-            t=T[:n].copy(), x=REC_X[:n, r], x_hat=REC_XH[:n, r], r=R[:n].copy(),
+            t=t_n, x=REC_X[:n, r], x_hat=REC_XH[:n, r], r=r_n,
             u=REC_U[:n, r], sector=REC_SEC[:n, r], psi_star=psi_star,
             saturated=REC_SAT[:n, r], switches=switches, diverged=bool(reason[r]),
             reason=reason[r], t_end=float(n * dt), duration=duration, dt=dt,

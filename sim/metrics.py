@@ -137,7 +137,10 @@ def _stacked(runs, reference_tilt) -> list[tuple]:
     n = res0.n
     X = np.stack([res.x for res in runs])
     U = np.stack([res.u for res in runs])
-    track = tracking_metrics(X[..., IPOS], X[..., IPSI], np.stack([res.r for res in runs]), U)
+    r0 = res0.r  # a batch's runs share one reference array (sim.batch): broadcast, not stacked
+    R = np.broadcast_to(r0, (len(runs),) + r0.shape) if all(res.r is r0 for res in runs) else \
+        np.stack([res.r for res in runs])
+    track = tracking_metrics(X[..., IPOS], X[..., IPSI], R, U)
     if n == 0:
         more = [dict(saturated_frac=[None] * 4, max_tilt_deg=None, observer_err_at_3s=None)
                 for _ in runs]
