@@ -510,9 +510,9 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
         backend (``wall_s`` is the batch's wall time over its runs). A run's ``x``, ``x_hat``,
         ``u``, ``sector``, ``psi_star`` and ``saturated`` are views of the batch's records
         (strided, each run its own elements; they keep the batch's records alive); ``t`` and
-        ``r`` are read-only arrays shared by the runs of the same length (the same object). ``extra["redo"]`` is True
-        for a run that must be rerun one at a time (module docstring); ``extra["core"]`` is
-        :func:`core_of`.
+        ``r`` are read-only arrays shared by the runs of the same length (the same object).
+        ``extra["redo"]`` is True for a run that must be rerun one at a time (module
+        docstring); ``extra["core"]`` is :func:`core_of`.
 
     Raises
     ------

@@ -7,10 +7,10 @@ and every case with ``batch=False``, go in small tasks of one-at-a-time runs.
 
 :func:`run_items` runs one task. It builds every case exactly as ``gsq simulate`` does
 (:func:`tools.cmd_simulate.prepare_case`; the cases of one family share one trajectory and
-one controller, built once, as its key fixes everything they are built from), steps the cases :func:`sim.batch.batchable`
-accepts together with :func:`sim.batch.simulate_batch` (row ``engine = batch``; a family of
-``step_backend = "c"`` steps the C step run by run, one of ``numpy`` the numpy core
-vectorised: :func:`sim.batch.core_of`) and runs the others, and any run the batch marks
+one controller, built once, as its key fixes everything they are built from), steps the
+cases :func:`sim.batch.batchable` accepts together with :func:`sim.batch.simulate_batch`
+(row ``engine = batch``; a family of ``step_backend = "c"`` steps the C step run by run,
+one of ``numpy`` the numpy core vectorised: :func:`sim.batch.core_of`) and runs the others, and any run the batch marks
 ``redo``, one at a time (``engine = single``). Both give the same metrics for the same case
 (tests/tools/test_sweep_batch.py).
 """
