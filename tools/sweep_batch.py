@@ -6,11 +6,11 @@ is given, and the step backend) share a task of up to :data:`BATCH_MAX` runs; ca
 and every case with ``batch=False``, go in small tasks of one-at-a-time runs.
 
 :func:`run_items` runs one task. It builds every case exactly as ``gsq simulate`` does
-(:func:`tools.cmd_simulate.prepare_case`; the cases of one family share one trajectory, built
-once, as its key fixes everything the trajectory is built from), steps the cases :func:`sim.batch.batchable`
-accepts together with :func:`sim.batch.simulate_batch` (row ``engine = batch``; a family of
-``step_backend = "c"`` steps the C step run by run, one of ``numpy`` the numpy core
-vectorised: :func:`sim.batch.core_of`) and runs the others, and any run the batch marks
+(:func:`tools.cmd_simulate.prepare_case`; the cases of one family share one trajectory and
+one controller, built once, as its key fixes everything they are built from), steps the
+cases :func:`sim.batch.batchable` accepts together with :func:`sim.batch.simulate_batch`
+(row ``engine = batch``; a family of ``step_backend = "c"`` steps the C step run by run,
+one of ``numpy`` the numpy core vectorised: :func:`sim.batch.core_of`) and runs the others, and any run the batch marks
 ``redo``, one at a time (``engine = single``). Both give the same metrics for the same case
 (tests/tools/test_sweep_batch.py).
 """
@@ -20,8 +20,10 @@ import math
 
 __all__ = ["plan", "run_items", "BATCH_MAX"]
 
-#: most runs stepped together in one task (memory: about 20 kB per run per simulated 1 s)
-BATCH_MAX = 512
+#: most runs stepped together in one task (memory: the records, about 15 kB per run per
+#: simulated 1 s at 100 Hz, so 0.45 GB for 1,024 runs of 30 s; on one core a larger batch
+#: spreads numpy's per-call cost of every control step over more runs)
+BATCH_MAX = 1024
 #: fewest runs per batched task when a family is split for parallelism
 BATCH_MIN = 16
 
@@ -76,6 +78,7 @@ def run_items(items, batch: bool = True) -> list:
     rows: dict = {}
     families: dict = {}
     trajectories: dict = {}  # one per family (its key fixes everything the trajectory reads)
+    controllers: dict = {}   # one per family (its key fixes the design, feedback and backend)
     for key, argv in items:
         if not batch:
             rows[key] = run_case(argv)
@@ -83,12 +86,14 @@ def run_items(items, batch: bool = True) -> list:
         try:
             args = parse_case(argv)
             fam = _family(args)
-            case = prepare_case(args, _design(args), trajectories.get(fam), note=False)
+            case = prepare_case(args, _design(args), trajectories.get(fam), note=False,
+                                controller=controllers.get(fam))
         except (UserError, ValueError, FileNotFoundError):
             rows[key] = run_case(argv)  # the same error, as the one-at-a-time row
             continue
         if fam is not None:
             trajectories.setdefault(fam, case["trajectory"])
+            controllers.setdefault(fam, case["controller"])
         if fam is None or batchable(case["controller"], case["plant"]):
             rows[key] = run_case(argv)
         else:
