@@ -40,9 +40,9 @@ import numpy as np
 
 from gs_core.feasibility import ReferenceLimits, check_reference
 from gs_core.flatness import full_reference
+from gs_core.flight_plan import FlightPlan
 from gs_core.loop import ControlLoop, LoopBounds
 from gs_core.model import IPSI, NX
-from gs_core.flight_plan import FlightPlan
 
 from .config import BridgeConfig
 from .crosscheck import CrossCheck
@@ -542,8 +542,8 @@ class Bridge:
         detector needs a descent demanded of its own position controller, so it never sees the
         landing) is put in its own LAND mode, on the ground, whose land detector confirms the
         landing and disarms it: still a normal landing. If it is still armed 5 s after the
-        first disarm (with the LAND mode: ``GROUND_LAND_WAIT_S`` after the LAND command), hand
-        over (``disarm-refused``)."""
+        touchdown began (with the LAND mode: ``GROUND_LAND_WAIT_S`` after the switch to LAND),
+        hand over (``disarm-refused``)."""
         res = self.result
         t0 = self.clock()
         last = -math.inf

@@ -48,8 +48,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gs_core.reference import FlatSample, Trajectory
 from gs_core.flight_plan import flight_plan
+from gs_core.reference import FlatSample, Trajectory
 from gs_core.step_shaping import STEP_ACCEL
 from mavwire import frames
 from mavwire.modes import ARDUCOPTER, arducopter_mode_name, px4_mode, px4_mode_name

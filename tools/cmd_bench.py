@@ -13,11 +13,12 @@ import sys
 
 GROUPS = ("core", "backend", "sim", "vehicle", "bridge", "latency", "replay", "faults",
           "autopilots", "sweep")
+#: the flights of the autopilots group (``--flight``): tools.bench_autopilots.FLIGHTS' keys,
+#: written out so that building the parser imports no benchmark (a test checks they agree)
+FLIGHT_KEYS = ("own_pos_yaw", "own_feedforward", "bridge_rate", "bridge_event", "bridge_profile")
 
 
 def register(sub) -> None:
-    from tools.bench_autopilots import ALL_FLIGHTS
-
     p = sub.add_parser("bench", help="run the benchmarks (core step, schedulers, ...)",
                        description=__doc__)
     p.add_argument("--only", action="append", choices=GROUPS,
@@ -28,7 +29,7 @@ def register(sub) -> None:
                    choices=("circle-tangent", "helix", "lissajous"),
                    help="autopilots group: fly only this trajectory (repeatable; default all three)")
     p.add_argument("--flight", action="append", metavar="KEY",
-                   choices=ALL_FLIGHTS,
+                   choices=FLIGHT_KEYS,
                    help="autopilots group: fly only these flights (repeatable; default all): the "
                         "autopilot's own controller (own_pos_yaw, own_feedforward), the bridge "
                         "with the thesis design (bridge_rate, bridge_event) or with the stack's "

@@ -26,7 +26,7 @@ import argparse
 import math
 import sys
 
-__all__ = ["register", "run", "simulate_case", "run_case", "prepare_case", "case_metrics", "make_plant",
+__all__ = ["register", "run", "simulate_case", "simulate_run", "prepare_case", "case_metrics", "make_plant",
            "add_scenario_options", "add_controller_options", "trajectory_from_args",
            "table_and_config", "config_from_args", "table_sector_width"]
 
@@ -574,11 +574,11 @@ def simulate_case(args, design=None, *, progress: bool = True, note: bool = True
     -------
     (trajectory, table, SimResult, metrics dict)
     """
-    case, res = run_case(args, design, progress=progress, note=note)
+    case, res = simulate_run(args, design, progress=progress, note=note)
     return case["trajectory"], case["table"], res, case_metrics(args, case, res)
 
 
-def run_case(args, design=None, *, progress: bool = True, note: bool = True):
+def simulate_run(args, design=None, *, progress: bool = True, note: bool = True):
     """:func:`simulate_case`'s run: the case of :func:`prepare_case` (its controller, plant,
     trajectory, table) and the closed loop's :class:`sim.closed_loop.SimResult`."""
     from sim.closed_loop import simulate
@@ -631,7 +631,7 @@ def run(args) -> int:
     if args.x_hat_error is not None and args.feedback == "state":
         print("gsq simulate: note: --x-hat-error has no effect with state feedback",
               file=sys.stderr)
-    case, res = run_case(args)
+    case, res = simulate_run(args)
     # the metrics of the case, and which step ran them (as gsq fly's and gsq hil's JSON)
     m = {**case_metrics(args, case, res),
          "step_backend": getattr(case["controller"], "backend", "numpy")}

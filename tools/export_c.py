@@ -131,7 +131,7 @@ def json_data(table: GainTable, *, force: bool = False, source: str = "",
     """Everything ``gs_table.json`` holds (the header's data plus the table metadata).
     ``checked``: the controller and fields of ``_check(table, force, preview)`` when already
     built (:func:`export_table` builds them once for both files)."""
-    ctl, c = checked or _check(table, force, preview)
+    ctl, c = _check(table, force, preview) if checked is None else checked
     prof = ctl.profile_model
     ny = c["ny"]
     return {
@@ -196,7 +196,7 @@ _BY_NAME = {"n_sectors": "GS_N_SECTORS", "nk": "GS_NK", "dt": "GS_DT",
 def header_text(table: GainTable, *, force: bool = False, source: str = "",
                 preview: bool = False, checked=None) -> str:
     """The text of ``gs_table.h`` (``checked``: as :func:`json_data`)."""
-    ctl, c = checked or _check(table, force, preview)
+    ctl, c = _check(table, force, preview) if checked is None else checked
     n = c["n_sectors"]
     lim = table.meta["limits"]
     h = table.content_hash

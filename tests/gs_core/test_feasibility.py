@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from gs_core.feasibility import ReferenceLimits, check_reference
-from gs_core.reference import make_scenario
 from gs_core.flight_plan import flight_plan
+from gs_core.reference import make_scenario
 
 
 def _plan(name, **over):

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from gs_core.flight_plan import FlightPlan, flight_plan
 from gs_core.params import Params
 from gs_core.reference import make_scenario
-from gs_core.flight_plan import FlightPlan, flight_plan
 from gs_core.step_shaping import S2_PEAK, STEP_ACCEL, ShapedSteps, shaped, transition_duration
 
 LISS = dict(z_levels=(2.0, 6.0, 10.0))

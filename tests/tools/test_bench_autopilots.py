@@ -51,7 +51,9 @@ def test_every_stack_names_a_shipped_profile_and_known_flights():
     from tools.bench_autopilots import ALL_FLIGHTS, FLIGHTS, STACKS
     from tools.autopilots import KINDS
 
-    assert ALL_FLIGHTS == tuple(k for k, _ in FLIGHTS)
+    from tools.cmd_bench import FLIGHT_KEYS
+
+    assert ALL_FLIGHTS == tuple(k for k, _ in FLIGHTS) == FLIGHT_KEYS  # gsq bench --flight's choices
     labels = [s[0] for s in STACKS]
     assert len(set(labels)) == len(labels)
     for label, kind, start, profile, flown in STACKS:
