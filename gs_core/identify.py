@@ -410,6 +410,20 @@ def profile_drag(fit: dict) -> tuple[float, float]:
     return max(0.0, total - fit.get("params_drag", 0.0)), float(fit.get("drag_quadratic", 0.0))
 
 
+def _in_air(tk, t_pos, pos):
+    """Which samples of the grid ``tk`` are in the air: 0.5 m above the lowest point of the
+    positions (all of them when the log never shows the ground, i.e. starts and ends
+    airborne)."""
+    z = np.interp(tk, _times("t_pos", t_pos), np.asarray(pos, float)[:, 2])
+    return (z > np.min(z) + 0.5) | (np.ptp(z) < 0.5)
+
+
+def _attitude_at(tk, t_att, att):
+    """theta, phi, psi (rad; psi unwrapped) of ``att`` (N, 3) at the times ``tk``."""
+    return (np.interp(tk, t_att, att[:, 0]), np.interp(tk, t_att, att[:, 1]),
+            np.interp(tk, t_att, np.unwrap(att[:, 2])))
+
+
 def drag_samples(t_pos, pos, t_att, att, window=None):
     """In-air samples for the drag balance: (v, a, theta, phi, psi) on the 50 Hz grid of
     :func:`kinematics`, where the vehicle is 0.5 m above its lowest point (all of it when it
@@ -417,8 +431,7 @@ def drag_samples(t_pos, pos, t_att, att, window=None):
     t_att = _times("t_att", t_att)
     att = np.asarray(att, dtype=float)
     tk, v, a = kinematics(t_pos, pos)
-    z = np.interp(tk, _times("t_pos", t_pos), np.asarray(pos, float)[:, 2])
-    air = (z > np.min(z) + 0.5) | (np.ptp(z) < 0.5)
+    air = _in_air(tk, t_pos, pos)
     air &= (tk >= t_att[0]) & (tk <= t_att[-1])
     if window is not None:
         air &= (tk >= window[0]) & (tk <= window[1])
@@ -426,10 +439,7 @@ def drag_samples(t_pos, pos, t_att, att, window=None):
         raise ValueError("the vehicle was not 0.5 m above its lowest point long enough: "
                          "no drag fit")
     tk, v, a = tk[air], v[air], a[air]
-    th = np.interp(tk, t_att, att[:, 0])
-    ph = np.interp(tk, t_att, att[:, 1])
-    ps = np.interp(tk, t_att, np.unwrap(att[:, 2]))
-    return v, a, th, ph, ps
+    return (v, a, *_attitude_at(tk, t_att, att))
 
 
 # --------------------------------------------------------------------------- all of it
@@ -542,18 +552,13 @@ def identify(data: IdentifyData, *, name: str, source: str, g: float = 9.8,
         hover = {"hover_thrust": float(data.hover_estimate), "method": "autopilot estimate"}
     if data.t_pos is not None and data.pos is not None:
         tk, v, a = kinematics(data.t_pos, data.pos)
-        z = np.interp(tk, _times("t_pos", data.t_pos), np.asarray(data.pos, float)[:, 2])
-        # in the air: 0.5 m above the lowest point (all of it when the log never shows the
-        # ground, i.e. starts and ends airborne)
-        air = (tk >= w0) & (tk <= w1) & ((z > np.min(z) + 0.5) | (np.ptp(z) < 0.5))
+        air = (tk >= w0) & (tk <= w1) & _in_air(tk, data.t_pos, data.pos)
         if np.count_nonzero(air) < 10:
             notes.append("the vehicle was not 0.5 m above its lowest point long enough: "
                          "no hover thrust or drag fit")
         else:
             tk, v, a = tk[air], v[air], a[air]
-            th = np.interp(tk, ta, aa[:, 0])
-            ph = np.interp(tk, ta, aa[:, 1])
-            ps = np.interp(tk, ta, np.unwrap(aa[:, 2]))
+            th, ph, ps = _attitude_at(tk, ta, aa)
             if not hover:
                 j = np.searchsorted(t_sp, tk, side="right") - 1
                 thr = thrust[np.maximum(j, 0)]

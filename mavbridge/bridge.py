@@ -549,7 +549,6 @@ class Bridge:
         last = -math.inf
         idle = self._idle()
         ground_land: Handover | None = None
-        ground_land_at = math.inf
         disarmed_at: float | None = None
         arm_cmd = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
         while True:
@@ -579,7 +578,6 @@ class Bridge:
                           "ground: its LAND mode confirms the landing and disarms")
                 res.touchdown += "; disarmed by the autopilot's LAND mode on the ground"
                 ground_land = Handover(self.link, self.telem, action="land", now=now)
-                ground_land_at = now
             elif ground_land is None and now - t0 > 0.5 and now - last >= 0.5:
                 hs.disarm()
                 last = now
@@ -588,7 +586,7 @@ class Bridge:
                 return
             if ground_land is None and now - t0 > 5.0:
                 why = "the vehicle did not confirm disarming on the ground within 5 s"
-            elif now - ground_land_at > GROUND_LAND_WAIT_S:
+            elif ground_land is not None and now - ground_land.t0 > GROUND_LAND_WAIT_S:
                 why = (f"the vehicle's LAND mode did not disarm it on the ground within "
                        f"{GROUND_LAND_WAIT_S:g} s")
             else:

@@ -206,13 +206,14 @@ def drag_data_from_log(path, window=None):
 _REST = "; everything but the drag from "
 
 
-def _run_drag_only(args, p) -> int:
-    """``--drag-only PROFILE LOG...``: the profile with the drag fitted from the logs."""
+def _run_drag_only(args, p, min_speed: float) -> int:
+    """``--drag-only PROFILE LOG...``: the profile with the drag fitted from the logs
+    (``min_speed``: the quadratic fit's, ``--quadratic-min-speed`` or its default)."""
     import dataclasses
 
     import numpy as np
 
-    from gs_core.identify import QUADRATIC_MIN_SPEED, drag_fit, profile_drag
+    from gs_core.identify import drag_fit, profile_drag
     from gs_core.vehicle_profile import resolve_profile
 
     if args.connect:
@@ -224,9 +225,8 @@ def _run_drag_only(args, p) -> int:
     base = resolve_profile(args.drag_only)
     parts = [drag_data_from_log(path, _window(args.window))[0] for path in args.log]
     v, a, th, ph, ps = (np.concatenate([q[i] for q in parts]) for i in range(5))
-    ms = QUADRATIC_MIN_SPEED if args.quadratic_min_speed is None else args.quadratic_min_speed
     try:
-        fit = drag_fit(v, a, th, ph, ps, p.g, params_drag=p.drag[0], min_speed=ms)
+        fit = drag_fit(v, a, th, ph, ps, p.g, params_drag=p.drag[0], min_speed=min_speed)
     except ValueError as e:
         raise ValueError(f"{', '.join(args.log)}: cannot fit the drag: {e}") from None
     fit["logs"] = [Path(x).name for x in args.log]
@@ -261,8 +261,9 @@ def run(args) -> int:
     if args.quadratic_min_speed is not None and not (
             args.quadratic_min_speed > 0 and math.isfinite(args.quadratic_min_speed)):
         raise ValueError(f"--quadratic-min-speed must be > 0, got {args.quadratic_min_speed}")
+    min_speed = QUADRATIC_MIN_SPEED if args.quadratic_min_speed is None else args.quadratic_min_speed
     if args.drag_only:
-        return _run_drag_only(args, Params())
+        return _run_drag_only(args, Params(), min_speed)
     if len(args.log) > 1:
         raise ValueError("give one LOG (several only with --drag-only)")
     args.log = args.log[0] if args.log else None
@@ -299,9 +300,7 @@ def run(args) -> int:
     p = Params()
     try:
         res = identify(data, name=name, source=_source(args), g=p.g, params_drag=p.drag[0],
-                       angle_boost=boost, delay_max=args.delay_max,
-                       quadratic_min_speed=(QUADRATIC_MIN_SPEED if args.quadratic_min_speed is None
-                                            else args.quadratic_min_speed))
+                       angle_boost=boost, delay_max=args.delay_max, quadratic_min_speed=min_speed)
     except ValueError as e:
         raise ValueError(f"{args.log or args.connect}: cannot identify: {e}") from None
     prof = res.profile

@@ -26,8 +26,8 @@ import argparse
 import math
 import sys
 
-__all__ = ["register", "run", "simulate_case", "simulate_run", "prepare_case", "case_metrics", "make_plant",
-           "add_scenario_options", "add_controller_options", "trajectory_from_args",
+__all__ = ["register", "run", "simulate_case", "simulate_run", "prepare_case", "case_metrics",
+           "make_plant", "add_scenario_options", "add_controller_options", "trajectory_from_args",
            "table_and_config", "config_from_args", "table_sector_width"]
 
 _CONFIG_IGNORE = ("vehicle", "bridge", "hil", "sim")
