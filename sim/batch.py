@@ -164,40 +164,44 @@ def _rk4_steps_numpy(x, u, h, n, d, g, w):
     return x if n else x.copy()
 
 
-def _rk4_steps_c(c_batch):
-    """:func:`_rk4_steps_numpy`'s signature over gs_cstep's ``rk4_steps_batch`` (run-major
-    arrays: x and u are transposed at every call, copies of 16 N numbers, small beside the
-    RK4; d, g and w, which a batch passes the same objects of at every step, once, broadcast
-    to one row per run: the same values)."""
-    held = {}  # id -> (the object, its run-major copy); the object is kept, so its id stays
+def _bind_numpy(d, g, w, n_runs: int):
+    """:func:`_rk4_steps_numpy` with the runs' drag ``d`` (6, N) or (6, 1), gravity ``g`` (a
+    number or (N,)) and wind ``w`` (None or (3, N)) bound: ``steps(x, u, h, k)``, ``k`` steps
+    of ``h`` s from x (12, N) with u (4, N) held; a new (12, N) array."""
+    return lambda x, u, h, k: _rk4_steps_numpy(x, u, h, k, d, g, w)
 
-    def run_major(a, n: int):
-        if a is None:
-            return None
-        hit = held.get(id(a))
-        if hit is None or hit[0] is not a or hit[1].shape[0] != n:
+
+def _binder_c(c_batch):
+    """:func:`_bind_numpy`'s signature over gs_cstep's ``rk4_steps_batch`` (run-major arrays:
+    d, g and w copied once here, broadcast to one row per run, the same values; x and u
+    transposed at every call, copies of 16 N numbers, small beside the RK4)."""
+    def bind(d, g, w, n_runs: int):
+        def run_major(a):
+            if a is None:
+                return None
             t = np.asarray(a, dtype=np.float64).T
-            hit = held[id(a)] = (a, np.ascontiguousarray(np.broadcast_to(t, (n,) + t.shape[1:])))
-        return hit[1]
+            return np.ascontiguousarray(np.broadcast_to(t, (n_runs,) + t.shape[1:]))
 
-    def steps(x, u, h, n, d, g, w):
-        m = x.shape[1]
-        return c_batch(x.T, u.T, run_major(g, m), run_major(d, m), h, n, run_major(w, m)).T
-    return steps
+        g_r, d_r, w_r = run_major(g), run_major(d), run_major(w)
+
+        def steps(x, u, h, k):
+            return c_batch(x.T, u.T, g_r, d_r, h, k, w_r).T
+        return steps
+    return bind
 
 
 def integrator():
-    """The RK4 of the batch, ``steps(x, u, h, n, d, g, w)`` as :func:`_rk4_steps_numpy`:
-    gs_cstep's compiled ``rk4_steps_batch`` where the C module is available (not disabled by
-    ``GSQ_CSTEP_DISABLE``), else :func:`_rk4_steps_numpy`. The same bits either way: both
-    follow :func:`gs_core.model.rk4_lists` of ``gs_core.model._f`` operation for operation
-    (tests/sim/test_batch.py runs the batch both ways)."""
+    """The RK4 of the batch, ``bind(d, g, w, n_runs) -> steps(x, u, h, k)`` as
+    :func:`_bind_numpy`: over gs_cstep's compiled ``rk4_steps_batch`` where the C module is
+    available (not disabled by ``GSQ_CSTEP_DISABLE``), else :func:`_bind_numpy` itself. The
+    same bits either way: both follow :func:`gs_core.model.rk4_lists` of ``gs_core.model._f``
+    operation for operation (tests/sim/test_batch.py runs the batch both ways)."""
     try:
         from gs_cstep.plant import batch_integrator
     except ImportError:  # pragma: no cover - gs_cstep is part of the project
-        return _rk4_steps_numpy
+        return _bind_numpy
     c_batch = batch_integrator()
-    return _rk4_steps_numpy if c_batch is None else _rk4_steps_c(c_batch)
+    return _bind_numpy if c_batch is None else _binder_c(c_batch)
 
 
 class _Schedule:
@@ -289,7 +293,7 @@ class _NumpyCore:
     alive (the scalar path commits only a step that succeeds); after it :attr:`sector`,
     :attr:`psi_star` (N,) and :attr:`x_hat` (12, N) are the committed ones."""
 
-    def __init__(self, controller, n: int, x_hat0, rk4) -> None:
+    def __init__(self, controller, n: int, x_hat0, bind) -> None:
         self.output_fb = controller.feedback == "output"
         self.table = controller.table
         self.pi = controller.pi
@@ -304,7 +308,8 @@ class _NumpyCore:
         self.d_nom = np.array(controller.params.drag)[:, None]
         self.dt = float(controller.dt)
         self.k_att = self.dt / _ATT_TAU
-        self.rk4 = rk4
+        # the observer's prediction: the nominal model's RK4 over the runs
+        self.rk4 = bind(self.d_nom, self.g, None, n)
         self.iy = 3 if self.output_fb else IPSI
         given = x_hat0 is not None
         self.x_hat = x_hat0.T.copy() if given else np.zeros((NX, n))  # x_hat for the next step
@@ -346,7 +351,6 @@ class _NumpyCore:
             innov[:, 2] = yl[2] - xh[2]
             innov[:, 3] = yl[3] - xh[IPSI]
             x_hat = xh + np.matmul(sched.L, innov[:, :, None])[:, :, 0].T
-        y_out = (yl[0], yl[1], yl[2], yl[iy])
         att = self.att
         if att is None or not output_fb:
             att_k = x_hat[[ITHETA, ITHETAD, IPHI, IPHID]].copy()
@@ -398,16 +402,21 @@ class _NumpyCore:
                         rl[[0, 1, 2, IPSI if rl.shape[0] != NY else 3]][:, None], out=d_sigma)
             d_sigma[3] = _wrap(d_sigma[3])
             d_sigma *= dt
-            du = -np.matmul(K[:, :, NX:], d_sigma.T[:, :, None])[:, :, 0].T
-            push = saturated & ((u_raw - u) * du > 0.0)
-            if push.any():  # (a reduction over all of push is cheap, one along its rows not)
+            # as the scalar path: du only when an input saturates (only a saturated input's
+            # du matters), so with none saturated in any run every run integrates
+            push = None
+            if saturated.any():
+                du = -np.matmul(K[:, :, NX:], d_sigma.T[:, :, None])[:, :, 0].T
+                push = saturated & ((u_raw - u) * du > 0.0)
+            if push is not None and push.any():
+                # (a reduction over all of push is cheap, one along its rows not)
                 sigma_new = np.where(~np.any(push, axis=0), sigma + d_sigma, sigma)
             else:
                 sigma_new = sigma + d_sigma
         else:
             sigma_new = sigma
         # 6. the observer's prediction and the commanded attitude
-        x_next = self.rk4(x_hat, u, dt, 1, d_nom, g, None)
+        x_next = self.rk4(x_hat, u, dt, 1)
         # theta and phi (rows 0, 2 of att) at once: a = u - d * rate, then angle and rate
         a = u[1:3] - d_nom[3:5] * att_k[1::2]
         att_n = np.empty((4, N))
@@ -552,11 +561,11 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     output_fb = feedback == "output"
     ny = NY if output_fb else NX
     table = controller.table
-    rk4 = integrator()  # the plant's and the observer's RK4: C where built, else numpy
+    bind = integrator()  # the plant's and the observer's RK4: C where built, else numpy
     x_hat0 = x0[None, :] + np.array(errs) if given else None   # (N, 12)
     which = core_of(controller)
     core = _CCore(controller, N, x_hat0) if which == "c" else \
-        _NumpyCore(controller, N, x_hat0, rk4)
+        _NumpyCore(controller, N, x_hat0, bind)
 
     # per run plant data
     for pl in plants:
@@ -567,6 +576,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
     winds = [pl.wind for pl in plants]
     w_pl = None if all(w is None for w in winds) else \
         np.array([np.zeros(3) if w is None else w for w in winds]).T.copy()
+    plant_rk4 = bind(d_pl, g_pl, w_pl, N)   # Plant.advance's RK4 of every run
     gains = [pl.input_gain for pl in plants]
     gain = None if all(gn is None for gn in gains) else \
         np.array([np.ones(NU) if gn is None else gn for gn in gains]).T.copy()
@@ -693,7 +703,7 @@ def simulate_batch(controller, trajectory, plants, *, duration: float | None = N
             x_prior = core.x_hat.copy()
             # plant: Plant.advance (input gain after the limits), RK4 at its rate
             ua = u * gain if gain is not None else u
-            Xn = rk4(X, ua, h, n_sub, d_pl, g_pl, w_pl)   # X is as check() saw it: fin is its
+            Xn = plant_rk4(X, ua, h, n_sub)   # X is as check() saw it: fin is its
             fin_n = _finite_cols(Xn)
             if every and fin is None and fin_n is None:
                 X = Xn

@@ -96,18 +96,22 @@ def test_batch_is_rk4_steps_run_by_run(wind):
 
 
 def test_batch_is_the_numpy_batch_rk4_of_sim_batch():
-    from sim.batch import _rk4_steps_c, _rk4_steps_numpy
+    from sim.batch import _bind_numpy, _binder_c
 
     x, u, ps, w = _runs(9, seed=6)
     g = np.array([p.g for p in ps])
     d = np.array([p.drag for p in ps]).T.copy()
-    c_steps = _rk4_steps_c(rk4_steps_batch)
+    bind_c = _binder_c(rk4_steps_batch)
     with np.errstate(all="ignore"):
-        for args in ((x.T.copy(), u.T.copy(), 0.001, 10, d, g, w.T.copy()),
-                     (x.T.copy(), u.T.copy(), 0.01, 1, np.array(ps[0].drag)[:, None], 9.8,
-                      None)):
-            a, b = _rk4_steps_numpy(*args), c_steps(*args)
+        for data, h, k in (((d, g, w.T.copy()), 0.001, 10),
+                           ((np.array(ps[0].drag)[:, None], 9.8, None), 0.01, 1)):
+            a = _bind_numpy(*data, 9)(x.T.copy(), u.T.copy(), h, k)
+            b = bind_c(*data, 9)(x.T.copy(), u.T.copy(), h, k)
             assert a.shape == b.shape == (12, 9) and np.array_equal(a, b)
+            # bound once, stepped again from the result: the same as k more steps at once
+            step = bind_c(*data, 9)
+            assert np.array_equal(step(step(x.T.copy(), u.T.copy(), h, 1), u.T.copy(), h, 1),
+                                  _bind_numpy(*data, 9)(x.T.copy(), u.T.copy(), h, 2))
 
 
 def test_batch_errors():

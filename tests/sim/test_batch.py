@@ -30,13 +30,13 @@ def rk4_backend(request, monkeypatch):
     """Every test with the C integrator (skipped where it is not built) and with numpy's."""
     if request.param == "numpy":
         monkeypatch.setenv(gs_cstep.DISABLE_ENV, "1")
-        assert sim.batch.integrator() is sim.batch._rk4_steps_numpy
+        assert sim.batch.integrator() is sim.batch._bind_numpy
     else:
         monkeypatch.delenv(gs_cstep.DISABLE_ENV, raising=False)
         why = gs_cstep.available()
         if why:
             pytest.skip(f"C step: {why}")
-        assert sim.batch.integrator() is not sim.batch._rk4_steps_numpy
+        assert sim.batch.integrator() is not sim.batch._bind_numpy
     return request.param
 
 
