@@ -8,13 +8,17 @@ side by side in one run.
 
 Every number is measured through the sweep's own task body (:func:`tools.sweep.run_task`:
 case set-up, the run, the metrics). The batched rows run all ``--quick``-dependent N cases
-(1,000 by default); the one-at-a-time rows run a sample (4 per worker; each run takes about as
-long as any other, so the rate of a sample is the rate of the sweep). Designing the table is
-left out (each worker designs it once before the clock starts).
+(1,000 by default); the one-at-a-time rows run a sample (each run takes about as long as any
+other, so the rate of a sample is the rate of the sweep): half of it just before the batch and
+half just after (4 + 4 per worker by default), so that a change of the machine's load during
+the batch moves both sides of the ratio. In this process (the 1-core row) the rates are also
+taken in CPU time (``time.process_time``), which the other jobs on a shared machine move less
+than the wall clock. Designing the table is left out (each worker designs it once before the
+clock starts).
 
-Ratios: batched over one at a time with the same backend in the same place (the fair one),
-and batched over one at a time on 1 core with the same backend and with the numpy core;
-"per core" divides a rate by the number of workers.
+Ratios: batched over one at a time with the same backend in the same place (the fair one; on 1
+core also in CPU time), and batched over one at a time on 1 core with the same backend and with
+the numpy core; "per core" divides a rate by the number of workers.
 """
 from __future__ import annotations
 
@@ -54,17 +58,19 @@ def _warm(argv) -> int:
     return os.getpid()
 
 
-def _rate_inline(tasks) -> float:
+def _rate_inline(tasks) -> tuple[float, float]:
+    """(runs/s of wall time, runs/s of this process's CPU time) of ``tasks`` run here."""
     from tools.sweep import run_task
 
     n = sum(len(t[1]) for t in tasks)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for t in tasks:
         run_task(t)
-    return n / (time.perf_counter() - t0)
+    return n / (time.perf_counter() - t0), n / (time.process_time() - c0)
 
 
-def _rate_client(client, tasks) -> float:
+def _rate_client(client, tasks) -> tuple[float, None]:
+    """(runs/s of wall time, None) of ``tasks`` on the Dask ``client``'s workers."""
     from distributed import wait
 
     from tools.sweep import run_task
@@ -75,69 +81,109 @@ def _rate_client(client, tasks) -> float:
     wait(futs)
     for f in futs:
         f.result()
-    return n / (time.perf_counter() - t0)
+    return n / (time.perf_counter() - t0), None
 
 
-def _pair(run, items, workers: int, n_single: int):
-    """(one-at-a-time runs/s, batched runs/s) with ``run(tasks)``."""
+def _combined(a, b, n_a: int, n_b: int):
+    """The rate of n_a runs at rate a and then n_b at rate b (None where either is None)."""
+    if a is None or b is None:
+        return None
+    return (n_a + n_b) / (n_a / a + n_b / b)
+
+
+def _pair(run, items, workers: int, n_single: int) -> dict:
+    """One-at-a-time and batched rates with ``run(tasks)``: ``n_single`` one-at-a-time runs
+    per worker before the batch and as many after it (one rate of all of them), the batch
+    between (module docstring). Rates in runs/s, wall time and, where ``run`` measures it,
+    CPU time (else None)."""
     from tools.sweep_batch import plan
 
-    singles = [(False, items[i:i + 1]) for i in range(n_single * workers)]
-    return run(singles), run(plan(items, batch=True, workers=workers))
+    k = n_single * workers
+    before = [(False, items[i:i + 1]) for i in range(k)]
+    after = [(False, items[i:i + 1]) for i in range(k, 2 * k)]
+    s1 = run(before)
+    b = run(plan(items, batch=True, workers=workers))
+    s2 = run(after)
+    return {"single_runs_s": _combined(s1[0], s2[0], k, k), "batch_runs_s": b[0],
+            "single_cpu_runs_s": _combined(s1[1], s2[1], k, k), "batch_cpu_runs_s": b[1]}
 
 
 def _place(rows, where: str, workers: int, run, items_of, n_single: int) -> None:
     """Append one row per backend of ``items_of`` measured with ``run(tasks)``."""
     for backend, items in items_of.items():
-        single, batch = _pair(run, items, workers, n_single)
         rows.append({"where": where, "workers": workers, "backend": backend,
-                     "single_runs_s": single, "batch_runs_s": batch})
+                     **_pair(run, items, workers, n_single)})
 
 
-def run(args) -> list[dict]:
-    from distributed import Client, LocalCluster
+def ratios(rows) -> list[dict]:
+    """Add the ratios (module docstring) to measured ``rows`` (in place; also returned):
+    ``batch_per_core_runs_s``, ``batch_over_single``, ``batch_over_single_cpu`` (None without
+    CPU times), ``batch_over_1core_single`` (the same backend), ``batch_over_1core_single_numpy``.
+    The 1-core rows are those with ``workers == 1``."""
+    base = {r["backend"]: r["single_runs_s"] for r in rows if r["workers"] == 1}
+    for r in rows:
+        r["batch_per_core_runs_s"] = r["batch_runs_s"] / r["workers"]
+        r["batch_over_single"] = r["batch_runs_s"] / r["single_runs_s"]
+        cpu = r.get("single_cpu_runs_s"), r.get("batch_cpu_runs_s")
+        r["batch_over_single_cpu"] = None if None in cpu else cpu[1] / cpu[0]
+        r["batch_over_1core_single"] = r["batch_runs_s"] / base[r["backend"]]
+        r["batch_over_1core_single_numpy"] = r["batch_runs_s"] / base["numpy"]
+    return rows
 
+
+def measure(n: int, n_single: int, *, clusters: bool = True) -> tuple[list[dict], list[str], str]:
+    """(rows, backends, why the C step is missing or "") of ``n`` batched runs and ``n_single``
+    + ``n_single`` one-at-a-time runs per worker, per step backend, on 1 core and, with
+    ``clusters``, on a local Dask cluster of every core and a two-worker cluster on
+    loopback; :func:`ratios` added."""
     import gs_cstep
 
-    from tools.dask_loopback import loopback_cluster
-
-    quick = getattr(args, "quick", False)
-    n = 64 if quick else 1000
-    n_single = 1 if quick else 4
     why = gs_cstep.available()
     backends = [b for b in BACKENDS if b == "numpy" or not why]
     items_of = {b: _items(n, b) for b in backends}
     first = items_of["numpy"][0][1]
-    cores = os.cpu_count() or 1
     _warm(first)
     rows: list[dict] = []
     _place(rows, "1 core (in process)", 1, _rate_inline, items_of, n_single)
-    with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
-        client.run(_warm, first)
-        _place(rows, f"all cores (local cluster, {cores} workers)", cores,
-               lambda t: _rate_client(client, t), items_of, n_single)
-    with tempfile.TemporaryDirectory() as tmp, loopback_cluster(2, tmp) as address, \
-            Client(address) as client:
-        client.run(_warm, first)
-        _place(rows, "Dask, 2 workers on loopback", 2, lambda t: _rate_client(client, t),
-               items_of, n_single)
-    base = {r["backend"]: r["single_runs_s"] for r in rows if r["workers"] == 1 and
-            r["where"].startswith("1 core")}
+    if clusters:
+        from distributed import Client, LocalCluster
+
+        from tools.dask_loopback import loopback_cluster
+
+        cores = os.cpu_count() or 1
+        with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True,
+                          host="127.0.0.1", dashboard_address=None) as cluster, \
+                Client(cluster) as client:
+            client.run(_warm, first)
+            _place(rows, f"all cores (local cluster, {cores} workers)", cores,
+                   lambda t: _rate_client(client, t), items_of, n_single)
+        with tempfile.TemporaryDirectory() as tmp, loopback_cluster(2, tmp) as address, \
+                Client(address) as client:
+            client.run(_warm, first)
+            _place(rows, "Dask, 2 workers on loopback", 2, lambda t: _rate_client(client, t),
+                   items_of, n_single)
+    return ratios(rows), backends, why
+
+
+def run(args) -> list[dict]:
+    quick = getattr(args, "quick", False)
+    n = 64 if quick else 1000
+    n_single = 1 if quick else 4
+    rows, backends, why = measure(n, n_single)
     print(f"sweep of {n} runs of the 30 s Lissajous (PI, output feedback, sector; per run wind, "
-          f"model error, noise); one at a time: a sample of {n_single} per worker; step "
-          f"backends: {', '.join(backends)}" + (f" (C step: {why})" if why else ""))
+          f"model error, noise); one at a time: a sample of {n_single} per worker before the "
+          f"batch and {n_single} after it; step backends: {', '.join(backends)}"
+          + (f" (C step: {why})" if why else ""))
     print("| where | backend | one at a time, runs/s | batched, runs/s | batched per core, "
-          "runs/s | batched / one at a time | batched / (1 core, one at a time, same backend) "
+          "runs/s | batched / one at a time | the same in CPU time "
+          "| batched / (1 core, one at a time, same backend) "
           "| batched / (1 core, one at a time, numpy) |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
-        r["batch_per_core_runs_s"] = r["batch_runs_s"] / r["workers"]
-        r["batch_over_single"] = r["batch_runs_s"] / r["single_runs_s"]
-        r["batch_over_1core_single"] = r["batch_runs_s"] / base[r["backend"]]
-        r["batch_over_1core_single_numpy"] = r["batch_runs_s"] / base["numpy"]
+        cpu = r["batch_over_single_cpu"]
         print(f"| {r['where']} | {r['backend']} | {r['single_runs_s']:.2f} | "
               f"{r['batch_runs_s']:.1f} | {r['batch_per_core_runs_s']:.1f} | "
-              f"{r['batch_over_single']:.1f}x | {r['batch_over_1core_single']:.1f}x | "
+              f"{r['batch_over_single']:.1f}x | {'' if cpu is None else f'{cpu:.1f}x'} | "
+              f"{r['batch_over_1core_single']:.1f}x | "
               f"{r['batch_over_1core_single_numpy']:.1f}x |")
     return rows
