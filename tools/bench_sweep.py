@@ -14,7 +14,7 @@ half just after (4 + 4 per worker by default), so that a change of the machine's
 the batch moves both sides of the ratio. In this process (the 1-core row) the rates are also
 taken in CPU time (``time.process_time``), which the other jobs on a shared machine move less
 than the wall clock. Designing the table is left out (each worker designs it once before the
-clock starts).
+clock starts), and so are the imports: each worker runs one case both ways first.
 
 Ratios: batched over one at a time with the same backend in the same place (the fair one; on 1
 core also in CPU time), and batched over one at a time on 1 core with the same backend and with
@@ -51,10 +51,15 @@ def _items(n: int, backend: str = "numpy") -> list:
 
 
 def _warm(argv) -> int:
-    """Design the table of ``argv`` in this process (outside the timed part)."""
-    from tools.sweep import _design, parse_case
+    """Design the table of ``argv`` in this process and run its case once, one at a time and
+    batched (outside the timed part: the first run also imports what the metrics use,
+    scipy.signal among them, over a second here, which would otherwise fall on the first
+    timed sample)."""
+    from tools.sweep import _design, parse_case, run_task
 
     _design(parse_case(argv))
+    run_task((False, [("warm", argv)]))
+    run_task((True, [("warm", argv)]))
     return os.getpid()
 
 
@@ -141,8 +146,9 @@ def measure(n: int, n_single: int, *, clusters: bool = True) -> tuple[list[dict]
     why = gs_cstep.available()
     backends = [b for b in BACKENDS if b == "numpy" or not why]
     items_of = {b: _items(n, b) for b in backends}
-    first = items_of["numpy"][0][1]
-    _warm(first)
+    firsts = [items[0][1] for items in items_of.values()]
+    for first in firsts:
+        _warm(first)
     rows: list[dict] = []
     _place(rows, "1 core (in process)", 1, _rate_inline, items_of, n_single)
     if clusters:
@@ -154,12 +160,14 @@ def measure(n: int, n_single: int, *, clusters: bool = True) -> tuple[list[dict]
         with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True,
                           host="127.0.0.1", dashboard_address=None) as cluster, \
                 Client(cluster) as client:
-            client.run(_warm, first)
+            for first in firsts:
+                client.run(_warm, first)
             _place(rows, f"all cores (local cluster, {cores} workers)", cores,
                    lambda t: _rate_client(client, t), items_of, n_single)
         with tempfile.TemporaryDirectory() as tmp, loopback_cluster(2, tmp) as address, \
                 Client(address) as client:
-            client.run(_warm, first)
+            for first in firsts:
+                client.run(_warm, first)
             _place(rows, "Dask, 2 workers on loopback", 2, lambda t: _rate_client(client, t),
                    items_of, n_single)
     return ratios(rows), backends, why
