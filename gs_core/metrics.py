@@ -55,7 +55,7 @@ def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndar
                     u_jump_max=none4) for j in range(R)]
         return out[0] if one else out
     e = pos - r[..., :3]                                       # (R, N, 3)
-    e_norm = np.linalg.norm(e, axis=-1)                        # (R, N)
+    e_norm = _norm3(e)                                         # (R, N)
     e_psi = wrap_pi_array(psi - r[..., 3])
 
     def rms(a):  # (R, N) -> (R,), each row as np.mean of that row alone
@@ -72,6 +72,14 @@ def tracking_metrics(pos: np.ndarray, psi: np.ndarray, r: np.ndarray, u: np.ndar
     return out[0] if one else out
 
 
+def _norm3(e: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(e, axis=-1)`` of 3-vectors ``e`` (..., 3), shape (...): the same numbers
+    (numpy sums the three squares in order, ``(x^2 + y^2) + z^2``), from whole columns instead
+    of a reduction along the axis of 3 (several times faster)."""
+    x, y, z = e[..., 0], e[..., 1], e[..., 2]
+    return np.sqrt((x * x + y * y) + z * z)
+
+
 def _max_abs_along_rows(a: np.ndarray) -> np.ndarray:
     """``np.max(np.abs(a), axis=1)`` of ``a`` (R, M, k), shape (R, k), one column at a time:
     the same numbers (a maximum does not depend on the order of its terms; NaN propagates
@@ -82,6 +90,8 @@ def _max_abs_along_rows(a: np.ndarray) -> np.ndarray:
 
 def json_safe(v):
     """Replace NaN/inf by None recursively (JSON has neither); numpy scalars become floats."""
+    if type(v) is float:  # the common case first (a metrics dict is mostly floats)
+        return v if math.isfinite(v) else None
     if isinstance(v, dict):
         return {k: json_safe(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):

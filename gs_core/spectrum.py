@@ -140,14 +140,36 @@ def _nperseg(dt: float, window_s: float) -> int:
     return n
 
 
-def _detrend_runs(d: np.ndarray) -> np.ndarray:
-    """Linear detrend of the segments ``d`` (R, 2, W, nperseg) of R runs, run by run: one
-    ``scipy.signal.detrend`` call per run, the call ``spectrogram(..., detrend="linear")`` makes
-    for one run (its least squares fit of all the segments together gives other bits for
-    another number of segments, so R runs are not fitted in one call)."""
-    from scipy.signal import detrend
+def _detrend_linear(d: np.ndarray) -> np.ndarray:
+    """Linear detrend of segments along their last axis, each on its own.
 
-    return np.stack([detrend(d[r], type="linear", axis=-1) for r in range(d.shape[0])])
+    Parameters
+    ----------
+    d : ndarray, shape (..., nperseg)
+        Segments (e.g. (R, 2, W, nperseg): R runs, 2 axes, W windows), rad.
+
+    Returns
+    -------
+    ndarray, shape as ``d``
+        Each segment minus its least-squares line, rad, from the closed form: the segment's
+        mean and its slope against the centred sample index (orthogonal to the constant, so
+        the two are independent sums).
+
+    Notes
+    -----
+    Not ``scipy.signal.detrend(type="linear")`` (what ``spectrogram(detrend="linear")``
+    calls): it fits all the segments in one least-squares call, whose bits depend on how many
+    segments there are, so stacked runs would not get their own call's spectrum, and one call
+    per run cost about as much as the FFTs. Here each sum runs along one segment's own
+    contiguous samples (numpy's pairwise sum of that row alone), so a segment's result does not
+    depend on the others.
+    """
+    d = np.ascontiguousarray(d)  # spectrogram passes a strided view of the signal
+    n = d.shape[-1]
+    t = np.arange(n) - 0.5 * (n - 1)  # centred index (exact: integers or halves)
+    mean = np.mean(d, axis=-1, keepdims=True)
+    slope = np.sum(d * t, axis=-1, keepdims=True) / np.sum(t * t)
+    return d - (mean + slope * t)
 
 
 def tilt_spectrum(tilt, dt: float, *, window_s: float = WINDOW_S) -> TiltSpectrum | None:
@@ -158,8 +180,8 @@ def tilt_spectrum(tilt, dt: float, *, window_s: float = WINDOW_S) -> TiltSpectru
     tilt : array_like, shape (N, 2) or (R, N, 2)
         Commanded tilt (x, y) of :func:`world_tilt`, rad, sampled every ``dt``; with a leading
         axis, R runs of the same length at once (each run's spectrum equal, bit for bit, to
-        its own call: the segments are detrended run by run, the windowed FFTs of all runs
-        taken in one call).
+        its own call: each segment is detrended on its own (:func:`_detrend_linear`), the
+        windowed FFTs of all runs taken in one call).
     dt : float
         Sample period, s.
     window_s : float
@@ -183,9 +205,11 @@ def tilt_spectrum(tilt, dt: float, *, window_s: float = WINDOW_S) -> TiltSpectru
     if tilt.shape[-2] < 2 * n - n // 2:  # two half-overlapping windows
         return None
     runs = tilt if tilt.ndim == 3 else tilt[None]
-    # (R, N, 2) -> (R, 2, N) along the last axis: per run the view spectrogram(axis=0) takes
-    f, _, s = spectrogram(np.moveaxis(runs, -1, -2), fs=1.0 / dt, window="hann", nperseg=n,
-                          noverlap=n // 2, nfft=4 * n, detrend=_detrend_runs,
+    # (R, N, 2) -> (R, 2, N), each axis' samples contiguous (its segments are then cheap to
+    # detrend)
+    x = np.ascontiguousarray(np.moveaxis(runs, -1, -2))
+    f, _, s = spectrogram(x, fs=1.0 / dt, window="hann", nperseg=n,
+                          noverlap=n // 2, nfft=4 * n, detrend=_detrend_linear,
                           scaling="density", mode="psd", axis=-1)
     s = np.moveaxis(s, -3, -2)  # (R, 2, F, W) -> (R, F, 2, W)
     if tilt.ndim == 2:
@@ -203,8 +227,8 @@ def oscillation(tilt, dt: float, *, reference=None, window_s: float = WINDOW_S, 
     tilt : array_like, shape (N, 2) or (R, N, 2)
         Commanded tilt (x, y) of :func:`world_tilt`, rad, every ``dt`` over the mission leg;
         with a leading axis, R runs of the same length against the same reference at once
-        (:func:`tilt_spectrum` of all of them in one call, the reference's once; the rule run
-        by run).
+        (:func:`tilt_spectrum` of all of them in one call, the reference's once; the rule's
+        sums for all of them together, each along its own run's frequency bins: :func:`_peaks`).
     dt : float
         Sample period, s.
     reference : array_like, shape (M, 2), optional
@@ -248,54 +272,103 @@ def oscillation(tilt, dt: float, *, reference=None, window_s: float = WINDOW_S, 
     search = (f >= f_lo) & (f <= min(f_hi, 0.5 / dt))
     if not np.any(search):
         raise ValueError(f"no frequency between f_lo {f_lo} Hz and f_hi {f_hi} Hz at dt {dt} s")
-    excess = np.maximum(spec.psd - ref_psd, 0.0)                      # (R, F, 2)
-    excess_w = np.maximum(spec.windows - ref_psd[:, :, None], 0.0)    # (R, F, 2, W)
-    out = [_verdict(f, search, excess[r], excess_w[r], spec.window_s, min_amp_deg,
-                    min_peak_frac, min_held_frac) for r in range(runs.shape[0])]
+    pk = _peaks(spec, ref_psd, search, min_amp_deg)
+    amp = pk["amp_deg"]
+    yes = ((amp >= min_amp_deg) & (pk["peak_frac"] >= min_peak_frac)
+           & (pk["held_frac"] >= min_held_frac))                                # (R, 2)
+    # per run the axis that oscillates, else the stronger peak (x when they tie)
+    pick = (yes[:, 1] > yes[:, 0]) | ((yes[:, 1] == yes[:, 0]) & (amp[:, 1] > amp[:, 0]))
+    pick = pick.astype(int)
+    rows = np.arange(pick.size)
+    best = {key: v[rows, pick].tolist() for key, v in {**pk, "yes": yes}.items()}
+    n_win = int(spec.windows.shape[-1])
+    half = spec.window_s / 2.0
+    out = []
+    for r, i in enumerate(pick.tolist()):
+        onset = best["onset"][r]
+        peak = dict(axis=AXES[i], freq_hz=best["freq_hz"][r], amp_deg=best["amp_deg"][r],
+                    peak_frac=best["peak_frac"][r], held_frac=best["held_frac"][r], windows=n_win,
+                    onset_s=None if onset == n_win else onset * half)
+        out.append(_verdict(peak, best["yes"][r], min_amp_deg, min_peak_frac, min_held_frac))
     return out if tilt.ndim == 3 else out[0]
 
 
-def _verdict(f, search, excess, excess_w, window_s, min_amp_deg, min_peak_frac,
-             min_held_frac) -> dict:
-    """:func:`oscillation`'s rule on one run's excess PSD (F, 2) and per window (F, 2, W)."""
+def _peaks(spec: TiltSpectrum, ref_psd: np.ndarray, search: np.ndarray, min_amp_deg: float) -> dict:
+    """The numbers of :func:`oscillation`'s rule (module docstring, steps 1-4) for each run and
+    axis of a stacked spectrum.
+
+    Parameters
+    ----------
+    spec : TiltSpectrum
+        Of R runs: ``psd`` (R, F, 2), ``windows`` (R, F, 2, W), rad^2/Hz.
+    ref_psd : ndarray, shape (F, 2)
+        The reference's PSD, rad^2/Hz (zeros without a reference).
+    search : ndarray of bool, shape (F,)
+        The searched band, ``f_lo`` to ``f_hi``.
+    min_amp_deg : float
+        Amplitude a window's band must reach to count as held, deg.
+
+    Returns
+    -------
+    dict of ndarray, each shape (R, 2)
+        ``freq_hz`` (the peak, Hz), ``amp_deg`` (its band's amplitude, deg), ``peak_frac`` (the
+        band's share of the excess power over ``search`` and the band), ``held_frac`` (0 when
+        not held to the end), ``onset`` (first window reaching ``min_amp_deg``; W if none).
+
+    Notes
+    -----
+    All runs at once; each sum runs along the frequency axis, made the last (contiguous) one,
+    over the bins up to the highest the band of a searched peak can reach (bins outside a band
+    or the searched band add zeros), so a run's numbers do not depend on the other runs.
+    """
+    f = spec.f
     df = float(f[1] - f[0])
-    n_win = excess_w.shape[-1]
-    best = None
-    for i, axis in enumerate(AXES):
-        k = int(np.flatnonzero(search)[np.argmax(excess[search, i])])
-        band = np.abs(f - f[k]) <= _LOBE / window_s
-        p_band = float(np.sum(excess[band, i]) * df)
-        p_all = float(np.sum(excess[band | search, i]) * df)
-        amp = math.degrees(math.sqrt(2.0 * p_band))
-        reached = np.degrees(np.sqrt(2.0 * np.sum(excess_w[band, i, :], axis=0) * df)) >= min_amp_deg
-        onset = int(np.argmax(reached)) if reached.any() else n_win
-        held = reached[onset:]
-        # held: from its onset to the end of the leg, over at least two windows, ending held
-        held_frac = float(np.mean(held)) if held.size >= 2 and held[-1] else 0.0
-        cand = dict(axis=axis, freq_hz=float(f[k]), amp_deg=amp,
-                    peak_frac=p_band / p_all if p_all > 0 else 0.0,
-                    held_frac=held_frac, windows=int(n_win),
-                    onset_s=None if onset == n_win else onset * (window_s / 2.0))
-        cand["yes"] = (amp >= min_amp_deg and cand["peak_frac"] >= min_peak_frac
-                       and held_frac >= min_held_frac)
-        # the axis that oscillates, else the stronger peak
-        if best is None or (cand["yes"], amp) > (best["yes"], best["amp_deg"]):
-            best = cand
-    yes = best.pop("yes")
+    lobe = _LOBE / spec.window_s
+    m = min(f.size, int(np.flatnonzero(search)[-1]) + int(math.ceil(lobe / df)) + 2)
+    ref = ref_psd[:m].T                                                          # (2, m)
+    # C order: the frequency axis last and contiguous (numpy keeps the input's order otherwise)
+    excess = np.ascontiguousarray(
+        np.maximum(np.moveaxis(spec.psd[:, :m], 1, -1) - ref, 0.0))                # (R, 2, m)
+    excess_w = np.ascontiguousarray(
+        np.maximum(np.moveaxis(spec.windows[:, :m], 1, -1) - ref[:, None, :], 0.0))  # (R, 2, W, m)
+    cols = np.flatnonzero(search[:m])
+    k = cols[np.argmax(excess[..., cols], axis=-1)]                             # (R, 2)
+    band = np.abs(f[:m] - f[k][..., None]) <= lobe                               # (R, 2, m)
+    p_band = np.sum(np.where(band, excess, 0.0), axis=-1) * df
+    p_all = np.sum(np.where(band | search[:m], excess, 0.0), axis=-1) * df
+    p_win = np.sum(np.where(band[:, :, None, :], excess_w, 0.0), axis=-1) * df  # (R, 2, W)
+    reached = np.degrees(np.sqrt(2.0 * p_win)) >= min_amp_deg
+    n_win = reached.shape[-1]
+    onset = np.where(reached.any(axis=-1), np.argmax(reached, axis=-1), n_win)
+    span = n_win - onset
+    # held: from its onset to the end of the leg, over at least two windows, ending held (every
+    # window reaching it is at or after the onset)
+    held = (span >= 2) & reached[..., -1]
+    held_frac = np.where(held, np.sum(reached, axis=-1) / np.maximum(span, 1), 0.0)
+    peak_frac = np.divide(p_band, p_all, out=np.zeros_like(p_band), where=p_all > 0)
+    return dict(freq_hz=f[k], amp_deg=np.degrees(np.sqrt(2.0 * p_band)), peak_frac=peak_frac,
+                held_frac=held_frac, onset=onset)
+
+
+def _verdict(peak: dict, yes: bool, min_amp_deg: float, min_peak_frac: float,
+             min_held_frac: float) -> dict:
+    """:func:`oscillation`'s dict of one run from its chosen peak (axis, freq_hz, amp_deg,
+    peak_frac, held_frac, windows, onset_s) and whether it is a sustained oscillation: the
+    peak's entries, ``oscillation`` and the ``reason``."""
     if yes:
-        reason = (f"sustained oscillation: {best['axis']} {best['freq_hz']:.2f} Hz, "
-                  f"+-{best['amp_deg']:.1f} deg")
+        reason = (f"sustained oscillation: {peak['axis']} {peak['freq_hz']:.2f} Hz, "
+                  f"+-{peak['amp_deg']:.1f} deg")
     else:
         why = [w for w, bad in (
-            (f"amplitude {best['amp_deg']:.1f} < {min_amp_deg:g} deg", best["amp_deg"] < min_amp_deg),
-            (f"not narrow (peak {best['peak_frac']:.2f} of the band's power)", best["peak_frac"] < min_peak_frac),
-            ("not sustained (no window reaches it)" if best["onset_s"] is None else
-             f"not sustained (held in {best['held_frac']:.2f} of the windows from its onset to the end)",
-             best["held_frac"] < min_held_frac),
+            (f"amplitude {peak['amp_deg']:.1f} < {min_amp_deg:g} deg", peak["amp_deg"] < min_amp_deg),
+            (f"not narrow (peak {peak['peak_frac']:.2f} of the band's power)", peak["peak_frac"] < min_peak_frac),
+            ("not sustained (no window reaches it)" if peak["onset_s"] is None else
+             f"not sustained (held in {peak['held_frac']:.2f} of the windows from its onset to the end)",
+             peak["held_frac"] < min_held_frac),
         ) if bad]
-        reason = (f"no sustained oscillation: strongest peak {best['axis']} {best['freq_hz']:.2f} Hz, "
-                  f"+-{best['amp_deg']:.1f} deg; " + ", ".join(why))
-    return {**best, "oscillation": bool(yes), "reason": reason}
+        reason = (f"no sustained oscillation: strongest peak {peak['axis']} {peak['freq_hz']:.2f} Hz, "
+                  f"+-{peak['amp_deg']:.1f} deg; " + ", ".join(why))
+    return {**peak, "oscillation": yes, "reason": reason}
 
 
 def reference_tilt(trajectory, params, dt: float, duration: float | None = None) -> np.ndarray:

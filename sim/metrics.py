@@ -145,17 +145,25 @@ def _stacked(runs, reference_tilt) -> list[tuple]:
         more = [dict(saturated_frac=[None] * 4, max_tilt_deg=None, observer_err_at_3s=None)
                 for _ in runs]
     else:
-        sat = np.mean(np.stack([res.saturated for res in runs]), axis=1)
+        sat = _saturated_frac(np.stack([res.saturated for res in runs]))
         cos_tilt = np.clip(np.cos(X[..., ITHETA]) * np.cos(X[..., IPHI]), -1.0, 1.0)
         lowest = np.min(cos_tilt, axis=-1)
         more = [dict(saturated_frac=sat[j].tolist(),
                      max_tilt_deg=float(np.degrees(np.arccos(lowest[j]))),
                      observer_err_at_3s=observer_error_at(res, OBSERVER_T))
                 for j, res in enumerate(runs)]
-    XH = None if res0.profile_model else np.stack([res.x_hat for res in runs])
-    osc = oscillation(world_tilt(_command_attitude(U, XH, res0.profile_model)), res0.dt,
-                      reference=reference_tilt)
+    # the commanded attitudes stacked, not the records they are taken from
+    att = np.stack([_command_attitude(res.u, res.x_hat, res0.profile_model) for res in runs])
+    osc = oscillation(world_tilt(att), res0.dt, reference=reference_tilt)
     return list(zip(track, more, osc))
+
+
+def _saturated_frac(sat: np.ndarray) -> np.ndarray:
+    """``np.mean(sat, axis=1)`` of the clip flags ``sat`` (R, n, 4), shape (R, 4): the same
+    numbers (a count over n), counted one input at a time along the long axis n (many times
+    faster than a reduction across rows of 4)."""
+    return np.stack([np.count_nonzero(sat[..., i], axis=-1) for i in range(sat.shape[-1])],
+                    axis=-1) / sat.shape[1]
 
 
 def _assemble(res, part, seed, scenario, extra) -> dict:
@@ -209,10 +217,10 @@ def tilt_command(result) -> np.ndarray:
 
 def _command_attitude(u, x_hat, profile_model: bool) -> np.ndarray:
     """The commanded attitude of :func:`tilt_command` (theta, phi, psi), from ``u`` (n, 4) and
-    ``x_hat`` (n, >= 6), or from stacks (R, n, ...) of runs: shape (n, 3) or (n - 1, 3)."""
+    ``x_hat`` (n, >= 6): shape (n, 3) or (n - 1, 3), a view of ``u`` or ``x_hat``."""
     if profile_model:
-        return u[..., 1:4]
-    return x_hat[..., 1:, :][..., [ITHETA, IPHI, IPSI]]
+        return u[:, 1:4]
+    return x_hat[1:, ITHETA:IPSI + 1]  # theta, phi, psi: consecutive in the model's state
 
 
 def observer_error_at(result, t: float) -> float | None:

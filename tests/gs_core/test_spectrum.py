@@ -171,3 +171,52 @@ def test_runs_stacked_equal_one_call_per_run_bit_for_bit(length):
     w = world_tilt(att)
     assert w.shape == (5, length, 2)
     assert all(np.array_equal(wi, world_tilt(a)) for wi, a in zip(w, att))
+
+
+def test_the_linear_detrend_is_the_least_squares_line_of_each_segment_alone():
+    """_detrend_linear: scipy's linear detrend to within rounding, and each segment's bits its
+    own whatever else is stacked with it (scipy's one lstsq call over all segments is not)."""
+    from scipy.signal import detrend
+
+    from gs_core.spectrum import _detrend_linear
+
+    rng = np.random.default_rng(4)
+    n = 600
+    # 130 runs of (2 axes, 9 windows of 600 samples): a 30 s leg at 100 Hz
+    trend = rng.normal(0.0, 1.0, (130, 2, 9, 1)) * np.arange(n) / n
+    d = rng.normal(0.0, 0.05, (130, 2, 9, n)) + trend
+    out = _detrend_linear(d)
+    assert np.allclose(out, detrend(d, type="linear", axis=-1), rtol=0.0, atol=1e-13)
+    assert np.max(np.abs(np.mean(out, axis=-1))) < 1e-14
+    for r in (1, 5, 64, 129):
+        assert np.array_equal(_detrend_linear(d[:r]), out[:r])
+    assert all(np.array_equal(_detrend_linear(d[j]), out[j]) for j in (0, 17, 129))
+    # an odd segment length, from a strided view (as spectrogram passes it)
+    x = rng.normal(size=(3, 2, 1000))
+    view = np.lib.stride_tricks.sliding_window_view(x, 301, axis=-1)[..., ::150, :]
+    assert np.allclose(_detrend_linear(view), detrend(view, type="linear", axis=-1), atol=1e-13)
+    assert np.array_equal(_detrend_linear(view)[1], _detrend_linear(view[1]))
+
+
+def test_stacks_of_any_size_give_each_run_its_own_spectrum_and_verdict():
+    """R = 1, 64 or 200 runs at once (sinusoids held and decaying in noise, the sustained
+    sinusoids of the tests above, a slow one below the band, silence): every run's spectrum
+    np.array_equal and its verdict == its own call's, with and without the reference."""
+    length = 1501
+    t = np.arange(length) * DT
+    noise = np.random.default_rng(1).normal(0.0, math.radians(0.3), (length, 2))
+    known = [_sine(20.0, 0.34, t) + noise, _sine(5.0, 0.34, t, axis=1) + noise,
+             _sine(4.0, 1.3, t) + noise, _sine(20.0, 0.05, t), np.zeros((length, 2))]
+    runs = np.concatenate([np.stack(known), _runs(195, length)])
+    ref = reference_tilt(make_scenario("lissajous"), Params(), DT, 16.0)
+    one = [tilt_spectrum(x, DT) for x in runs]
+    for r in (1, 64, 200):
+        s = tilt_spectrum(runs[:r], DT)
+        assert all(np.array_equal(s.psd[j], one[j].psd)
+                   and np.array_equal(s.windows[j], one[j].windows) for j in range(r))
+    for kw in ({}, {"reference": ref}):
+        single = [oscillation(x, DT, **kw) for x in runs]
+        assert oscillation(runs, DT, **kw) == single
+        assert oscillation(runs[64:128], DT, **kw) == single[64:128]
+        assert {v["oscillation"] for v in single} == {True, False}
+        assert [v["oscillation"] for v in single[:4]] == [True, True, True, False]

@@ -111,3 +111,23 @@ def test_an_error_is_the_one_of_the_first_run_that_raises(batch):
     with pytest.raises(ValueError) as together:
         metrics_runs(res, reference_tilt=short)
     assert str(together.value) == str(one.value)
+
+
+@pytest.mark.parametrize("stack", [1, 16, 1000])
+def test_many_runs_in_stacks_of_any_size_equal_one_call_per_run(batch, stack, monkeypatch):
+    """66 runs (the batch's six, eleven times: groups of 11 runs of each length), in stacks of
+    1, of 16 (several chunks and a short last one) and all at once."""
+    monkeypatch.setattr(sys.modules["sim.metrics"], "STACK", stack)
+    res, ref = batch
+    runs = [res[(i * 5) % len(res)] for i in range(11 * len(res))]
+    single = [metrics(r, reference_tilt=ref) for r in runs]
+    _same(metrics_runs(runs, reference_tilt=ref), single)
+    assert {m["tilt_oscillation"]["oscillation"] for m in single} >= {None, False}
+
+
+def test_the_saturated_fraction_is_the_mean_of_the_flags_bit_for_bit():
+    from sim.metrics import _saturated_frac
+
+    rng = np.random.default_rng(8)
+    sat = rng.random((5, 2999, 4)) < [0.0, 0.1, 0.5, 1.0]
+    assert np.array_equal(_saturated_frac(sat), np.mean(sat, axis=1))
