@@ -164,12 +164,14 @@ def _detrend_linear(d: np.ndarray) -> np.ndarray:
     contiguous samples (numpy's pairwise sum of that row alone), so a segment's result does not
     depend on the others.
     """
-    d = np.ascontiguousarray(d)  # spectrogram passes a strided view of the signal
+    # a C-ordered copy, the result (spectrogram passes a writeable strided view of the signal)
+    d = np.array(d, dtype=float, order="C")
     n = d.shape[-1]
     t = np.arange(n) - 0.5 * (n - 1)  # centred index (exact: integers or halves)
     mean = np.mean(d, axis=-1, keepdims=True)
     slope = np.sum(d * t, axis=-1, keepdims=True) / np.sum(t * t)
-    return d - (mean + slope * t)
+    d -= mean + slope * t
+    return d
 
 
 def tilt_spectrum(tilt, dt: float, *, window_s: float = WINDOW_S) -> TiltSpectrum | None:

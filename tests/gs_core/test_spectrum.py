@@ -193,9 +193,11 @@ def test_the_linear_detrend_is_the_least_squares_line_of_each_segment_alone():
     assert all(np.array_equal(_detrend_linear(d[j]), out[j]) for j in (0, 17, 129))
     # an odd segment length, from a strided view (as spectrogram passes it)
     x = rng.normal(size=(3, 2, 1000))
+    x0 = x.copy()
     view = np.lib.stride_tricks.sliding_window_view(x, 301, axis=-1)[..., ::150, :]
     assert np.allclose(_detrend_linear(view), detrend(view, type="linear", axis=-1), atol=1e-13)
     assert np.array_equal(_detrend_linear(view)[1], _detrend_linear(view[1]))
+    assert np.array_equal(x, x0)  # the signal under the view is left as it was
 
 
 def test_stacks_of_any_size_give_each_run_its_own_spectrum_and_verdict():
