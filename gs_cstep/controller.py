@@ -27,6 +27,8 @@ import numpy as np
 from gs_core.controller import Controller
 from gs_core.schedule import FixedScheduler, Scheduler, SectorScheduler
 
+_F64 = np.dtype(np.float64)  # a builtin dtype is one object: "is" compares it
+
 __all__ = ["CController", "unsupported", "table_fields", "SUPPORTED_SCHEDULERS", "TABLE_FIELDS",
            "ARRAY_FIELDS", "ENUM_FIELDS", "MAX_DELAY"]
 
@@ -237,7 +239,13 @@ class CController(Controller):
             setattr(t, name, v)
         self._table_c, self._keep = t, keep
         self._c = ffi.new("gs_ctl_t *")
-        self._u_out = np.empty(4)
+        # the step's arguments and result, each one array with its C pointer made once (a
+        # pointer per call cost about as much as the C step itself: docs/backend.md)
+        self._y_in, self._r4_in, self._r16_in, self._u_out = (
+            np.empty(self._ny_c), np.empty(4), np.empty(16), np.empty(4))
+        self._y_p, self._r4_p, self._r16_p, self._u_p = (
+            ffi.from_buffer("double[]", a)
+            for a in (self._y_in, self._r4_in, self._r16_in, self._u_out))
 
     # -- state -------------------------------------------------------------------------------
     def reset(self, x_hat0: np.ndarray | None = None) -> None:
@@ -271,29 +279,41 @@ class CController(Controller):
         """:meth:`gs_core.controller.Controller.step`, computed by the C step: same
         arguments, result, errors and transactional refusal (a ``ValueError`` leaves the state,
         the schedule included, unchanged)."""
-        ffi = self._ffi
-        try:
-            ra = np.ascontiguousarray(r, dtype=np.float64)
-        except (TypeError, ValueError):
-            ra = None
-        if ra is None or (ra.shape != (4,) and ra.shape != (16,)):
-            self._vector(r, ((4,), (16,)), "r")  # raises the core's error
-        if y is None:
-            yp = ffi.NULL
+        # y and r copied into the controller's own arrays (float64 ndarrays of the right
+        # shape directly; anything else through np.asarray, its errors the core's)
+        if type(r) is np.ndarray and r.dtype is _F64 and r.shape in ((4,), (16,)):
+            ra = r
         else:
             try:
-                ya = np.ascontiguousarray(y, dtype=np.float64)
+                ra = np.asarray(r, dtype=np.float64)
             except (TypeError, ValueError):
-                ya = None
-            if ya is None or ya.shape != (self._ny_c,):
-                self._vector(y, ((self._ny_c,),), "y")
-            yp = ffi.from_buffer("double[]", ya)
-        u = np.empty(4)
-        rc = self._lib.gs_step(self._c, yp, ffi.from_buffer("double[]", ra), ra.shape[0],
-                               ffi.from_buffer("double[]", u))
+                ra = None
+            if ra is None or (ra.shape != (4,) and ra.shape != (16,)):
+                self._vector(r, ((4,), (16,)), "r")  # raises the core's error
+        if ra.shape[0] == 4:
+            self._r4_in[...] = ra
+            rp = self._r4_p
+        else:
+            self._r16_in[...] = ra
+            rp = self._r16_p
+        if y is None:
+            yp = self._ffi.NULL
+        else:
+            ny = self._ny_c
+            if not (type(y) is np.ndarray and y.dtype is _F64 and y.shape == (ny,)):
+                try:
+                    ya = np.asarray(y, dtype=np.float64)
+                except (TypeError, ValueError):
+                    ya = None
+                if ya is None or ya.shape != (ny,):
+                    self._vector(y, ((ny,),), "y")
+                y = ya
+            self._y_in[...] = y
+            yp = self._y_p
+        rc = self._lib.gs_step(self._c, yp, rp, ra.shape[0], self._u_p)
         if rc:
             self._raise(rc, y, r)
-        return u
+        return self._u_out.copy()
 
     def _raise(self, rc: int, y, r):
         lib = self._lib

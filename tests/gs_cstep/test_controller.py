@@ -287,3 +287,26 @@ def test_a_profile_controller_started_at_an_estimate_sends_the_same(profile_tabl
     r = np.array([0.5, 0.0, 2.0, 1.0])
     for _ in range(30):
         assert np.max(np.abs(a.step(None, r) - b.step(None, r))) <= TOL
+
+
+def test_step_takes_any_array_like_and_returns_its_own_array(table_pi):
+    """The step copies y and r into the controller's own buffers (float64 arrays of the right
+    shape directly, anything else converted first) and returns a new array every time."""
+    ys = [np.array([0.1 * k, -0.05 * k, 1.0 + 0.01 * k, 0.02 * k]) for k in range(6)]
+    r4, r16 = np.array([0.0, 0.0, 1.0, 0.0]), np.r_[0.0, 0.0, 1.0, np.zeros(9), 9.81, 0, 0, 0]
+    ref, got = CController(table_pi), CController(table_pi)
+    outs = []
+    for k, y in enumerate(ys):
+        r = r4 if k % 2 else r16
+        want = ref.step(y, r)
+        # a list, a big-endian copy or the array itself: the same input
+        y_in = (y.tolist(), y.astype(">f8"), y)[k % 3]
+        r_in = r.tolist() if k % 3 == 0 else r
+        u = got.step(y_in, r_in)
+        assert np.array_equal(u, want)
+        outs.append(u)
+    u_prev = outs[-1].copy()
+    outs[-1][:] = 1e9   # the caller's array: the controller's state is not in it
+    assert np.array_equal(got.u, u_prev)
+    assert len({id(u) for u in outs}) == len(outs)
+    assert np.array_equal(got.step(None, r4), ref.step(None, r4))
