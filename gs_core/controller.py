@@ -193,7 +193,12 @@ class Controller:
     # -- validation --------------------------------------------------------------
     @staticmethod
     def _vector(v, shapes: tuple, name: str) -> list:
-        """``v`` as a list of floats with one of ``shapes``, all finite, else ``ValueError``."""
+        """``v`` as a list of floats with one of ``shapes``, all finite, else ``ValueError``
+        (also for a complex or masked array, which a conversion to floats would silently cut
+        to its real part or strip of its mask)."""
+        if isinstance(v, np.ndarray) and (v.dtype.kind == "c" or isinstance(v, np.ma.MaskedArray)):
+            raise ValueError(f"{name} must be an array of real numbers (not complex or masked), "
+                             f"got {type(v).__name__} of {v.dtype}")
         try:
             a = np.asarray(v, dtype=float)
         except (TypeError, ValueError):

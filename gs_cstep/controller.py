@@ -28,6 +28,7 @@ from gs_core.controller import Controller
 from gs_core.schedule import FixedScheduler, Scheduler, SectorScheduler
 
 _F64 = np.dtype(np.float64)  # a builtin dtype is one object: "is" compares it
+_R_SHAPES = ((4,), (16,))     # r: (x, y, z, psi) or the full reference
 
 __all__ = ["CController", "unsupported", "table_fields", "SUPPORTED_SCHEDULERS", "TABLE_FIELDS",
            "ARRAY_FIELDS", "ENUM_FIELDS", "MAX_DELAY"]
@@ -279,17 +280,12 @@ class CController(Controller):
         """:meth:`gs_core.controller.Controller.step`, computed by the C step: same
         arguments, result, errors and transactional refusal (a ``ValueError`` leaves the state,
         the schedule included, unchanged)."""
-        # y and r copied into the controller's own arrays (float64 ndarrays of the right
-        # shape directly; anything else through np.asarray, its errors the core's)
-        if type(r) is np.ndarray and r.dtype is _F64 and r.shape in ((4,), (16,)):
+        # y and r copied into the controller's own arrays: a float64 ndarray of the right
+        # shape as it is, anything else through _take (the core's errors, in the core's order)
+        if type(r) is np.ndarray and r.dtype is _F64 and r.shape in _R_SHAPES:
             ra = r
         else:
-            try:
-                ra = np.asarray(r, dtype=np.float64)
-            except (TypeError, ValueError):
-                ra = None
-            if ra is None or (ra.shape != (4,) and ra.shape != (16,)):
-                self._vector(r, ((4,), (16,)), "r")  # raises the core's error
+            ra = self._take(r, _R_SHAPES, "r")
         if ra.shape[0] == 4:
             self._r4_in[...] = ra
             rp = self._r4_p
@@ -301,19 +297,30 @@ class CController(Controller):
         else:
             ny = self._ny_c
             if not (type(y) is np.ndarray and y.dtype is _F64 and y.shape == (ny,)):
-                try:
-                    ya = np.asarray(y, dtype=np.float64)
-                except (TypeError, ValueError):
-                    ya = None
-                if ya is None or ya.shape != (ny,):
-                    self._vector(y, ((ny,),), "y")
-                y = ya
+                y = self._take(y, ((ny,),), "y", first=(r, _R_SHAPES, "r"))
             self._y_in[...] = y
             yp = self._y_p
         rc = self._lib.gs_step(self._c, yp, rp, ra.shape[0], self._u_p)
         if rc:
             self._raise(rc, y, r)
         return self._u_out.copy()
+
+    def _take(self, v, shapes: tuple, name: str, first=None) -> np.ndarray:
+        """``v`` as a float64 array of one of ``shapes``, else the core's ``ValueError``
+        (:meth:`Controller._vector`; ``first``: its arguments for a vector the core checks
+        before ``v``, so that it reports that one's error first, as the core does)."""
+        if not (isinstance(v, np.ndarray) and (v.dtype.kind == "c" or
+                                               isinstance(v, np.ma.MaskedArray))):
+            try:
+                a = np.asarray(v, dtype=np.float64)
+            except (TypeError, ValueError):
+                a = None
+            if a is not None and a.shape in shapes:
+                return a
+        if first is not None:
+            self._vector(*first)
+        self._vector(v, shapes, name)  # raises: complex, masked, not numbers or wrong shape
+        raise AssertionError(f"{name}: the core accepted what the C step refused")  # pragma: no cover
 
     def _raise(self, rc: int, y, r):
         lib = self._lib

@@ -299,14 +299,36 @@ def test_step_takes_any_array_like_and_returns_its_own_array(table_pi):
     for k, y in enumerate(ys):
         r = r4 if k % 2 else r16
         want = ref.step(y, r)
-        # a list, a big-endian copy or the array itself: the same input
-        y_in = (y.tolist(), y.astype(">f8"), y)[k % 3]
+        # a list, a big-endian copy, a strided view, a read-only copy or the array itself:
+        # the same input
+        strided = np.repeat(y, 2)[::2]
+        frozen = y.copy()
+        frozen.flags.writeable = False
+        y_in = (y.tolist(), y.astype(">f8"), strided, frozen, y)[k % 5]
         r_in = r.tolist() if k % 3 == 0 else r
         u = got.step(y_in, r_in)
         assert np.array_equal(u, want)
         outs.append(u)
-    u_prev = outs[-1].copy()
     outs[-1][:] = 1e9   # the caller's array: the controller's state is not in it
-    assert np.array_equal(got.u, u_prev)
-    assert len({id(u) for u in outs}) == len(outs)
     assert np.array_equal(got.step(None, r4), ref.step(None, r4))
+    assert np.all(outs[-1] == 1e9)   # and the next step did not write into it
+    assert len({id(u) for u in outs}) == len(outs)
+
+
+@pytest.mark.parametrize("bad_y, bad_r", [
+    (np.array([0.1, 0.0, 1.0, 0.0], dtype=complex), np.array([0.0, 0.0, 1.0, 0.0])),
+    (np.ma.masked_array([0.1, 0.0, 1.0, 0.0], mask=[0, 1, 0, 0]), np.array([0.0, 0.0, 1.0, 0.0])),
+    (np.array([0.1, 0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0, 0.0], dtype=complex)),
+    (np.zeros(5), np.array([0.0, math.nan, 1.0, 0.0])),   # both wrong: r's error first
+    ([0.1, 0.0, 1.0], [0.0, 0.0, math.inf, 0.0]),
+])
+def test_bad_input_gets_the_core_s_error(table_pi, bad_y, bad_r):
+    """Complex and masked arrays are refused (a float conversion would drop the imaginary
+    part or the mask), and with two bad arguments both backends name the same one."""
+    msgs = []
+    for ctl in (Controller(table_pi), CController(table_pi)):
+        ctl.step(np.array([0.0, 0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0, 0.0]))
+        with pytest.raises(ValueError) as e:
+            ctl.step(bad_y, bad_r)
+        msgs.append(str(e.value))
+    assert msgs[0] == msgs[1]
