@@ -167,7 +167,8 @@ def _rk4_steps_numpy(x, u, h, n, d, g, w):
 def _bind_numpy(d, g, w, n_runs: int):
     """:func:`_rk4_steps_numpy` with the runs' drag ``d`` (6, N) or (6, 1), gravity ``g`` (a
     number or (N,)) and wind ``w`` (None or (3, N)) bound: ``steps(x, u, h, k)``, ``k`` steps
-    of ``h`` s from x (12, N) with u (4, N) held; a new (12, N) array."""
+    of ``h`` s from x (12, N) with u (4, N) held; a new (12, N) array (``n_runs``, N, is
+    not needed here: numpy broadcasts d, g and w)."""
     return lambda x, u, h, k: _rk4_steps_numpy(x, u, h, k, d, g, w)
 
 

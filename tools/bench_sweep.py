@@ -104,13 +104,18 @@ def _pair(run, items, workers: int, n_single: int) -> dict:
     from tools.sweep_batch import plan
 
     k = n_single * workers
+    if n_single < 1 or 2 * k > len(items):
+        raise ValueError(f"the one-at-a-time sample needs 1 <= n_single and 2 x {n_single} "
+                         f"x {workers} workers <= {len(items)} cases")
     before = [(False, items[i:i + 1]) for i in range(k)]
     after = [(False, items[i:i + 1]) for i in range(k, 2 * k)]
     s1 = run(before)
     b = run(plan(items, batch=True, workers=workers))
     s2 = run(after)
-    return {"single_runs_s": _combined(s1[0], s2[0], k, k), "batch_runs_s": b[0],
-            "single_cpu_runs_s": _combined(s1[1], s2[1], k, k), "batch_cpu_runs_s": b[1]}
+    return {"single_runs_s": _combined(s1[0], s2[0], len(before), len(after)),
+            "batch_runs_s": b[0],
+            "single_cpu_runs_s": _combined(s1[1], s2[1], len(before), len(after)),
+            "batch_cpu_runs_s": b[1]}
 
 
 def _place(rows, where: str, workers: int, run, items_of, n_single: int) -> None:
@@ -121,11 +126,26 @@ def _place(rows, where: str, workers: int, run, items_of, n_single: int) -> None
 
 
 def ratios(rows) -> list[dict]:
-    """Add the ratios (module docstring) to measured ``rows`` (in place; also returned):
-    ``batch_per_core_runs_s``, ``batch_over_single``, ``batch_over_single_cpu`` (None without
-    CPU times), ``batch_over_1core_single`` (the same backend), ``batch_over_1core_single_numpy``.
-    The 1-core rows are those with ``workers == 1``."""
-    base = {r["backend"]: r["single_runs_s"] for r in rows if r["workers"] == 1}
+    """Add the ratios of the module docstring to measured rows.
+
+    Parameters
+    ----------
+    rows : list of dict
+        As :func:`measure` builds them: ``where``, ``workers``, ``backend`` and the rates
+        ``single_runs_s``, ``batch_runs_s``, ``single_cpu_runs_s``, ``batch_cpu_runs_s``
+        (runs/s; the CPU ones None where not measured). The baselines are the rows measured
+        in this process (``workers == 1`` and ``where`` starting with "1 core"), one per
+        backend, the numpy one among them.
+
+    Returns
+    -------
+    list of dict
+        ``rows`` itself, each with ``batch_per_core_runs_s`` (runs/s), ``batch_over_single``,
+        ``batch_over_single_cpu`` (None without CPU times), ``batch_over_1core_single`` (the
+        same backend's baseline) and ``batch_over_1core_single_numpy``.
+    """
+    base = {r["backend"]: r["single_runs_s"] for r in rows
+            if r["workers"] == 1 and r["where"].startswith("1 core")}
     for r in rows:
         r["batch_per_core_runs_s"] = r["batch_runs_s"] / r["workers"]
         r["batch_over_single"] = r["batch_runs_s"] / r["single_runs_s"]
@@ -137,10 +157,28 @@ def ratios(rows) -> list[dict]:
 
 
 def measure(n: int, n_single: int, *, clusters: bool = True) -> tuple[list[dict], list[str], str]:
-    """(rows, backends, why the C step is missing or "") of ``n`` batched runs and ``n_single``
-    + ``n_single`` one-at-a-time runs per worker, per step backend, on 1 core and, with
-    ``clusters``, on a local Dask cluster of every core and a two-worker cluster on
-    loopback; :func:`ratios` added."""
+    """Measure the sweep's throughput, one at a time and batched, per step backend.
+
+    Parameters
+    ----------
+    n : int
+        Cases batched in each place (the bench's Lissajous, :data:`SPEC`).
+    n_single : int
+        One-at-a-time runs per worker before the batch, and as many after it; ``2 n_single
+        workers`` must not exceed ``n``.
+    clusters : bool
+        Also measure on a local Dask cluster of every core and on a two-worker cluster on
+        loopback (default); else in this process only.
+
+    Returns
+    -------
+    rows : list of dict
+        One per place and backend, the rates in runs/s with :func:`ratios` added.
+    backends : list of str
+        ``numpy``, and ``c`` where the C step is available.
+    why : str
+        Why the C step is not available, or "".
+    """
     import gs_cstep
 
     why = gs_cstep.available()

@@ -23,9 +23,14 @@ def test_ratios_of_rows():
          "batch_runs_s": 120.0, "single_cpu_runs_s": None, "batch_cpu_runs_s": None},
         {"where": "2 workers", "workers": 2, "backend": "numpy", "single_runs_s": 1.0,
          "batch_runs_s": 160.0, "single_cpu_runs_s": None, "batch_cpu_runs_s": None},
+        # a local cluster of one worker (a 1-CPU machine) is not the in-process baseline
+        {"where": "all cores (local cluster, 1 workers)", "workers": 1, "backend": "numpy",
+         "single_runs_s": 0.5, "batch_runs_s": 40.0, "single_cpu_runs_s": None,
+         "batch_cpu_runs_s": None},
     ]
     ratios(rows)
-    one, c, two = rows
+    one, c, two, local = rows
+    assert local["batch_over_1core_single"] == 20.0 and local["batch_over_single"] == 80.0
     assert one["batch_over_single"] == 50.0 and one["batch_over_single_cpu"] == 60.0
     assert c["batch_over_single_cpu"] is None
     assert c["batch_over_1core_single"] == 30.0 and c["batch_over_1core_single_numpy"] == 60.0
@@ -44,3 +49,8 @@ def test_measure_in_process_runs_real_sweep_tasks():
             assert math.isfinite(r[key]) and r[key] > 0, key
         assert r["batch_over_single"] == r["batch_runs_s"] / r["single_runs_s"]
         assert r["batch_over_single_cpu"] == r["batch_cpu_runs_s"] / r["single_cpu_runs_s"]
+
+
+def test_measure_refuses_a_sample_larger_than_the_cases():
+    with pytest.raises(ValueError, match="one-at-a-time sample needs"):
+        measure(3, 2, clusters=False)
