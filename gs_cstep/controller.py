@@ -281,7 +281,8 @@ class CController(Controller):
         arguments, result, errors and transactional refusal (a ``ValueError`` leaves the state,
         the schedule included, unchanged)."""
         # y and r copied into the controller's own arrays: a float64 ndarray of the right
-        # shape as it is, anything else through _take (the core's errors, in the core's order)
+        # shape as it is, anything else through _take (the core's checks and errors, in the
+        # core's order)
         if type(r) is np.ndarray and r.dtype is _F64 and r.shape in _R_SHAPES:
             ra = r
         else:
@@ -306,21 +307,13 @@ class CController(Controller):
         return self._u_out.copy()
 
     def _take(self, v, shapes: tuple, name: str, first=None) -> np.ndarray:
-        """``v`` as a float64 array of one of ``shapes``, else the core's ``ValueError``
-        (:meth:`Controller._vector`; ``first``: its arguments for a vector the core checks
-        before ``v``, so that it reports that one's error first, as the core does)."""
-        if not (isinstance(v, np.ndarray) and (v.dtype.kind == "c" or
-                                               isinstance(v, np.ma.MaskedArray))):
-            try:
-                a = np.asarray(v, dtype=np.float64)
-            except (TypeError, ValueError):
-                a = None
-            if a is not None and a.shape in shapes:
-                return a
+        """``v`` (not a float64 array of one of ``shapes``) checked as the core checks it,
+        :meth:`Controller._vector` (its errors; ``first``: the arguments of a vector the core
+        checks before ``v``, so that one's error comes first, as in the core), as a new float64
+        array."""
         if first is not None:
             self._vector(*first)
-        self._vector(v, shapes, name)  # raises: complex, masked, not numbers or wrong shape
-        raise AssertionError(f"{name}: the core accepted what the C step refused")  # pragma: no cover
+        return np.array(self._vector(v, shapes, name))
 
     def _raise(self, rc: int, y, r):
         lib = self._lib
