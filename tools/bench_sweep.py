@@ -50,16 +50,17 @@ def _items(n: int, backend: str = "numpy") -> list:
     return [(c.key, c.argv) for c in parse_spec(spec, where="bench").cases()]
 
 
-def _warm(argv) -> int:
-    """Design the table of ``argv`` in this process and run its case once, one at a time and
-    batched (outside the timed part: the first run also imports what the metrics use,
-    scipy.signal among them, over a second here, which would otherwise fall on the first
-    timed sample)."""
+def _warm(argvs) -> int:
+    """Design the table of each case of ``argvs`` in this process and run the case once, one
+    at a time and batched (outside the timed part: the first run also imports what the
+    metrics use, scipy.signal among them, over a second here, which would otherwise fall on
+    the first timed sample)."""
     from tools.sweep import _design, parse_case, run_task
 
-    _design(parse_case(argv))
-    run_task((False, [("warm", argv)]))
-    run_task((True, [("warm", argv)]))
+    for argv in argvs:
+        _design(parse_case(argv))
+        run_task((False, [("warm", argv)]))
+        run_task((True, [("warm", argv)]))
     return os.getpid()
 
 
@@ -184,9 +185,8 @@ def measure(n: int, n_single: int, *, clusters: bool = True) -> tuple[list[dict]
     why = gs_cstep.available()
     backends = [b for b in BACKENDS if b == "numpy" or not why]
     items_of = {b: _items(n, b) for b in backends}
-    firsts = [items[0][1] for items in items_of.values()]
-    for first in firsts:
-        _warm(first)
+    firsts = [items[0][1] for items in items_of.values()]   # one case per backend
+    _warm(firsts)
     rows: list[dict] = []
     _place(rows, "1 core (in process)", 1, _rate_inline, items_of, n_single)
     if clusters:
@@ -198,14 +198,12 @@ def measure(n: int, n_single: int, *, clusters: bool = True) -> tuple[list[dict]
         with LocalCluster(n_workers=cores, threads_per_worker=1, processes=True,
                           host="127.0.0.1", dashboard_address=None) as cluster, \
                 Client(cluster) as client:
-            for first in firsts:
-                client.run(_warm, first)
+            client.run(_warm, firsts)
             _place(rows, f"all cores (local cluster, {cores} workers)", cores,
                    lambda t: _rate_client(client, t), items_of, n_single)
         with tempfile.TemporaryDirectory() as tmp, loopback_cluster(2, tmp) as address, \
                 Client(address) as client:
-            for first in firsts:
-                client.run(_warm, first)
+            client.run(_warm, firsts)
             _place(rows, "Dask, 2 workers on loopback", 2, lambda t: _rate_client(client, t),
                    items_of, n_single)
     return ratios(rows), backends, why
